@@ -1,0 +1,1 @@
+"""Batched, differentiable multi-view geometry on torch tensors."""
