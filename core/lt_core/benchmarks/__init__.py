@@ -1,0 +1,1 @@
+"""Small throughput benchmarks of lt_core components (run a module with ``python -m``)."""

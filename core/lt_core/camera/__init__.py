@@ -1,0 +1,57 @@
+"""Cameras: the ``Camera`` type, lens distortion models and calibration file readers/writers."""
+
+from lt_core.camera.distortion import (
+    DISTORTION_MODELS,
+    MAX_COEFFICIENTS,
+    DistortionError,
+    distort,
+    distort_pixels,
+    normalised_to_pixels,
+    pixels_to_normalised,
+    project_camera_frame,
+    undistort,
+    undistort_pixels,
+)
+from lt_core.camera.io import (
+    H36M_CAMERA_NAMES,
+    H36M_IMAGE_SIZES,
+    CalibrationFileError,
+    cameras_from_h36m_labels,
+    h36m_image_size,
+    load_h36m_camera_parameters,
+    load_opencv_yaml,
+    load_rig,
+    load_toml_rig,
+    save_opencv_yaml,
+    save_toml_rig,
+)
+from lt_core.camera.model import REMAP_OUTSIDE, Camera, CameraError, check_camera_list, stack_projection_matrices
+
+__all__ = [
+    "DISTORTION_MODELS",
+    "MAX_COEFFICIENTS",
+    "DistortionError",
+    "distort",
+    "distort_pixels",
+    "normalised_to_pixels",
+    "pixels_to_normalised",
+    "project_camera_frame",
+    "undistort",
+    "undistort_pixels",
+    "H36M_CAMERA_NAMES",
+    "H36M_IMAGE_SIZES",
+    "CalibrationFileError",
+    "cameras_from_h36m_labels",
+    "h36m_image_size",
+    "load_h36m_camera_parameters",
+    "load_opencv_yaml",
+    "load_rig",
+    "load_toml_rig",
+    "save_opencv_yaml",
+    "save_toml_rig",
+    "REMAP_OUTSIDE",
+    "Camera",
+    "CameraError",
+    "check_camera_list",
+    "stack_projection_matrices",
+]

@@ -1,0 +1,574 @@
+"""The ``Camera`` type: intrinsics, lens distortion, pose and image size of one view.
+
+Conventions (OpenCV / ROS): ``x_cam = R @ X + t`` maps world points to the camera frame
+(x right, y down, z forward); pixels are ``K @ distort(x_cam / z_cam)``; pixel (u, v) = (column,
+row) with the centre of the top-left pixel at (0, 0). World points and ``t`` are in ``unit``.
+
+Methods take and return numpy arrays; the geometry itself runs through the torch functions of
+``lt_core.camera.distortion`` so that batched code and this class share one implementation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import numbers
+from collections.abc import Iterable, Mapping
+
+import cv2
+import numpy as np
+import torch
+
+from lt_core.camera import distortion as _dist
+from lt_core.geometry.projection import pixel_rescale_matrix
+from lt_core.units import UNITS, UnitError, convert
+
+# Remap coordinate written where a target pixel has no source (behind the camera, outside the
+# distortion model's range). cv2.remap turns NaN maps into garbage with some border modes, so a
+# coordinate far outside every image is used instead; the border mode then decides the colour.
+REMAP_OUTSIDE = -1.0e4
+
+# Tolerances for calibration data read from float32 files (Human3.6M labels store float32).
+_ROTATION_TOL = 1e-5
+_K_STRUCTURE_TOL = 1e-9
+
+
+class CameraError(ValueError):
+    """Invalid camera parameters."""
+
+
+def _as_matrix(value, shape, argument: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"{argument} must be a numeric array of shape {shape}: {exc}") from None
+    if arr.shape != shape:
+        raise CameraError(f"{argument} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise CameraError(f"{argument} contains non-finite values (NaN or inf): {arr.tolist()}")
+    return arr
+
+
+def _as_vector(value, argument: str, length: int | None = None) -> np.ndarray:
+    """A 1D float64 vector; (n, 1) and (1, n) arrays as written by OpenCV are accepted too."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"{argument} must be a numeric vector: {exc}") from None
+    if arr.ndim > 2 or (arr.ndim == 2 and min(arr.shape) > 1):
+        raise CameraError(f"{argument} must be a vector, got shape {arr.shape}")
+    arr = arr.reshape(-1)
+    if length is not None and arr.shape != (length,):
+        raise CameraError(f"{argument} must have {length} elements (shape ({length},), ({length}, 1) or (1, {length})), "
+                          f"got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise CameraError(f"{argument} contains non-finite values (NaN or inf): {arr.tolist()}")
+    return arr
+
+
+def _as_int(value, argument: str, positive: bool = True) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise CameraError(f"{argument} must be an integer, got {value!r}")
+    value = int(value)
+    if positive and value <= 0:
+        raise CameraError(f"{argument} must be positive, got {value}")
+    return value
+
+
+def _readonly(arr: np.ndarray) -> np.ndarray:
+    arr.setflags(write=False)
+    return arr
+
+
+def _infer_model(n: int) -> str:
+    if n == 0:
+        return "none"
+    if n <= 5:
+        return "plumb_bob"
+    if n == 8:
+        return "rational_polynomial"
+    raise CameraError(f"dist has {n} coefficients: cannot infer the distortion model, pass distortion_model "
+                      f"(supported: {_dist.DISTORTION_MODELS})")
+
+
+def check_rotation(R: np.ndarray, argument: str = "R") -> None:
+    """Raise ``CameraError`` unless R (3, 3) is orthonormal with determinant +1."""
+    err = np.abs(R @ R.T - np.eye(3)).max()
+    if err > _ROTATION_TOL:
+        raise CameraError(f"{argument} is not a rotation matrix: |R R^T - I| = {err:.3g} > {_ROTATION_TOL}")
+    det = np.linalg.det(R)
+    if det < 0:
+        raise CameraError(f"{argument} is not a rotation matrix: det = {det:.6f} (a reflection; expected +1)")
+
+
+def _t(a: np.ndarray) -> torch.Tensor:
+    # A copy: the camera's arrays are read-only, which torch.from_numpy warns about.
+    return torch.from_numpy(np.array(a, dtype=np.float64))
+
+
+def _points(X, argument: str, dim: int) -> np.ndarray:
+    arr = np.asarray(X, dtype=np.float64)
+    if arr.ndim == 0 or arr.shape[-1] != dim:
+        raise ValueError(f"{argument} must have shape (..., {dim}), got {arr.shape}")
+    return arr
+
+
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True)
+class Camera:
+    """One calibrated view. Immutable: arrays are stored as read-only float64 copies.
+
+    Args (keyword only):
+        name: label, e.g. the camera's id or frame name.
+        K: (3, 3) intrinsics, upper triangular with last row (0, 0, 1), positive focal lengths.
+        R: (3, 3) world-to-camera rotation (identity by default).
+        t: (3,) world-to-camera translation in ``unit`` ((3, 1) accepted; zeros by default).
+        dist: distortion coefficients in the order of ``distortion_model``; stored zero padded to
+            the model's full length (5, 8 or 4). Empty for ``"none"``.
+        distortion_model: one of ``DISTORTION_MODELS``; by default inferred from ``len(dist)``
+            (0: "none", up to 5: "plumb_bob", 8: "rational_polynomial"). Fisheye lenses must say
+            "equidistant".
+        width, height: image size in pixels.
+        unit: "mm" or "m", the unit of ``t`` and of the world points given to the methods.
+    """
+
+    name: str = ""
+    K: np.ndarray
+    R: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    t: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    dist: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    distortion_model: str | None = None
+    width: int
+    height: int
+    unit: str = "mm"
+
+    def __post_init__(self):
+        set_ = functools.partial(object.__setattr__, self)
+        if not isinstance(self.name, str):
+            raise CameraError(f"name must be a string, got {self.name!r}")
+        if not isinstance(self.unit, str) or self.unit not in UNITS:
+            raise CameraError(f"unit must be one of {UNITS}, got {self.unit!r}")
+        set_("width", _as_int(self.width, "width"))
+        set_("height", _as_int(self.height, "height"))
+
+        K = _as_matrix(self.K, (3, 3), "K")
+        scale = np.abs(K).max()
+        lower = np.abs([K[1, 0], K[2, 0], K[2, 1]]).max()
+        if lower > _K_STRUCTURE_TOL * scale or abs(K[2, 2] - 1.0) > _K_STRUCTURE_TOL:
+            raise CameraError(f"K must be upper triangular with last row (0, 0, 1), got {K.tolist()}")
+        K[1, 0] = K[2, 0] = K[2, 1] = 0.0
+        K[2, 2] = 1.0
+        if abs(K[0, 0] * K[1, 1]) <= 1e-12 * max(scale, 1.0) ** 2:
+            raise CameraError(f"K is singular (fx * fy = 0): {K.tolist()}")
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise CameraError(f"K must have positive focal lengths, got fx={K[0, 0]}, fy={K[1, 1]}")
+        set_("K", _readonly(K))
+
+        R = _as_matrix(self.R, (3, 3), "R")
+        check_rotation(R)
+        set_("R", _readonly(R))
+        set_("t", _readonly(_as_vector(self.t, "t", 3)))
+
+        dist = _as_vector(self.dist, "dist")
+        model = self.distortion_model
+        if model is None:
+            model = _infer_model(dist.size)
+        elif not isinstance(model, str) or model not in _dist.DISTORTION_MODELS:
+            raise CameraError(f"distortion_model must be one of {_dist.DISTORTION_MODELS}, got {model!r}")
+        if model == "none":
+            if np.any(dist != 0):
+                raise CameraError(f"distortion_model 'none' takes no coefficients, got dist={dist.tolist()}")
+            dist = np.zeros(0)
+        else:
+            most = _dist.MAX_COEFFICIENTS[model]
+            if dist.size > most:
+                raise CameraError(f"dist: distortion model {model!r} takes at most {most} coefficients, got {dist.size}")
+            dist = np.concatenate([dist, np.zeros(most - dist.size)])
+        set_("dist", _readonly(dist))
+        set_("distortion_model", model)
+
+    # --- value semantics -------------------------------------------------------------------
+    def _fields(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def __eq__(self, other):
+        if not isinstance(other, Camera):
+            return NotImplemented
+        a, b = self._fields(), other._fields()
+        return all(np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k] for k in a)
+
+    def __hash__(self):
+        return hash(tuple(v.tobytes() if isinstance(v, np.ndarray) else v for v in self._fields().values()))
+
+    def __reduce__(self):
+        # Rebuild through the constructor: it re-validates and restores the read-only arrays, and
+        # cached maps are not pickled along (data loader workers pickle cameras per sample).
+        return (_rebuild_camera, (self._fields(),))
+
+    def __repr__(self):
+        return (f"Camera(name={self.name!r}, {self.width}x{self.height}, fx={self.fx:.6g}, fy={self.fy:.6g}, "
+                f"cx={self.cx:.6g}, cy={self.cy:.6g}, distortion_model={self.distortion_model!r}, "
+                f"center={np.round(self.center, 6).tolist()} {self.unit})")
+
+    def replace(self, **fields) -> "Camera":
+        """A copy with some fields changed (validated like a new camera)."""
+        return dataclasses.replace(self, **fields)
+
+    # --- properties ------------------------------------------------------------------------
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height)."""
+        return self.width, self.height
+
+    @property
+    def has_distortion(self) -> bool:
+        return self.distortion_model != "none" and bool(np.any(self.dist != 0))
+
+    @functools.cached_property
+    def projection_matrix(self) -> np.ndarray:
+        """(3, 4) ``K [R | t]`` (ignores distortion: exact for the undistorted image)."""
+        return _readonly(self.K @ np.concatenate([self.R, self.t[:, None]], axis=1))
+
+    @functools.cached_property
+    def center(self) -> np.ndarray:
+        """(3,) camera centre in world coordinates, ``-R^T t``."""
+        return _readonly(-self.R.T @ self.t)
+
+    # --- geometry --------------------------------------------------------------------------
+    def world_to_camera(self, X) -> np.ndarray:
+        """(..., 3) world points -> (..., 3) camera-frame points ``R X + t``."""
+        X = _points(X, "X", 3)
+        return X @ self.R.T + self.t
+
+    def depth(self, X) -> np.ndarray:
+        """(..., 3) world points -> (...,) depth along the optical axis (negative behind the camera)."""
+        return self.world_to_camera(X)[..., 2]
+
+    def project(self, X, distort: bool = True) -> np.ndarray:
+        """(..., 3) world points -> (..., 2) pixels.
+
+        Points with depth <= 0 (behind or in the plane of the camera) get NaN pixels; use
+        ``depth`` to tell them apart. ``distort=False`` gives pixels of the undistorted
+        (pinhole) image with the same K.
+        """
+        Xc = _t(self.world_to_camera(X))
+        if distort:
+            uv, _ = _dist.project_camera_frame(Xc, _t(self.K), _t(self.dist), self.distortion_model)
+        else:
+            uv, _ = _dist.project_camera_frame(Xc, _t(self.K))
+        return uv.numpy()
+
+    def undistort_points(self, uv) -> np.ndarray:
+        """(..., 2) pixels of this camera -> pixels of the pinhole camera with the same K.
+
+        NaN where the distortion model cannot be inverted (see ``distortion.undistort``).
+        """
+        uv = _points(uv, "uv", 2)
+        return _dist.undistort_pixels(_t(uv), _t(self.K), _t(self.dist), self.distortion_model).numpy()
+
+    def distort_points(self, uv_pinhole) -> np.ndarray:
+        """(..., 2) pixels of the pinhole camera with the same K -> pixels of this camera."""
+        uv = _points(uv_pinhole, "uv_pinhole", 2)
+        return _dist.distort_pixels(_t(uv), _t(self.K), _t(self.dist), self.distortion_model).numpy()
+
+    # --- images ----------------------------------------------------------------------------
+    @functools.cached_property
+    def _undistortion_maps(self):
+        return tuple(_readonly(m) for m in self.remap_to(self.undistorted()))
+
+    def undistortion_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """(map_x, map_y), float32 (height, width), for ``cv2.remap`` of this camera's image to
+        the pinhole camera with the same K and size (``undistorted()``). Computed once per camera
+        object and returned read-only."""
+        return self._undistortion_maps
+
+    def undistort_image(self, img: np.ndarray, interpolation: int = cv2.INTER_LINEAR,
+                        border_mode: int = cv2.BORDER_CONSTANT, border_value=0) -> np.ndarray:
+        """The image as the pinhole camera ``undistorted()`` would see it."""
+        self._check_image(img, "img")
+        map_x, map_y = self.undistortion_maps()
+        return cv2.remap(img, map_x, map_y, interpolation, borderMode=border_mode, borderValue=border_value)
+
+    def remap_to(self, target: "Camera") -> tuple[np.ndarray, np.ndarray]:
+        """Maps for ``cv2.remap`` that render, from this camera's image, the view of ``target``.
+
+        ``target`` must share this camera's centre (any K, size, distortion and rotation about the
+        centre: a crop, resize, undistortion and rotation in one ``cv2.remap`` call). Target pixels
+        whose ray this camera cannot see (behind it, or outside its distortion model's range) get
+        ``REMAP_OUTSIDE``, so that the border mode decides their value.
+
+        Returns:
+            map_x, map_y: float32 (target.height, target.width) source pixel coordinates.
+        """
+        if not isinstance(target, Camera):
+            raise TypeError(f"target must be a Camera, got {type(target).__name__}")
+        target_center = convert(target.center, target.unit, self.unit)
+        gap = np.linalg.norm(target_center - self.center)
+        if gap > 1e-6 * max(1.0, float(np.linalg.norm(self.center))):
+            raise CameraError(f"target camera {target.name!r} is {gap:.6g} {self.unit} away from this camera's centre: "
+                              "a remap is only exact for cameras that share their centre")
+        u = torch.arange(target.width, dtype=torch.float64)
+        v = torch.arange(target.height, dtype=torch.float64)
+        grid = torch.stack(torch.meshgrid(u, v, indexing="xy"), dim=-1)  # (H, W, 2) as (u, v)
+        xy_target = _dist.pixels_to_normalised(grid, _t(target.K))
+        if target.distortion_model != "none":
+            xy_target = _dist.undistort(xy_target, _t(target.dist), target.distortion_model)
+        rays = torch.cat([xy_target, torch.ones_like(xy_target[..., :1])], dim=-1)
+        rotation = _t(self.R @ target.R.T)
+        rays = rays @ rotation.T
+        uv, _ = _dist.project_camera_frame(rays, _t(self.K), _t(self.dist), self.distortion_model)
+        uv = torch.nan_to_num(uv, nan=REMAP_OUTSIDE, posinf=REMAP_OUTSIDE, neginf=REMAP_OUTSIDE)
+        uv = uv.to(torch.float32).numpy()
+        return np.ascontiguousarray(uv[..., 0]), np.ascontiguousarray(uv[..., 1])
+
+    def render_view(self, img: np.ndarray, target: "Camera", interpolation: int = cv2.INTER_LINEAR,
+                    border_mode: int = cv2.BORDER_CONSTANT, border_value=0) -> np.ndarray:
+        """``cv2.remap`` of this camera's image ``img`` to the view of ``target`` (see ``remap_to``)."""
+        self._check_image(img, "img")
+        map_x, map_y = self.remap_to(target)
+        return cv2.remap(img, map_x, map_y, interpolation, borderMode=border_mode, borderValue=border_value)
+
+    def _check_image(self, img, argument: str) -> None:
+        if not isinstance(img, np.ndarray) or img.ndim not in (2, 3):
+            raise ValueError(f"{argument} must be a (H, W) or (H, W, C) numpy array, got "
+                             f"{getattr(img, 'shape', type(img).__name__)}")
+        if img.shape[:2] != (self.height, self.width):
+            raise ValueError(f"{argument} has size {img.shape[1]}x{img.shape[0]} but camera {self.name!r} is "
+                             f"{self.width}x{self.height}")
+
+    # --- derived cameras -------------------------------------------------------------------
+    def cropped(self, left, top, right, bottom) -> "Camera":
+        """The camera of the image crop ``img[top:bottom, left:right]``.
+
+        The box may extend outside the image (the pixels there are padding). Integer box
+        coordinates only: a sub-pixel crop is a remap, build its K with ``replace``.
+        """
+        box = []
+        for name, value in (("left", left), ("top", top), ("right", right), ("bottom", bottom)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) \
+                    or value != int(value):
+                raise CameraError(f"cropped: {name} must be an integer pixel coordinate, got {value!r}")
+            box.append(int(value))
+        left, top, right, bottom = box
+        if right <= left or bottom <= top:
+            raise CameraError(f"cropped: empty box (left={left}, top={top}, right={right}, bottom={bottom})")
+        K = self.K.copy()
+        K[0, 2] -= left
+        K[1, 2] -= top
+        return self.replace(K=K, width=right - left, height=bottom - top)
+
+    def resized(self, width: int, height: int, convention: str = "exact") -> "Camera":
+        """The camera of this image resized to ``width`` x ``height``.
+
+        ``convention`` as in ``lt_core.geometry.projection.pixel_rescale_matrix``: "exact" matches
+        ``cv2.resize``; "published" is the (u * s) convention the published checkpoints used.
+        """
+        width, height = _as_int(width, "width"), _as_int(height, "height")
+        S = pixel_rescale_matrix(width / self.width, height / self.height, convention).numpy()
+        return self.replace(K=S @ self.K, width=width, height=height)
+
+    def undistorted(self) -> "Camera":
+        """The ideal pinhole camera with the same K, R, t and size."""
+        return self.replace(dist=np.zeros(0), distortion_model="none")
+
+    def with_unit(self, unit: str) -> "Camera":
+        """The same camera with ``t`` (and the world it expects) in ``unit``."""
+        try:
+            t = convert(self.t, self.unit, unit)
+        except UnitError as exc:
+            raise CameraError(str(exc)) from None
+        return self.replace(t=t, unit=unit)
+
+    def with_pose(self, R, t) -> "Camera":
+        """The same intrinsics at another pose (``t`` in this camera's unit)."""
+        return self.replace(R=R, t=t)
+
+    # --- ROS CameraInfo --------------------------------------------------------------------
+    def to_camera_info(self) -> dict:
+        """A plain dict with the fields of ROS ``sensor_msgs/CameraInfo`` (ROS 2 lower-case names).
+
+        The pose (R, t) is not part of CameraInfo (it travels as TF): ``r`` is the identity and
+        ``p = [K | 0]``, i.e. the rectified image is the undistorted image with the same K, as
+        in ``undistortion_maps``. Model "none" is written as "plumb_bob" with five zeros, which
+        every ROS consumer understands.
+        """
+        model = self.distortion_model
+        d = self.dist.tolist()
+        if model == "none":
+            model, d = "plumb_bob", [0.0] * 5
+        P = np.concatenate([self.K, np.zeros((3, 1))], axis=1)
+        return {
+            "width": self.width,
+            "height": self.height,
+            "distortion_model": model,
+            "d": d,
+            "k": self.K.reshape(-1).tolist(),
+            "r": np.eye(3).reshape(-1).tolist(),
+            "p": P.reshape(-1).tolist(),
+            "binning_x": 0,
+            "binning_y": 0,
+            "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
+        }
+
+    @classmethod
+    def from_camera_info(cls, info: Mapping, *, R=None, t=None, name: str = "", unit: str = "m",
+                         use_rectified: bool = False, binning_convention: str = "exact") -> "Camera":
+        """Build the camera of the images that come with a ROS ``CameraInfo`` (as a mapping).
+
+        Keys may be ROS 2 (``k, d, r, p``) or ROS 1 (``K, D, R, P``) spelling.
+
+        Args:
+            info: the CameraInfo fields.
+            R, t: this camera's world-to-camera pose (its raw optical frame; default: the world is
+                that frame), ``t`` in ``unit``.
+            use_rectified: describe the rectified image (``image_rect``) instead of the raw one:
+                K = P[:, :3], no distortion, pose rotated by the rectification matrix ``r``. The
+                fourth column of P (``-fx' * baseline`` for the second camera of a stereo pair)
+                expresses the first camera's frame in this one; it is ignored because R, t already
+                give this camera's own pose.
+            binning_convention: how binning maps pixel centres ("exact": ``(u + 0.5) / b - 0.5``,
+                true for sensor binning; "published": ``u / b``, what ROS image_geometry does).
+
+        Binning (values 0 and 1 mean none) divides focal lengths, principal point and size; a
+        non-zero ``roi`` shifts the principal point by its offset (before binning) and gives the
+        size (a zero roi width/height means up to the image border). ``r`` all zeros (drivers
+        without calibration) is read as the identity. An empty ``distortion_model`` or all-zero
+        ``d`` means no distortion (except for "equidistant", where zero coefficients still
+        describe a fisheye projection).
+        """
+        def get(key, default=None):
+            for k in (key, key.upper()):
+                if k in info:
+                    return info[k]
+            if default is None:
+                raise CameraError(f"camera info is missing field {key!r}")
+            return default
+
+        width = _info_int(get("width"), "width")
+        height = _info_int(get("height"), "height")
+        model = get("distortion_model", "")
+        if not isinstance(model, str):
+            raise CameraError(f"info['distortion_model'] must be a string, got {model!r}")
+        K = _info_array(get("k"), 9, "k").reshape(3, 3)
+        d = _info_array(get("d", []), None, "d")
+        r = _info_array(get("r", [0.0] * 9), 9, "r").reshape(3, 3)
+        P = _info_array(get("p", [0.0] * 12), 12, "p").reshape(3, 4)
+        if not np.any(r):
+            r = np.eye(3)
+        R = np.eye(3) if R is None else _as_matrix(R, (3, 3), "R")
+        t = np.zeros(3) if t is None else _as_vector(t, "t", 3)
+
+        if use_rectified:
+            if not np.any(P[:, :3]):
+                raise CameraError("info['p'] is all zeros: the camera info has no rectified projection matrix")
+            check_rotation(r, "info['r']")
+            intrinsics, dist, dist_model = P[:, :3].copy(), np.zeros(0), "none"
+            R, t = r @ R, r @ t
+        else:
+            intrinsics = K.copy()
+            # Zero polynomial coefficients are exactly the pinhole camera; a zero-coefficient
+            # equidistant lens is not (it still maps angles linearly), so it keeps its model.
+            if not np.any(d) and model != "equidistant":
+                dist, dist_model = np.zeros(0), "none"
+            elif model == "":
+                raise CameraError(f"info['distortion_model'] is empty but info['d'] is not all zero: {d.tolist()}")
+            elif model not in _dist.DISTORTION_MODELS or model == "none":
+                raise CameraError(f"info['distortion_model'] {model!r} is not supported "
+                                  f"(supported: plumb_bob, rational_polynomial, equidistant)")
+            elif d.size > _dist.MAX_COEFFICIENTS[model]:
+                raise CameraError(f"info['d'] has {d.size} coefficients, distortion model {model!r} takes at most "
+                                  f"{_dist.MAX_COEFFICIENTS[model]}")
+            else:
+                dist, dist_model = d, model
+        if intrinsics[0, 0] == 0 or intrinsics[1, 1] == 0:
+            field = "p" if use_rectified else "k"
+            raise CameraError(f"info[{field!r}] has a zero focal length (fx={intrinsics[0, 0]}, fy={intrinsics[1, 1]}): "
+                              "is the camera calibrated?")
+
+        roi = get("roi", {})
+        if not isinstance(roi, Mapping):
+            # A message object converted shallowly: read its attributes.
+            roi = {k: getattr(roi, k) for k in ("x_offset", "y_offset", "height", "width") if hasattr(roi, k)}
+        x_off = _info_int(roi.get("x_offset", 0), "roi.x_offset", positive=False)
+        y_off = _info_int(roi.get("y_offset", 0), "roi.y_offset", positive=False)
+        roi_w = _info_int(roi.get("width", 0), "roi.width", positive=False)
+        roi_h = _info_int(roi.get("height", 0), "roi.height", positive=False)
+        if x_off or y_off or roi_w or roi_h:
+            if use_rectified:
+                raise CameraError("use_rectified with a non-zero roi is not supported: the rectified image's roi is "
+                                  "not the raw roi; rectify the full image or crop with Camera.cropped")
+            intrinsics[0, 2] -= x_off
+            intrinsics[1, 2] -= y_off
+            width = roi_w if roi_w else width - x_off
+            height = roi_h if roi_h else height - y_off
+            if width <= 0 or height <= 0:
+                raise CameraError(f"info['roi'] lies outside the image (offset {x_off}, {y_off})")
+
+        bx = max(_info_int(get("binning_x", 0), "binning_x", positive=False), 1)
+        by = max(_info_int(get("binning_y", 0), "binning_y", positive=False), 1)
+        if bx > 1 or by > 1:
+            S = pixel_rescale_matrix(1.0 / bx, 1.0 / by, binning_convention).numpy()
+            intrinsics = S @ intrinsics
+            width, height = width // bx, height // by
+        return cls(name=name, K=intrinsics, R=R, t=t, dist=dist, distortion_model=dist_model,
+                   width=width, height=height, unit=unit)
+
+
+def _info_int(value, field: str, positive: bool = True) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise CameraError(f"info[{field!r}] must be an integer, got {value!r}")
+    value = int(value)
+    if value < 0 or (positive and value == 0):
+        raise CameraError(f"info[{field!r}] must be {'positive' if positive else 'non-negative'}, got {value}")
+    return value
+
+
+def _info_array(value, length: int | None, field: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"info[{field!r}] must be a list of numbers: {exc}") from None
+    if length is not None and arr.size != length:
+        raise CameraError(f"info[{field!r}] must have {length} elements, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise CameraError(f"info[{field!r}] contains NaN or inf: {arr.tolist()}")
+    return arr
+
+
+def _rebuild_camera(fields: dict) -> Camera:
+    return Camera(**fields)
+
+
+def check_camera_list(cameras: Iterable[Camera]) -> list[Camera]:
+    """``cameras`` as a list, checked to be non-empty Cameras that share one unit."""
+    cameras = list(cameras)
+    if not cameras:
+        raise ValueError("cameras is empty")
+    for i, cam in enumerate(cameras):
+        if not isinstance(cam, Camera):
+            raise TypeError(f"cameras[{i}] must be a Camera, got {type(cam).__name__}")
+    units = {cam.unit for cam in cameras}
+    if len(units) > 1:
+        raise CameraError(f"cameras mix units {sorted(units)}: convert them with Camera.with_unit first")
+    return cameras
+
+
+def stack_projection_matrices(cameras: Iterable[Camera]) -> np.ndarray:
+    """(V, 3, 4) projection matrices of ``cameras`` (which must share one unit)."""
+    return np.stack([cam.projection_matrix for cam in check_camera_list(cameras)])

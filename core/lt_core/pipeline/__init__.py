@@ -1,0 +1,16 @@
+"""Inference pipeline: synchronised images + cameras -> 3D skeleton (see pipeline.py)."""
+
+from .pipeline import PipelineConfig, PoseResult, PosePipeline
+from .preprocess import box_around_points, boxes_from_3d, crop_view, full_image_box, normalize_patches, square_box
+
+__all__ = [
+    "PipelineConfig",
+    "PoseResult",
+    "PosePipeline",
+    "box_around_points",
+    "boxes_from_3d",
+    "crop_view",
+    "full_image_box",
+    "normalize_patches",
+    "square_box",
+]

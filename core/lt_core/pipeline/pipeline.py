@@ -1,0 +1,370 @@
+"""The inference pipeline: N images + N cameras -> one 3D skeleton. The one entry point that the
+ROS node, the bag tools and the evaluation call.
+
+Per frame:
+1. Person boxes per view: given by the caller, else the previous frame's 3D result reprojected
+   into each camera (with a margin) while tracking is trustworthy, else a *coarse pass*: the
+   whole image (letterboxed square) goes through the same backbone and each view's box is drawn
+   around that view's 2D joints. The coarse pass costs one extra backbone pass, only on frames
+   where tracking is lost.
+2. Crop + resize (+ undistortion, one remap) of every usable view to the model's input size; the
+   cameras are updated to the crops.
+3. One batched model call over all views (under ``torch.inference_mode()``, optionally bf16
+   autocast). Volumetric models take the cube centre from the previous frame's pelvis while
+   tracking, otherwise they triangulate it from their own heatmaps (same backbone pass).
+4. Per-joint confidence from multi-view agreement: for each joint, the mean over used views of
+   exp(-e^2 / (2 sigma^2)), e being the distance (pixels of the original image) between the
+   reprojected 3D joint and that view's 2D detection, sigma a fraction of the view's box size.
+   This is method independent, so RANSAC, algebraic and volumetric results read the same way.
+
+Missing views (``None`` images), images whose size does not match their camera, and cameras that
+cannot see the person are excluded and reported; fewer than ``min_views`` usable views gives an
+all-invalid result with a reason, never an exception.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from ..camera import Camera, check_camera_list
+from ..models import build_model, get_config, load_weights
+from ..skeleton import JOINT_NAMES, PELVIS
+from .preprocess import box_around_points, boxes_from_3d, crop_view, full_image_box, normalize_patches, as_three_channel_uint8
+
+PRECISIONS = ("fp32", "bf16")
+
+
+@dataclass
+class PipelineConfig:
+    """Settings of :class:`PosePipeline` (``config/pipeline/*.yaml`` hold named sets of them)."""
+
+    model: str = "live_vol_softmax"
+    model_overrides: dict = field(default_factory=dict)
+    weights: str | None = None  # None: randomly initialised (for timing and tests only)
+    device: str = "cpu"
+    precision: str = "fp32"  # "bf16": autocast on CPUs with bf16 units / on CUDA
+    min_views: int = 2
+    box_margin: float = 1.25  # box side = margin x the extent of the reprojected joints
+    min_box_size: float = 32.0  # pixels of the original image
+    coarse_pass: bool = True  # find the person in whole frames when no box is known
+    track: bool = True  # boxes and cube centre from the previous frame's result
+    min_tracked_joints: int = 12  # valid joints needed to keep tracking
+    min_tracked_confidence: float = 0.3  # mean joint confidence needed to keep tracking
+    agreement_sigma: float = 0.05  # sigma of the confidence term, as a fraction of the box side
+    min_joint_confidence: float = 0.05  # joints below this are reported invalid
+    max_threads: int | None = None  # torch intra-op threads (None: leave torch's default)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> "PipelineConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown pipeline setting(s) {unknown}; valid: {sorted(known)}")
+        cfg = cls(**dict(values))
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "PipelineConfig":
+        import yaml
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"pipeline config {path} does not exist")
+        try:
+            values = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f"pipeline config {path} is not valid YAML: {exc}") from exc
+        if not isinstance(values, dict):
+            raise ValueError(f"pipeline config {path} must be a mapping, got {type(values).__name__}")
+        try:
+            return cls.from_mapping(values)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"pipeline config {path}: {exc}") from exc
+
+    def validate(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.min_views < 1:
+            raise ValueError(f"min_views must be >= 1, got {self.min_views}")
+        if self.box_margin < 1.0:
+            raise ValueError(f"box_margin must be >= 1, got {self.box_margin}")
+        if not 0.0 < self.agreement_sigma:
+            raise ValueError(f"agreement_sigma must be > 0, got {self.agreement_sigma}")
+        get_config(self.model, **self.model_overrides)  # unknown preset or field -> ValueError
+
+
+@dataclass
+class PoseResult:
+    """One frame's 3D pose. Arrays are numpy; world coordinates in ``unit``."""
+
+    keypoints_3d: np.ndarray  # (J, 3), NaN where invalid
+    confidences: np.ndarray  # (J,) in [0, 1]
+    valid: np.ndarray  # (J,) bool
+    keypoints_2d: np.ndarray  # (N, J, 2) per input view, original (raw) image pixels; NaN if unused
+    view_used: np.ndarray  # (N,) bool, per input view
+    view_status: list[str]  # (N,) "ok" | "missing" | "bad_image" | "no_person" | "not_used"
+    reprojection_errors: np.ndarray  # (N,) mean pixels over valid joints; NaN if unused
+    boxes: np.ndarray  # (N, 4) pinhole-plane boxes used (left, top, right, bottom); NaN if none
+    box_source: str  # "given" | "tracking" | "coarse"
+    method: str
+    model: str
+    unit: str
+    joint_names: tuple[str, ...] = JOINT_NAMES
+    timings_ms: dict = field(default_factory=dict)
+    reason: str = ""  # why the result is invalid, when it is
+
+    @property
+    def is_valid(self) -> bool:
+        return bool(self.valid.any())
+
+    @property
+    def num_views_used(self) -> int:
+        return int(self.view_used.sum())
+
+
+class PosePipeline:
+    """Stateful (tracking) multi-view 3D pose estimation over a fixed camera set."""
+
+    def __init__(self, config: PipelineConfig | None = None, model: torch.nn.Module | None = None):
+        self.config = config or PipelineConfig()
+        self.config.validate()
+        if self.config.max_threads:
+            torch.set_num_threads(self.config.max_threads)
+        self.model_config = get_config(self.config.model, **self.config.model_overrides)
+        self.device = torch.device(self.config.device)
+        if model is None:
+            model = build_model(self.config.model, **self.config.model_overrides)
+            if self.config.weights:
+                load_weights(model, self.config.weights, map_location=self.device)
+        self.model = model.to(self.device).eval()
+        self._previous: PoseResult | None = None
+
+    # -- state -----------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous frame (tracking lost, bag looped, cameras changed)."""
+        self._previous = None
+
+    @property
+    def tracking(self) -> bool:
+        return self._trusted(self._previous)
+
+    def _trusted(self, result: PoseResult | None) -> bool:
+        if result is None or not self.config.track:
+            return False
+        n_valid = int(result.valid.sum())
+        if n_valid < self.config.min_tracked_joints:
+            return False
+        return float(result.confidences[result.valid].mean()) >= self.config.min_tracked_confidence
+
+    # -- main entry --------------------------------------------------------------------------------
+    def process(
+        self,
+        images: Sequence[np.ndarray | None],
+        cameras: Sequence[Camera],
+        boxes: Sequence[Sequence[float] | None] | None = None,
+        color_order: str = "rgb",
+    ) -> PoseResult:
+        """Estimate the pose in one synchronised set.
+
+        Args:
+            images: N images, uint8 (H, W, 3) in ``color_order`` or (H, W) grey; None = missing.
+            cameras: N cameras of those images (raw, with their distortion), world in one unit.
+            boxes: optional N person boxes (left, top, right, bottom) in pinhole-plane pixels.
+        """
+        t_start = time.perf_counter()
+        timings: dict[str, float] = {}
+        n = len(images)
+        if len(cameras) != n:
+            raise ValueError(f"got {n} images but {len(cameras)} cameras")
+        if boxes is not None and len(boxes) != n:
+            raise ValueError(f"got {n} images but {len(boxes)} boxes")
+        unit = check_camera_list(cameras)[0].unit if n else self.model_config.unit
+
+        status = ["ok"] * n
+        rgb: list[np.ndarray | None] = [None] * n
+        for i, (image, camera) in enumerate(zip(images, cameras)):
+            if image is None:
+                status[i] = "missing"
+                continue
+            try:
+                img = as_three_channel_uint8(image)
+            except ValueError:
+                status[i] = "bad_image"
+                continue
+            if img.shape[0] != camera.height or img.shape[1] != camera.width:
+                status[i] = "bad_image"
+                continue
+            rgb[i] = img
+
+        view_boxes = np.full((n, 4), np.nan)
+        if boxes is not None:
+            box_source = "given"
+            for i, b in enumerate(boxes):
+                if b is not None and rgb[i] is not None:
+                    view_boxes[i] = np.asarray(b, dtype=float)
+        elif self._trusted(self._previous):
+            box_source = "tracking"
+            prev = self._previous
+            view_boxes = boxes_from_3d(prev.keypoints_3d[prev.valid], cameras, self.config.box_margin, self.config.min_box_size)
+        else:
+            box_source = "coarse"
+        if box_source == "coarse" and self.config.coarse_pass:
+            t0 = time.perf_counter()
+            view_boxes = self._coarse_boxes(rgb, cameras, color_order)
+            timings["coarse_pass"] = _ms(t0)
+        elif box_source == "coarse":
+            view_boxes = np.stack([full_image_box(c) for c in cameras]) if n else view_boxes
+
+        for i in range(n):
+            if status[i] == "ok" and not np.isfinite(view_boxes[i]).all():
+                status[i] = "no_person"
+        usable = [i for i in range(n) if status[i] == "ok"]
+        pelvis = None
+        if box_source == "tracking" and self._previous is not None and self._previous.valid[PELVIS]:
+            pelvis = self._previous.keypoints_3d[PELVIS]
+
+        result = self._fine_pass(rgb, cameras, view_boxes, usable, status, color_order, pelvis, unit, timings)
+        result.box_source = box_source
+        self._previous = result if self._trusted(result) else None
+        result.timings_ms["total"] = _ms(t_start)
+        return result
+
+    # -- stages ------------------------------------------------------------------------------------
+    def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None):
+        cfg = self.model_config
+        images = normalize_patches(
+            patches, color_order, cfg.input_channel_order.lower(), cfg.input_mean, cfg.input_std, self.device,
+            max_value=cfg.input_max_value,
+        )
+        proj_t = torch.as_tensor(proj, dtype=torch.float32, device=self.device)[None]
+        autocast = (
+            torch.autocast(self.device.type, dtype=torch.bfloat16)
+            if self.config.precision == "bf16"
+            else nullcontext()
+        )
+        with torch.inference_mode(), autocast:
+            if cfg.method == "volumetric":
+                pelvis_t = None
+                if pelvis is not None:
+                    pelvis_t = torch.as_tensor(pelvis, dtype=torch.float32, device=self.device)[None]
+                out = self.model(images[None], proj_t, pelvis_t)
+            else:
+                out = self.model(images[None], proj_t)
+        return out
+
+    def _crop_all(self, rgb, cameras, view_boxes, views):
+        size = tuple(self.model_config.image_size)
+        patches, patch_cameras = [], []
+        for i in views:
+            patch, patch_cam = crop_view(rgb[i], cameras[i], view_boxes[i], size, self.model_config.pixel_convention)
+            patches.append(patch)
+            patch_cameras.append(patch_cam)
+        return np.stack(patches), patch_cameras
+
+    def _coarse_boxes(self, rgb, cameras, color_order) -> np.ndarray:
+        """Whole-frame pass: per view, a box around that view's 2D joints."""
+        n = len(cameras)
+        boxes = np.full((n, 4), np.nan)
+        views = [i for i in range(n) if rgb[i] is not None]
+        if not views:
+            return boxes
+        full_boxes = np.full((n, 4), np.nan)
+        for i in views:
+            full_boxes[i] = full_image_box(cameras[i])
+        patches, patch_cams = self._crop_all(rgb, cameras, full_boxes, views)
+        proj = np.stack([c.projection_matrix for c in patch_cams])
+        out = self._run_model(patches, proj, color_order)
+        kp2d = out.keypoints_2d[0].float().cpu().numpy()  # (V, J, 2) patch pixels
+        for k, i in enumerate(views):
+            pinhole = _patch_to_pinhole(kp2d[k], patch_cams[k], cameras[i])
+            box = box_around_points(pinhole, self.config.box_margin, self.config.min_box_size)
+            if box is not None:
+                boxes[i] = box
+        return boxes
+
+    def _fine_pass(self, rgb, cameras, view_boxes, usable, status, color_order, pelvis, unit, timings) -> PoseResult:
+        cfg = self.model_config
+        n, j = len(cameras), cfg.num_joints
+        kp2d_all = np.full((n, j, 2), np.nan)
+        reproj = np.full(n, np.nan)
+        view_used = np.zeros(n, dtype=bool)
+        invalid = PoseResult(
+            keypoints_3d=np.full((j, 3), np.nan),
+            confidences=np.zeros(j),
+            valid=np.zeros(j, dtype=bool),
+            keypoints_2d=kp2d_all,
+            view_used=view_used,
+            view_status=list(status),
+            reprojection_errors=reproj,
+            boxes=view_boxes,
+            box_source="",
+            method=cfg.method,
+            model=self.config.model,
+            unit=unit,
+            timings_ms=timings,
+        )
+        if len(usable) < self.config.min_views:
+            invalid.reason = f"{len(usable)} usable view(s), {self.config.min_views} needed"
+            return invalid
+
+        t0 = time.perf_counter()
+        patches, patch_cams = self._crop_all(rgb, cameras, view_boxes, usable)
+        proj = np.stack([c.projection_matrix for c in patch_cams])
+        timings["crop"] = _ms(t0)
+        t0 = time.perf_counter()
+        out = self._run_model(patches, proj, color_order, pelvis)
+        timings["model"] = _ms(t0)
+
+        t0 = time.perf_counter()
+        points = out.keypoints_3d[0].float().cpu().numpy().astype(np.float64)  # (J, 3)
+        valid = out.valid[0].cpu().numpy().astype(bool) & np.isfinite(points).all(axis=1)
+        kp2d_patch = out.keypoints_2d[0].float().cpu().numpy()  # (V, J, 2)
+
+        # Multi-view agreement in original-image pixels (pinhole plane: distortion would only
+        # bend both sides of the comparison the same way).
+        errors = np.full((len(usable), j), np.nan)
+        for k, i in enumerate(usable):
+            detected = _patch_to_pinhole(kp2d_patch[k], patch_cams[k], cameras[i])
+            kp2d_all[i] = cameras[i].distort_points(detected) if cameras[i].distortion_model != "none" else detected
+            with np.errstate(invalid="ignore"):
+                projected = cameras[i].project(np.where(valid[:, None], points, 0.0), distort=False)
+            errors[k] = np.linalg.norm(projected - detected, axis=1)
+            view_used[i] = True
+        box_sides = np.array([view_boxes[i, 2] - view_boxes[i, 0] for i in usable])
+        sigma = self.config.agreement_sigma * box_sides[:, None]
+        agreement = np.exp(-0.5 * (errors / sigma) ** 2)
+        agreement[~np.isfinite(agreement)] = 0.0
+        confidences = np.where(valid, agreement.mean(axis=0), 0.0)
+        # Reprojection errors over every joint the model triangulated, before the agreement gate:
+        # they are what tells a user which camera disagrees.
+        for k, i in enumerate(usable):
+            e = errors[k][valid]
+            reproj[i] = float(e.mean()) if e.size else np.nan
+        valid &= confidences >= self.config.min_joint_confidence
+        points[~valid] = np.nan
+        timings["post"] = _ms(t0)
+
+        result = invalid
+        result.keypoints_3d, result.confidences, result.valid = points, confidences, valid
+        if not valid.any():
+            result.reason = "no joint passed the multi-view agreement check (no person visible?)"
+        return result
+
+
+def _patch_to_pinhole(points: np.ndarray, patch_camera: Camera, camera: Camera) -> np.ndarray:
+    """(J, 2) patch pixels -> pixels of ``camera``'s pinhole image plane (same K, no distortion)."""
+    h = np.concatenate([points, np.ones((len(points), 1))], axis=1)
+    mapped = h @ (camera.K @ np.linalg.inv(patch_camera.K)).T
+    return mapped[:, :2] / mapped[:, 2:]
+
+
+def _ms(t0: float) -> float:
+    return 1000.0 * (time.perf_counter() - t0)

@@ -1,0 +1,150 @@
+"""Per-view image preparation: person boxes, crop + resize (+ undistortion), normalisation.
+
+Boxes are (left, top, right, bottom) in pixels of the *pinhole* (undistorted) image plane of a
+camera. For a pinhole camera that is the image itself; for a camera with lens distortion the crop
+is rendered directly from the raw image with one ``cv2.remap`` (undistortion, crop and resize in
+a single resampling), so nothing is undistorted twice and no full-frame undistortion is needed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+
+from ..camera import Camera
+
+COLOR_ORDERS = ("rgb", "bgr")
+
+
+def square_box(box: Sequence[float], scale: float = 1.0, min_size: float = 1.0) -> np.ndarray:
+    """Square (left, top, right, bottom) box with the same centre, side = scale x the longer side."""
+    left, top, right, bottom = (float(v) for v in box)
+    if not all(np.isfinite([left, top, right, bottom])) or right <= left or bottom <= top:
+        raise ValueError(f"box must be finite with right > left and bottom > top, got {tuple(box)}")
+    cx, cy = 0.5 * (left + right), 0.5 * (top + bottom)
+    half = 0.5 * max(min_size, scale * max(right - left, bottom - top))
+    return np.array([cx - half, cy - half, cx + half, cy + half])
+
+
+def box_around_points(points_2d: np.ndarray, scale: float, min_size: float) -> np.ndarray | None:
+    """Square box around the finite (N, 2) points, or None when fewer than 2 are finite."""
+    finite = np.isfinite(points_2d).all(axis=1)
+    if finite.sum() < 2:
+        return None
+    pts = points_2d[finite]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    hi = np.maximum(hi, lo + 1.0)
+    return square_box((lo[0], lo[1], hi[0], hi[1]), scale=scale, min_size=min_size)
+
+
+def boxes_from_3d(points: np.ndarray, cameras: Sequence[Camera], scale: float, min_size: float) -> np.ndarray:
+    """(N, 4) boxes around the (P, 3) world points seen by each camera; NaN rows where < 2 in front."""
+    boxes = np.full((len(cameras), 4), np.nan)
+    for i, cam in enumerate(cameras):
+        in_front = cam.depth(points) > 0
+        if in_front.sum() < 2:
+            continue
+        box = box_around_points(cam.project(points[in_front], distort=False), scale, min_size)
+        if box is not None:
+            boxes[i] = box
+    return boxes
+
+
+def full_image_box(camera: Camera) -> np.ndarray:
+    """Square box covering the whole image (letterboxed), for a coarse whole-frame pass."""
+    return square_box((0.0, 0.0, float(camera.width), float(camera.height)))
+
+
+def crop_view(
+    image: np.ndarray,
+    camera: Camera,
+    box: Sequence[float],
+    size: tuple[int, int],
+    convention: str = "exact",
+) -> tuple[np.ndarray, Camera]:
+    """Render the box of the pinhole image plane at ``size`` = (height, width).
+
+    Returns the patch (H, W, C) with the image's dtype and channel order, and the camera of the
+    patch (pinhole, same pose). Pixels outside the source image are black.
+
+    The patch is always rendered geometrically exactly (as ``cv2.resize`` of the crop would be);
+    ``convention="published"`` only changes the returned camera's intrinsics to the published
+    implementation's approximation, which is what its checkpoints were trained with.
+    """
+    out_h, out_w = size
+    # Crops are whole pixels (a sub-pixel shift would only move K by less than the resampling
+    # error); the side is kept so that square boxes stay square.
+    left, top = math.floor(box[0]), math.floor(box[1])
+    right, bottom = left + max(1, round(box[2] - box[0])), top + max(1, round(box[3] - box[1]))
+    cropped = camera.undistorted().cropped(left, top, right, bottom)
+    exact_camera = cropped.resized(out_w, out_h, convention="exact")
+    patch_camera = exact_camera if convention == "exact" else cropped.resized(out_w, out_h, convention=convention)
+
+    # Shrinking by a large factor with bilinear sampling aliases: reduce the source first with
+    # INTER_AREA by an integer factor (the camera follows exactly, distortion is unaffected since
+    # it acts on normalised coordinates).
+    src, src_camera = image, camera
+    factor = int(min((right - left) / out_w, (bottom - top) / out_h))
+    if factor >= 2:
+        h, w = image.shape[0] // factor * factor, image.shape[1] // factor * factor
+        src = cv2.resize(image[:h, :w], (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+        src_camera = camera.cropped(0, 0, w, h).resized(w // factor, h // factor, convention="exact")
+
+    if camera.distortion_model != "none":
+        map_x, map_y = src_camera.remap_to(exact_camera)
+        patch = cv2.remap(src, map_x, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    else:
+        # Pinhole: one affine warp, patch pixel -> source pixel through the two intrinsics.
+        patch_to_src = src_camera.K @ np.linalg.inv(exact_camera.K)
+        patch = cv2.warpAffine(
+            src,
+            patch_to_src[:2],
+            (out_w, out_h),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+        )
+    return patch, patch_camera
+
+
+def normalize_patches(
+    patches: np.ndarray,
+    color_order: str,
+    model_color_order: str,
+    mean: Sequence[float],
+    std: Sequence[float],
+    device: torch.device | str = "cpu",
+    max_value: float = 255.0,
+) -> torch.Tensor:
+    """(V, H, W, 3) uint8 patches in ``color_order`` -> (V, 3, H, W) float tensor for the model.
+
+    Channels are put in ``model_color_order`` and then normalised with ``mean``/``std`` given in
+    that channel order (the paper presets feed BGR with the ImageNet RGB statistics unswapped: the
+    preset records that as data, this function just applies it).
+    """
+    color_order, model_color_order = color_order.lower(), model_color_order.lower()
+    if color_order not in COLOR_ORDERS or model_color_order not in COLOR_ORDERS:
+        raise ValueError(f"colour orders must be in {COLOR_ORDERS}, got {color_order!r}, {model_color_order!r}")
+    if patches.ndim != 4 or patches.shape[-1] != 3:
+        raise ValueError(f"patches must be (V, H, W, 3), got {patches.shape}")
+    x = torch.from_numpy(np.ascontiguousarray(patches)).to(device)
+    if color_order != model_color_order:
+        x = x.flip(-1)
+    x = x.permute(0, 3, 1, 2).float().div_(max_value)
+    mean_t = torch.as_tensor(mean, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
+    std_t = torch.as_tensor(std, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
+    return (x - mean_t) / std_t
+
+
+def as_three_channel_uint8(image: np.ndarray) -> np.ndarray:
+    """Validate an (H, W, 3) or (H, W) uint8 image; grey images become 3 equal channels."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise ValueError(f"images must be uint8 numpy arrays, got {type(image).__name__} {getattr(image, 'dtype', '')}")
+    if image.ndim == 2:
+        return np.repeat(image[:, :, None], 3, axis=2)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"images must be (H, W, 3) or (H, W), got {image.shape}")
+    return image
