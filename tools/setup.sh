@@ -48,11 +48,12 @@ if [ "${LT_USE_SYSTEM_ROS:-0}" != 1 ]; then
 fi
 ws_stamp=$(cd ros2_ws && find src -type f -not -name '*.pyc' -print0 | sort -z | xargs -0 cat | sha256sum | cut -c1-16)
 if [ "$(cat ros2_ws/install/.lt_ws_stamp 2>/dev/null)" != "$ws_stamp" ]; then
+  # --symlink-install: the Python packages are used from the source tree (edits need no rebuild).
   say "colcon build of ros2_ws"
   (
     cd ros2_ws
     export PATH=$VENV/bin:$PATH
-    colcon build --event-handlers console_direct- --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
+    colcon build --symlink-install --event-handlers console_direct- --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
       >build.log 2>&1 || { tail -n 60 build.log; exit 1; }
   )
   echo "$ws_stamp" >ros2_ws/install/.lt_ws_stamp

@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "learnable_triangulation"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+        ("share/" + package_name + "/rviz", glob("rviz/*.rviz")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Learnable triangulation maintainers",
+    maintainer_email="maintainers@learnable-triangulation.invalid",
+    description="Multi-camera 3D human pose (learnable triangulation) for ROS 2",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "triangulation_node = learnable_triangulation.node:main",
+        ],
+    },
+)
