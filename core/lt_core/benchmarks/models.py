@@ -25,7 +25,7 @@ from typing import Optional, Sequence
 
 import torch
 
-from lt_core.models import build_model, get_config, load_weights
+from lt_core.models import build_model, fuse_batch_norms, get_config, load_weights
 
 LIVE_PRESETS = ("live_alg", "live_alg_noconf", "live_ransac", "live_vol_softmax", "live_vol_sum", "live_vol_conf")
 PAPER_PRESETS = ("paper_h36m_vol_softmax",)
@@ -168,6 +168,8 @@ def benchmark_preset(
             load_weights(model, weights)
         else:
             _sharpen_random_heads(model, run)
+        # Timed as the pipeline runs it: batch norms folded into the convolutions.
+        model = fuse_batch_norms(model)
 
         timer = _StageTimer(model, ("backbone", "process_features", "volume_net"))
         rows, reference = [], None

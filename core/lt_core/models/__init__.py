@@ -9,6 +9,7 @@ Typical use::
 """
 
 from .heads import ConfidenceHead, normalize_view_confidences
+from .inference import fuse_batch_norms
 from .presets import PRESETS, ModelConfig, build_model, get_config, list_presets
 from .resnet import BackboneOutput, PoseResNet
 from .triangulation_nets import (
@@ -33,6 +34,7 @@ __all__ = [
     "VolumetricTriangulationNet",
     "WeightsMismatchError",
     "build_model",
+    "fuse_batch_norms",
     "get_config",
     "list_presets",
     "load_weights",

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from ..camera import Camera, check_camera_list
-from ..models import build_model, get_config, load_weights
+from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..skeleton import JOINT_NAMES, PELVIS
 from .preprocess import box_around_points, boxes_from_3d, crop_view, full_image_box, normalize_patches, as_three_channel_uint8
 
@@ -144,6 +144,8 @@ class PosePipeline:
             model = build_model(self.config.model, **self.config.model_overrides)
             if self.config.weights:
                 load_weights(model, self.config.weights, map_location=self.device)
+            # Inference only from here on: batch norms folded into the convolutions.
+            model = fuse_batch_norms(model)
         self.model = model.to(self.device).eval()
         self._previous: PoseResult | None = None
 
