@@ -220,9 +220,12 @@ class PoseResNet(nn.Module):
         """(N, 3, H, W) normalised images -> :class:`BackboneOutput` (H, W multiples of 32)."""
         if images.dim() != 4 or images.shape[1] != 3:
             raise ValueError(f"images must be (N, 3, H, W), got {tuple(images.shape)}")
-        # Channels-last: oneDNN's convolutions run 2x faster in bf16 and 1.3x in fp32 with it on
-        # these CPUs (ResNet-152 at 384x384); the outputs keep it, which later ops accept.
-        trunk = self.forward_trunk(images.contiguous(memory_format=torch.channels_last))
+        if not self.training:
+            # Inference in channels-last: oneDNN's convolutions ran 2x faster in bf16 and 1.3x in
+            # fp32 with it on these CPUs (ResNet-152 at 384x384). Not in training, where batch
+            # norm's training kernels made it 1.5x slower here.
+            images = images.contiguous(memory_format=torch.channels_last)
+        trunk = self.forward_trunk(images)
         features = self.deconv_layers(trunk)
         heatmaps = self.final_layer(features)
         alg = self.alg_confidences(trunk) if self.alg_confidences is not None else None

@@ -205,9 +205,12 @@ class V2VNet(nn.Module):
     def forward(self, volumes: Tensor) -> Tensor:
         if volumes.dim() != 5:
             raise ValueError(f"volumes must be (B, K, D, H, W), got {tuple(volumes.shape)}")
-        # Channels-last: oneDNN's fast 3D convolutions want it (measured 2x faster in bf16 and
-        # 1.2x in fp32 for the paper cube on these CPUs); the weights may stay as they are.
-        x = self.front_layers(volumes.contiguous(memory_format=torch.channels_last_3d))
+        if not self.training:
+            # Inference in channels-last: oneDNN's 3D convolutions ran 2x faster in bf16 and 1.2x in
+            # fp32 with it for the paper cube on these CPUs (training keeps the default layout, as
+            # the backbone does).
+            volumes = volumes.contiguous(memory_format=torch.channels_last_3d)
+        x = self.front_layers(volumes)
         x = self.encoder_decoder(x)
         x = self.back_layers(x)
         return self.output_layer(x)
