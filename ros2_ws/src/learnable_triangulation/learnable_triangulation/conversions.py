@@ -1,0 +1,614 @@
+"""Conversions between ROS messages and lt_core / numpy types (the package's ROS boundary).
+
+This module is the one place where lengths change unit: lt_core works in the unit of its cameras
+(often millimetres), every message this package publishes is in metres (REP-103). All unit
+changes go through ``lt_core.units`` here; nothing else in the package scales coordinates.
+
+Images
+    ``image_to_numpy`` decodes ``sensor_msgs/Image`` without cv_bridge (absent from pip-based
+    ROS). rgb8 / bgr8 / mono8 (and rgba8 / bgra8) are returned as a zero-copy, read-only view
+    of ``msg.data``: copy the array before writing into it. The view keeps the message's buffer
+    alive, so it stays valid after the message goes out of scope. Packed YUV 4:2:2 is converted
+    to RGB (a new array). Every malformed message raises ``ImageConversionError`` naming the
+    encoding and sizes, so a node can report a bad camera instead of crashing.
+
+Poses
+    ``CameraCalibration.pose`` is the pose of the camera's optical frame in the world:
+    position = camera centre, orientation = R^T (R = lt_core's world-to-camera rotation).
+
+Invalid joints
+    PoseArray and Skeleton3D keep one entry per joint (the index is the joint), with NaN
+    positions for invalid joints. RViz's PoseArray display refuses whole messages that contain
+    NaN, so visualise with ``pose_result_to_markers``, which only draws valid joints.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Iterable, Mapping, Sequence
+
+import cv2
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
+from lt_core.camera.model import Camera, CameraError
+from lt_core.skeleton import BONES
+from lt_core.sync import NS_PER_S, stamp_ns
+from lt_core.units import from_metres, to_metres
+from lt_msgs.msg import CameraCalibration, CameraContribution, CameraRig, Skeleton3D
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+__all__ = [
+    "ImageConversionError",
+    "SUPPORTED_ENCODINGS",
+    "VIEW_STATES",
+    "image_to_numpy",
+    "compressed_image_to_numpy",
+    "numpy_to_image",
+    "numpy_to_compressed",
+    "camera_info_to_dict",
+    "camera_from_camera_info",
+    "camera_to_camera_info",
+    "rotation_to_quaternion",
+    "quaternion_to_rotation",
+    "rig_to_cameras",
+    "cameras_to_rig",
+    "stamp_to_ns",
+    "ns_to_stamp",
+    "ns_to_duration",
+    "keypoints_in_metres",
+    "pose_result_to_pose_array",
+    "pose_result_to_skeleton",
+    "pose_result_to_markers",
+]
+
+
+class ImageConversionError(ValueError):
+    """An image message that cannot be decoded (unknown encoding, bad sizes, corrupt data)."""
+
+
+# encoding -> (bytes per pixel, what image_to_numpy returns). Names as in ROS
+# sensor_msgs/image_encodings.hpp; "yuv422" is UYVY byte order there, "yuv422_yuy2" is YUYV.
+_ENCODINGS = {
+    "rgb8": (3, "rgb"),
+    "bgr8": (3, "bgr"),
+    "rgba8": (4, "rgb"),
+    "bgra8": (4, "bgr"),
+    "mono8": (1, "mono"),
+    "uyvy": (2, "rgb"),
+    "yuv422": (2, "rgb"),
+    "yuyv": (2, "rgb"),
+    "yuv422_yuy2": (2, "rgb"),
+}
+SUPPORTED_ENCODINGS: tuple[str, ...] = tuple(_ENCODINGS)
+_YUV_TO_RGB = {
+    "uyvy": cv2.COLOR_YUV2RGB_UYVY,
+    "yuv422": cv2.COLOR_YUV2RGB_UYVY,
+    "yuyv": cv2.COLOR_YUV2RGB_YUY2,
+    "yuv422_yuy2": cv2.COLOR_YUV2RGB_YUY2,
+}
+_RGB_TO_YUV = {
+    "uyvy": cv2.COLOR_RGB2YUV_UYVY,
+    "yuv422": cv2.COLOR_RGB2YUV_UYVY,
+    "yuyv": cv2.COLOR_RGB2YUV_YUY2,
+    "yuv422_yuy2": cv2.COLOR_RGB2YUV_YUY2,
+}
+
+
+def _byte_view(data) -> np.ndarray:
+    """Flat uint8 view of a message's data field (array.array or bytes after rclpy's setter)."""
+    try:
+        return np.frombuffer(data, dtype=np.uint8)
+    except (TypeError, ValueError):
+        # A plain sequence (never produced by rclpy, but cheap to accept): copy it.
+        try:
+            return np.asarray(data, dtype=np.uint8).reshape(-1)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ImageConversionError(f"image data is not a byte buffer: {exc}") from None
+
+
+def _unsupported(encoding) -> ImageConversionError:
+    return ImageConversionError(f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
+
+
+def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
+    """Decode a ``sensor_msgs/Image``.
+
+    Returns:
+        (array, order): (H, W, 3) uint8 with order "rgb" or "bgr", or (H, W) uint8 with order
+        "mono" for mono8. 8-bit colour and mono images are a read-only view of ``msg.data`` (row
+        padding of ``step`` skipped by strides, alpha of rgba8/bgra8 by a slice); YUV 4:2:2 is
+        converted to a new RGB array.
+
+    Raises:
+        ImageConversionError: unknown encoding, zero size, ``step`` below one row of pixels,
+            data size not ``step * height``, odd width for YUV 4:2:2.
+    """
+    encoding = msg.encoding
+    spec = _ENCODINGS.get(encoding)
+    if spec is None:
+        raise _unsupported(encoding)
+    bpp, order = spec
+    width, height, step = int(msg.width), int(msg.height), int(msg.step)
+    if width <= 0 or height <= 0:
+        raise ImageConversionError(f"{encoding} image has zero size ({width}x{height})")
+    row = width * bpp
+    if step < row:
+        raise ImageConversionError(f"{encoding} image {width}x{height}: step {step} is less than "
+                                   f"width * {bpp} = {row} bytes")
+    if bpp == 2 and width % 2:
+        # 4:2:2 shares one chroma pair between two horizontal pixels.
+        raise ImageConversionError(f"{encoding} image has odd width {width}: YUV 4:2:2 needs an even width")
+    data = _byte_view(msg.data)
+    expected = step * height
+    if data.size != expected:
+        what = "truncated" if data.size < expected else "too long"
+        raise ImageConversionError(f"{encoding} image {width}x{height}, step {step}: data is {what}, "
+                                   f"{data.size} bytes instead of step * height = {expected}")
+    rows = data.reshape(height, step)[:, :row]
+    if bpp == 1:
+        img = rows
+    else:
+        img = rows.reshape(height, width, bpp)
+    if bpp == 2:
+        # cvtColor accepts the strided view (row padding) and writes a fresh contiguous array.
+        return cv2.cvtColor(img, _YUV_TO_RGB[encoding]), order
+    if bpp == 4:
+        img = img[:, :, :3]
+    if img.flags.writeable:
+        # The view aliases the message buffer: a consumer writing into it would change the message.
+        img = img.view()
+        img.flags.writeable = False
+    return img, order
+
+
+def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
+    """Decode a ``sensor_msgs/CompressedImage`` (JPEG, PNG, anything ``cv2.imdecode`` reads).
+
+    Returns (H, W, 3) uint8 "bgr" or (H, W) uint8 "mono"; 16-bit images are scaled to 8 bit
+    and alpha is dropped. image_transport's ``compressedDepth`` format (a header before the
+    PNG) is not an 8-bit image and fails to decode.
+
+    Raises:
+        ImageConversionError: empty or corrupt data.
+    """
+    data = _byte_view(msg.data)
+    if data.size == 0:
+        raise ImageConversionError(f"compressed image (format {msg.format!r}) has no data")
+    try:
+        # ANYCOLOR keeps grey images single-channel; without ANYDEPTH the result is 8 bit.
+        img = cv2.imdecode(data, cv2.IMREAD_ANYCOLOR)
+    except cv2.error as exc:
+        raise ImageConversionError(f"compressed image (format {msg.format!r}, {data.size} bytes) "
+                                   f"could not be decoded: {exc}") from None
+    if img is None or img.size == 0:
+        raise ImageConversionError(f"compressed image (format {msg.format!r}, {data.size} bytes) "
+                                   "could not be decoded: corrupt or unsupported data")
+    if img.ndim == 2:
+        return img, "mono"
+    if img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR), "bgr"
+    if img.shape[2] == 3:
+        return img, "bgr"
+    raise ImageConversionError(f"compressed image (format {msg.format!r}) decoded to {img.shape[2]} channels")
+
+
+def _header(header: Header | None) -> Header:
+    return Header() if header is None else header
+
+
+def numpy_to_image(array: np.ndarray, encoding: str, header: Header | None = None) -> Image:
+    """Build a ``sensor_msgs/Image`` from a uint8 array (for players and tests).
+
+    Shapes: (H, W, 3) for rgb8/bgr8, (H, W, 4) for rgba8/bgra8, (H, W) for mono8. For the YUV
+    4:2:2 encodings either the packed (H, W, 2) bytes or an (H, W, 3) RGB image, which is
+    encoded with OpenCV. Rows are written without padding (``step = width * bytes per pixel``).
+    """
+    spec = _ENCODINGS.get(encoding)
+    if spec is None:
+        raise _unsupported(encoding)
+    bpp, _ = spec
+    array = np.asarray(array)
+    if array.dtype != np.uint8:
+        raise ImageConversionError(f"numpy_to_image needs a uint8 array, got {array.dtype}")
+    if bpp == 2 and array.ndim == 3 and array.shape[2] == 3:
+        if array.shape[1] % 2:
+            raise ImageConversionError(f"{encoding} image has odd width {array.shape[1]}: "
+                                       "YUV 4:2:2 needs an even width")
+        array = cv2.cvtColor(np.ascontiguousarray(array), _RGB_TO_YUV[encoding])
+    expected = "(H, W)" if bpp == 1 else f"(H, W, {bpp})"
+    shape_ok = array.ndim == 2 if bpp == 1 else (array.ndim == 3 and array.shape[2] == bpp)
+    if not shape_ok or array.shape[0] == 0 or array.shape[1] == 0:
+        raise ImageConversionError(f"{encoding} needs a non-empty {expected} array, got shape {array.shape}")
+    height, width = array.shape[:2]
+    msg = Image()
+    msg.header = _header(header)
+    msg.height, msg.width = height, width
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = width * bpp
+    # bytes, not the array: rclpy's setter iterates numpy arrays element by element (~170x slower).
+    msg.data = np.ascontiguousarray(array).tobytes()
+    return msg
+
+
+def numpy_to_compressed(array_bgr: np.ndarray, format: str = "jpeg", quality: int = 90,
+                        header: Header | None = None) -> CompressedImage:
+    """Encode a uint8 (H, W, 3) BGR or (H, W) grey array as a ``sensor_msgs/CompressedImage``.
+
+    ``format``: "jpeg" (``quality`` 0..100) or "png" (``quality`` ignored); written into the
+    message's ``format`` field.
+    """
+    fmt = format.lower()
+    if fmt in ("jpeg", "jpg"):
+        ext, params = ".jpg", [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+    elif fmt == "png":
+        ext, params = ".png", []
+    else:
+        raise ImageConversionError(f"compressed format must be 'jpeg' or 'png', got {format!r}")
+    array_bgr = np.asarray(array_bgr)
+    grey_or_bgr = array_bgr.ndim == 2 or (array_bgr.ndim == 3 and array_bgr.shape[2] == 3)
+    if array_bgr.dtype != np.uint8 or not grey_or_bgr or array_bgr.size == 0:
+        raise ImageConversionError(f"numpy_to_compressed needs a non-empty uint8 (H, W, 3) or (H, W) array, "
+                                   f"got {array_bgr.dtype} {array_bgr.shape}")
+    ok, buf = cv2.imencode(ext, array_bgr, params)
+    if not ok:
+        raise ImageConversionError(f"OpenCV could not encode a {array_bgr.shape} image as {format}")
+    msg = CompressedImage()
+    msg.header = _header(header)
+    msg.format = fmt if fmt != "jpg" else "jpeg"
+    msg.data = buf.tobytes()
+    return msg
+
+
+# --- cameras ----------------------------------------------------------------------------------
+
+
+def camera_info_to_dict(msg: CameraInfo) -> dict:
+    """The fields of a ``CameraInfo`` as plain Python values (what ``Camera.from_camera_info`` reads)."""
+    roi = msg.roi
+    return {
+        "width": int(msg.width),
+        "height": int(msg.height),
+        "distortion_model": str(msg.distortion_model),
+        "d": [float(x) for x in msg.d],
+        "k": [float(x) for x in msg.k],
+        "r": [float(x) for x in msg.r],
+        "p": [float(x) for x in msg.p],
+        "binning_x": int(msg.binning_x),
+        "binning_y": int(msg.binning_y),
+        "roi": {
+            "x_offset": int(roi.x_offset),
+            "y_offset": int(roi.y_offset),
+            "height": int(roi.height),
+            "width": int(roi.width),
+            "do_rectify": bool(roi.do_rectify),
+        },
+    }
+
+
+def camera_from_camera_info(msg: CameraInfo, *, name: str = "", R=None, t=None, unit: str = "m",
+                            use_rectified: bool = False) -> Camera:
+    """lt_core ``Camera`` of the images that come with ``msg``.
+
+    ``R``, ``t``: world-to-camera pose of the raw optical frame, ``t`` in ``unit`` (default: the
+    world is the optical frame). Invalid calibrations raise lt_core's ``CameraError``.
+    """
+    return Camera.from_camera_info(camera_info_to_dict(msg), R=R, t=t, name=name, unit=unit,
+                                   use_rectified=use_rectified)
+
+
+def camera_to_camera_info(camera: Camera, header: Header | None = None) -> CameraInfo:
+    """``CameraInfo`` of a camera's intrinsics (the pose is not part of CameraInfo)."""
+    fields = camera.to_camera_info()
+    msg = CameraInfo()
+    msg.header = _header(header)
+    msg.width, msg.height = fields["width"], fields["height"]
+    msg.distortion_model = fields["distortion_model"]
+    msg.d = [float(x) for x in fields["d"]]
+    msg.k = [float(x) for x in fields["k"]]
+    msg.r = [float(x) for x in fields["r"]]
+    msg.p = [float(x) for x in fields["p"]]
+    msg.binning_x, msg.binning_y = fields["binning_x"], fields["binning_y"]
+    msg.roi = RegionOfInterest(**fields["roi"])
+    return msg
+
+
+# Quaternion (x, y, z, w) conventions of geometry_msgs: Hamilton, unit norm, rotating vectors
+# from the child frame into the parent frame.
+_QUATERNION_NORM_TOL = 1e-3
+
+
+def rotation_to_quaternion(R) -> tuple[float, float, float, float]:
+    """(x, y, z, w) unit quaternion of a rotation matrix, w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ValueError(f"R must be a finite (3, 3) rotation matrix, got shape {R.shape}")
+    # Branch on the largest of the four squared components so the divisor is never small.
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    diag = (trace, R[0, 0], R[1, 1], R[2, 2])
+    k = int(np.argmax(diag))
+    if k == 0:
+        w = 0.5 * math.sqrt(max(1.0 + trace, 0.0))
+        f = 0.25 / w
+        x, y, z = (R[2, 1] - R[1, 2]) * f, (R[0, 2] - R[2, 0]) * f, (R[1, 0] - R[0, 1]) * f
+    elif k == 1:
+        x = 0.5 * math.sqrt(max(1.0 + R[0, 0] - R[1, 1] - R[2, 2], 0.0))
+        f = 0.25 / x
+        w, y, z = (R[2, 1] - R[1, 2]) * f, (R[0, 1] + R[1, 0]) * f, (R[0, 2] + R[2, 0]) * f
+    elif k == 2:
+        y = 0.5 * math.sqrt(max(1.0 - R[0, 0] + R[1, 1] - R[2, 2], 0.0))
+        f = 0.25 / y
+        w, x, z = (R[0, 2] - R[2, 0]) * f, (R[0, 1] + R[1, 0]) * f, (R[1, 2] + R[2, 1]) * f
+    else:
+        z = 0.5 * math.sqrt(max(1.0 - R[0, 0] - R[1, 1] + R[2, 2], 0.0))
+        f = 0.25 / z
+        w, x, y = (R[1, 0] - R[0, 1]) * f, (R[0, 2] + R[2, 0]) * f, (R[1, 2] + R[2, 1]) * f
+    q = np.array([x, y, z, w])
+    q /= np.linalg.norm(q)
+    if q[3] < 0:
+        q = -q
+    return tuple(float(v) for v in q)
+
+
+def quaternion_to_rotation(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """(3, 3) rotation matrix of a quaternion; ``CameraError`` unless it is finite and unit
+    length within 1e-3 (then it is normalised: calibration files round their digits)."""
+    q = np.array([x, y, z, w], dtype=np.float64)
+    n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else float("nan")
+    if not math.isfinite(n) or abs(n - 1.0) > _QUATERNION_NORM_TOL:
+        raise CameraError(f"orientation quaternion (x, y, z, w) = {q.tolist()} is not a unit quaternion (norm {n})")
+    x, y, z, w = q / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rig_to_cameras(msg: CameraRig, unit: str = "m") -> dict[str, Camera]:
+    """Cameras of a ``lt_msgs/CameraRig``, keyed by name, world = ``msg.header.frame_id``,
+    translations in ``unit``. Raises ``CameraError`` for invalid entries (naming the camera),
+    ``ValueError`` for empty or duplicate names."""
+    cameras: dict[str, Camera] = {}
+    for i, cal in enumerate(msg.cameras):
+        name = cal.name
+        if not name:
+            raise ValueError(f"rig camera {i} has an empty name")
+        if name in cameras:
+            raise ValueError(f"rig has two cameras named {name!r}")
+        p, q = cal.pose.position, cal.pose.orientation
+        try:
+            R_optical_in_world = quaternion_to_rotation(q.x, q.y, q.z, q.w)
+            centre = from_metres(np.array([p.x, p.y, p.z], dtype=np.float64), unit)
+            if not np.all(np.isfinite(centre)):
+                raise CameraError(f"pose position is not finite: {centre.tolist()}")
+            R = R_optical_in_world.T
+            cameras[name] = camera_from_camera_info(cal.info, name=name, R=R, t=-R @ centre, unit=unit)
+        except CameraError as exc:
+            raise CameraError(f"rig camera {name!r}: {exc}") from None
+    return cameras
+
+
+def cameras_to_rig(cameras: Mapping[str, Camera] | Iterable[Camera], header: Header,
+                   optical_frame: str = "{name}_optical_frame") -> CameraRig:
+    """``lt_msgs/CameraRig`` of cameras (a name -> Camera mapping, or Cameras named by ``.name``).
+
+    ``header.frame_id`` is the world frame the cameras' poses are given in; each
+    ``info.header`` gets the rig's stamp and frame ``optical_frame.format(name=...)``.
+    """
+    items = list(cameras.items()) if isinstance(cameras, Mapping) else [(c.name, c) for c in cameras]
+    msg = CameraRig()
+    msg.header = header
+    seen = set()
+    for name, cam in items:
+        if not isinstance(cam, Camera):
+            raise TypeError(f"camera {name!r} must be an lt_core Camera, got {type(cam).__name__}")
+        if not name or name in seen:
+            raise ValueError(f"camera names must be distinct and non-empty, got {name!r} twice or empty")
+        seen.add(name)
+        info_header = Header(stamp=header.stamp, frame_id=optical_frame.format(name=name))
+        cal = CameraCalibration()
+        cal.name = name
+        cal.info = camera_to_camera_info(cam, info_header)
+        cx, cy, cz = (float(v) for v in to_metres(cam.center, cam.unit))
+        qx, qy, qz, qw = rotation_to_quaternion(cam.R.T)
+        cal.pose = Pose(position=Point(x=cx, y=cy, z=cz), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+        msg.cameras.append(cal)
+    return msg
+
+
+# --- time -------------------------------------------------------------------------------------
+
+_INT32_MAX = 2**31 - 1
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time`` (exact; no float rounding)."""
+    return stamp_ns(stamp.sec, stamp.nanosec)
+
+
+def _split_ns(ns, what: str, allow_negative: bool) -> tuple[int, int]:
+    if isinstance(ns, bool) or not isinstance(ns, numbers.Integral):
+        raise ValueError(f"{what} must be integer nanoseconds, got {ns!r}")
+    ns = int(ns)
+    if ns < 0 and not allow_negative:
+        raise ValueError(f"{what} must be >= 0 nanoseconds, got {ns}")
+    sec, nanosec = divmod(ns, NS_PER_S)  # floor division keeps nanosec in [0, 1e9) for negatives too
+    if not -_INT32_MAX - 1 <= sec <= _INT32_MAX:
+        raise ValueError(f"{what} {ns} ns does not fit builtin_interfaces' int32 seconds")
+    return sec, nanosec
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """``builtin_interfaces/Time`` of integer nanoseconds (>= 0)."""
+    sec, nanosec = _split_ns(ns, "stamp", allow_negative=False)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def ns_to_duration(ns: int) -> Duration:
+    """``builtin_interfaces/Duration`` of integer nanoseconds (may be negative: sec < 0, nanosec >= 0)."""
+    sec, nanosec = _split_ns(ns, "duration", allow_negative=True)
+    return Duration(sec=sec, nanosec=nanosec)
+
+
+# --- pose results -----------------------------------------------------------------------------
+
+# PoseResult.view_status -> CameraContribution.state. "no_person" and "not_used" describe a
+# healthy camera whose image just did not contribute: STATE_OK with used = False.
+VIEW_STATES: dict[str, int] = {
+    "ok": CameraContribution.STATE_OK,
+    "missing": CameraContribution.STATE_MISSING,
+    "bad_image": CameraContribution.STATE_BAD_IMAGE,
+    "no_person": CameraContribution.STATE_OK,
+    "not_used": CameraContribution.STATE_OK,
+    "stale": CameraContribution.STATE_STALE,
+    "bad_calibration": CameraContribution.STATE_BAD_CALIBRATION,
+}
+
+
+def keypoints_in_metres(result) -> tuple[np.ndarray, np.ndarray]:
+    """((J, 3) float64 positions in metres with NaN rows for invalid joints, (J,) bool validity).
+
+    A joint counts as valid only if ``result.valid`` says so and its position is finite.
+    """
+    kp = np.asarray(result.keypoints_3d, dtype=np.float64)
+    if kp.ndim != 2 or kp.shape[1] != 3:
+        raise ValueError(f"result.keypoints_3d must have shape (J, 3), got {kp.shape}")
+    valid = np.asarray(result.valid, dtype=bool).reshape(-1)
+    if valid.shape[0] != kp.shape[0]:
+        raise ValueError(f"result.valid has {valid.shape[0]} entries for {kp.shape[0]} joints")
+    kp = to_metres(kp, result.unit)
+    valid = valid & np.isfinite(kp).all(axis=1)
+    return np.where(valid[:, None], kp, np.nan), valid
+
+
+def _confidences(result, n: int) -> np.ndarray:
+    c = np.asarray(result.confidences, dtype=np.float64).reshape(-1)
+    if c.shape[0] != n:
+        raise ValueError(f"result.confidences has {c.shape[0]} entries for {n} joints")
+    return np.clip(np.nan_to_num(c, nan=0.0), 0.0, 1.0)
+
+
+def _point(xyz) -> Point:
+    return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+
+
+def pose_result_to_pose_array(result, header: Header) -> PoseArray:
+    """One pose per joint (joint order of ``result.joint_names``), metres, identity orientation;
+    invalid joints keep their slot with NaN position."""
+    kp, _ = keypoints_in_metres(result)
+    msg = PoseArray()
+    msg.header = header
+    msg.poses = [Pose(position=_point(p)) for p in kp]
+    return msg
+
+
+def pose_result_to_skeleton(result, header: Header, camera_names: Sequence[str], model_name: str | None = None,
+                            latency_ns: int = 0, states: Mapping[str, int] | None = None) -> Skeleton3D:
+    """``lt_msgs/Skeleton3D`` of a ``PoseResult``.
+
+    Args:
+        camera_names: one name per view of the result, in view order.
+        model_name: preset name for the ``model`` field (default ``result.model``).
+        latency_ns: from the input stamp to publication.
+        states: optional per-camera STATE_* overrides for what only the node knows
+            (e.g. STATE_BAD_CALIBRATION, STATE_STALE).
+    """
+    names = list(camera_names)
+    statuses = list(result.view_status)
+    if len(names) != len(statuses):
+        raise ValueError(f"{len(names)} camera names for a result with {len(statuses)} views")
+    kp, valid = keypoints_in_metres(result)
+    joint_names = list(result.joint_names)
+    if len(joint_names) != kp.shape[0]:
+        raise ValueError(f"result has {len(joint_names)} joint names for {kp.shape[0]} joints")
+    used = np.asarray(result.view_used, dtype=bool).reshape(-1)
+    errors = np.asarray(result.reprojection_errors, dtype=np.float64).reshape(-1)
+    if used.shape[0] != len(names) or errors.shape[0] != len(names):
+        raise ValueError(f"result.view_used / reprojection_errors do not have one entry per view ({len(names)})")
+    msg = Skeleton3D()
+    msg.header = header
+    msg.joint_names = joint_names
+    msg.positions = [_point(p) for p in kp]
+    msg.confidences = [float(c) for c in _confidences(result, kp.shape[0])]
+    msg.valid = [bool(v) for v in valid]
+    msg.method = str(result.method)
+    msg.model = str(result.model if model_name is None else model_name)
+    overrides = dict(states or {})
+    for i, name in enumerate(names):
+        if name in overrides:
+            state = int(overrides[name])
+        elif statuses[i] in VIEW_STATES:
+            state = VIEW_STATES[statuses[i]]
+        else:
+            raise ValueError(f"camera {name!r}: unknown view status {statuses[i]!r} (known: {sorted(VIEW_STATES)})")
+        msg.cameras.append(CameraContribution(
+            name=name, used=bool(used[i]), state=state,
+            mean_reprojection_error=float(errors[i]) if used[i] else float("nan"),
+        ))
+    msg.latency = ns_to_duration(int(latency_ns))
+    return msg
+
+
+def confidence_color(confidence: float, alpha: float = 1.0) -> ColorRGBA:
+    """Red (0) through yellow to green (1)."""
+    c = min(max(float(confidence), 0.0), 1.0)
+    return ColorRGBA(r=min(1.0, 2.0 * (1.0 - c)), g=min(1.0, 2.0 * c), b=0.0, a=float(alpha))
+
+
+def pose_result_to_markers(result, header: Header, *, lifetime_s: float = 0.5, namespace: str = "skeleton",
+                           bones: Sequence[tuple[int, int]] = BONES, line_width: float = 0.02,
+                           joint_diameter: float = 0.05) -> MarkerArray:
+    """RViz markers of a skeleton, metres: id 0 a LINE_LIST of the bones whose two joints are
+    valid, id 1 a SPHERE_LIST of the valid joints, per-point colours from the joint confidences
+    (a bone's ends take their joints' colours).
+
+    Stale skeletons disappear by ``lifetime_s`` (no DELETEALL, which would also wipe other
+    publishers' markers in the namespace). A marker with nothing to draw is sent as DELETE of
+    its id, which removes the previous skeleton at once rather than sending an empty list
+    (RViz warns about those).
+    """
+    if not (isinstance(lifetime_s, numbers.Real) and math.isfinite(lifetime_s) and lifetime_s >= 0):
+        raise ValueError(f"lifetime_s must be a finite number >= 0, got {lifetime_s!r}")
+    kp, valid = keypoints_in_metres(result)
+    n = kp.shape[0]
+    conf = _confidences(result, n)
+    bones = [(int(a), int(b)) for a, b in bones]
+    for a, b in bones:
+        if not (0 <= a < n and 0 <= b < n):
+            raise ValueError(f"bone ({a}, {b}) refers to a joint outside 0..{n - 1}")
+    colors = [confidence_color(c) for c in conf]
+    points = [_point(p) if v else None for p, v in zip(kp, valid)]
+    lifetime = ns_to_duration(int(round(lifetime_s * NS_PER_S)))
+
+    def marker(marker_id: int, kind: int, scale: float) -> Marker:
+        m = Marker()
+        m.header = header
+        m.ns = namespace
+        m.id = marker_id
+        m.type = kind
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = float(scale)
+        m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)  # per-point colours take precedence
+        m.lifetime = lifetime
+        m.frame_locked = False
+        return m
+
+    lines = marker(0, Marker.LINE_LIST, line_width)
+    for a, b in bones:
+        if valid[a] and valid[b]:
+            lines.points.extend((points[a], points[b]))
+            lines.colors.extend((colors[a], colors[b]))
+    spheres = marker(1, Marker.SPHERE_LIST, joint_diameter)
+    for j in np.flatnonzero(valid):
+        spheres.points.append(points[j])
+        spheres.colors.append(colors[j])
+    for m in (lines, spheres):
+        if not m.points:
+            m.action = Marker.DELETE
+    return MarkerArray(markers=[lines, spheres])
