@@ -118,3 +118,20 @@ def test_ddp_with_two_gloo_processes(dataset_root, tmp_path):
     assert (out / "weights.pth").is_file()
     summary = json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
     assert summary["val"]["samples"] > 0
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "config" / "models").glob("*.yaml")),
+                         ids=lambda p: p.name)
+def test_shipped_training_configs_are_valid(path):
+    cfg = TrainConfig.from_yaml(path)
+    assert cfg.model == path.stem
+
+
+def test_validation_on_the_held_out_motion(dataset_root, tmp_path):
+    held_out = tmp_path / "held_out"
+    generate_dataset(held_out, motion="01_03", frames=3, rig="h36m", num_rigs=1, seed=1, image_size=(160, 160),
+                     progress=False)
+    cfg = _config(dataset_root, tmp_path / "run", max_steps=2,
+                  data={"root": str(dataset_root), "val_root": str(held_out), "every_nth_val": 1})
+    summary = train(cfg, progress=False)
+    assert summary["val"]["samples"] == 3  # every frame of the held-out set, no training subject

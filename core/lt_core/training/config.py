@@ -19,7 +19,10 @@ class DataConfig:
     root: str = ""
     labels: str = ""  # default: <root>/human36m-multiview-labels-GTbboxes.npy
     train_subjects: list = field(default_factory=list)  # empty: every subject not in val_subjects
-    val_subjects: list = field(default_factory=list)
+    val_subjects: list = field(default_factory=list)  # with val_root: empty means all of its subjects
+    # Validation on another dataset, e.g. the held-out motion (lt-synth --motion 01_03).
+    val_root: str = ""
+    val_labels: str = ""
     undistorted: bool = False  # False: raw images, undistorted with the camera model
     every_nth_train: int = 1
     every_nth_val: int = 5  # the paper evaluates every fifth frame

@@ -100,7 +100,8 @@ def build_datasets(cfg: TrainConfig, model_config) -> tuple[Human36MMultiView, H
 
     all_subjects = list(load_labels(labels)["subject_names"])
     val_subjects = list(data.val_subjects)
-    train_subjects = list(data.train_subjects) or [s for s in all_subjects if s not in val_subjects]
+    held_out_here = [] if data.val_root else val_subjects  # subjects of this root kept for validation
+    train_subjects = list(data.train_subjects) or [s for s in all_subjects if s not in held_out_here]
     volumetric = model_config.method == "volumetric"
     augment = Augmentation(
         random_views=True,
@@ -115,7 +116,13 @@ def build_datasets(cfg: TrainConfig, model_config) -> tuple[Human36MMultiView, H
         data.root, labels, train_subjects, every_nth_frame=data.every_nth_train, augment=augment, seed=cfg.seed, **common
     )
     val = None
-    if val_subjects:
+    if data.val_root:
+        val_labels = data.val_labels or os.path.join(data.val_root, LABELS_FILENAME)
+        val = Human36MMultiView(
+            data.val_root, val_labels, val_subjects or None, every_nth_frame=data.every_nth_val,
+            exclude_damaged=data.exclude_damaged_val, **common,
+        )
+    elif val_subjects:
         val = Human36MMultiView(
             data.root, labels, val_subjects, every_nth_frame=data.every_nth_val,
             exclude_damaged=data.exclude_damaged_val, **common,
