@@ -18,6 +18,9 @@
   <!-- Used when installed (full ROS installs); the package falls back to its own
        implementation of the same interface otherwise (pip-based ROS has none). -->
   <exec_depend>message_filters</exec_depend>
+  <!-- Only for launch/ and rviz/ on a full ROS install. -->
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>rviz2</exec_depend>
   <!-- lt_core (the ROS-free core library, core/ in this repository) is installed with pip. -->
 
   <test_depend>python3-pytest</test_depend>

@@ -13,6 +13,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
         ("share/" + package_name + "/rviz", glob("rviz/*.rviz")),
+        # The node's defaults live with the project's other YAML in the repository's config/.
+        ("share/" + package_name + "/config", ["../../../config/triangulation_node.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -1,0 +1,34 @@
+# Defaults of triangulation_node (learnable_triangulation). Use with
+#   ros2 run learnable_triangulation triangulation_node --ros-args --params-file triangulation_node.yaml
+# or through launch/triangulation.launch.py. Lengths in metres, times in seconds.
+/**:
+  ros__parameters:
+    # Camera names: {camera} in the topic patterns, and the names looked up in the rig.
+    cameras: [cam0, cam1, cam2, cam3]
+    image_topic: /{camera}/image_raw
+    camera_info_topic: /{camera}/camera_info
+    image_transport: raw          # raw | compressed (<image_topic>/compressed)
+    rectified: false              # true: images are rectified, intrinsics from CameraInfo P
+    # Extrinsics by camera name: a rig file (.toml anipose/Pose2Sim, .yaml OpenCV/ROS) and/or a
+    # latched lt_msgs/CameraRig topic (the latest rig wins). '' disables either.
+    rig_file: ""
+    rig_topic: /camera_rig
+    world_frame: world
+    # Model: lt_core preset (live_* run on CPUs), weights file ('' = random: output meaningless).
+    model: live_vol_softmax
+    weights: ""
+    device: cpu
+    precision: fp32               # fp32 | bf16
+    method: ""                    # '' = the preset's; ransac | algebraic | volumetric
+    min_views: 2
+    # Synchronisation: stamps of one set within sync_slop (keep below half the frame period).
+    sync_slop: 0.02
+    sync_queue_size: 10
+    max_rate: 0.0                 # output cap in Hz, 0 = none
+    publish_markers: true
+    camera_timeout: 1.0           # a camera silent this long is missing; the others carry on
+    # One-Euro smoothing of the joints (restarts when tracking is lost).
+    temporal_filter: false
+    filter_min_cutoff: 1.0        # Hz
+    filter_beta: 0.0              # 1/m
+    pipeline_config: ""           # optional lt_core PipelineConfig YAML (advanced settings)

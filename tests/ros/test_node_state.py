@@ -1,0 +1,357 @@
+"""The triangulation node's pure logic (no DDS): settings, preset rule, camera states, hand-over
+slot, rates, result widening, diagnostics, and the One-Euro filter."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+from lt_core.models import PRESETS
+from lt_core.pipeline import PoseResult
+
+from learnable_triangulation import node_state as ns
+from learnable_triangulation.one_euro import OneEuroFilter
+
+
+# -- settings and the method rule --------------------------------------------------------------------
+
+def _settings(tmp_path, **values):
+    rig = tmp_path / "rig.toml"
+    rig.write_text("")
+    base = dict(cameras=["a", "b", "c"], rig_file=str(rig), model="tiny_vol_softmax")
+    base.update(values)
+    return ns.validate_settings(base, PRESETS)
+
+
+def test_valid_settings_and_topics(tmp_path):
+    settings, preset = _settings(tmp_path)
+    assert preset == "tiny_vol_softmax"
+    assert settings.image_topics() == {c: f"/{c}/image_raw" for c in "abc"}
+    assert settings.camera_info_topics()["b"] == "/b/camera_info"
+    compressed, _ = _settings(tmp_path, image_transport="compressed")
+    assert compressed.image_topics()["a"] == "/a/image_raw/compressed"
+
+
+def test_every_problem_is_reported_at_once(tmp_path):
+    with pytest.raises(ns.ConfigError) as err:
+        _settings(tmp_path, cameras=["a", "a"], image_transport="theora", precision="fp8", min_views=0,
+                  camera_timeout=0.0, weights=str(tmp_path / "missing.pt"), world_frame="/world",
+                  image_topic="/cam/image", sync_slop=-1.0)
+    text = str(err.value)
+    for needle in ("distinct", "image_transport", "precision", "min_views", "camera_timeout", "weights file not found",
+                   "world_frame", "'{camera}' placeholder", "sync_slop"):
+        assert needle in text, needle
+    assert len(err.value.problems) >= 9
+
+
+@pytest.mark.parametrize("values, needle", [
+    (dict(cameras=[]), "cameras is required"),
+    (dict(rig_file="", rig_topic=""), "no extrinsics"),
+    (dict(rig_file="/nonexistent/rig.toml"), "does not exist"),
+    (dict(rig_file="rig.json"), "must end in"),
+    (dict(min_views=4), "more than the 3 configured"),
+    (dict(model="nope"), "unknown preset 'nope'"),
+    (dict(method="dlt"), "method must be"),
+    (dict(image_topic="/{camera}/{stream}"), "only placeholder"),
+    (dict(pipeline_config="/nonexistent.yaml"), "pipeline_config"),
+    (dict(unknown_thing=1), "unknown setting"),
+])
+def test_invalid_settings(tmp_path, values, needle):
+    with pytest.raises(ns.ConfigError, match=None) as err:
+        _settings(tmp_path, **values)
+    assert needle in str(err.value)
+
+
+def test_single_camera_topic_needs_no_placeholder(tmp_path):
+    settings, _ = _settings(tmp_path, cameras=["only"], image_topic="/image_raw", min_views=1)
+    assert settings.image_topics() == {"only": "/image_raw"}
+
+
+@pytest.mark.parametrize("model, method, expected", [
+    ("live_vol_softmax", "", "live_vol_softmax"),
+    ("live_vol_softmax", "ransac", "live_ransac"),
+    ("live_vol_softmax", "algebraic", "live_alg"),
+    ("live_vol_sum", "volumetric", "live_vol_sum"),  # already volumetric: kept
+    ("tiny_alg_noconf", "algebraic", "tiny_alg_noconf"),
+    ("tiny_alg", "volumetric", "tiny_vol_softmax"),
+    ("paper_h36m_alg", "ransac", "paper_h36m_ransac"),
+])
+def test_method_selects_within_the_preset_family(model, method, expected):
+    assert ns.resolve_preset(model, method, PRESETS) == expected
+    assert PRESETS[expected].method == (method or PRESETS[model].method)
+
+
+def test_method_rule_errors():
+    with pytest.raises(ValueError, match="unknown preset"):
+        ns.resolve_preset("huge", "", PRESETS)
+    with pytest.raises(ValueError, match="has no ransac preset"):
+        ns.resolve_preset("custom_thing", "ransac", {"custom_thing": PRESETS["tiny_alg"]})
+
+
+# -- camera monitor ---------------------------------------------------------------------------------
+
+S = 1_000_000_000
+
+
+def test_camera_missing_after_timeout_and_back():
+    mon = ns.CameraMonitor(["a", "b"], timeout=1.0)
+    assert mon.state("a", 0.0)[0] == ns.MISSING and mon.live_cameras(0.0) == ()
+    for t in (0.0, 0.1, 0.2):
+        mon.on_image("a", int(t * S), t)
+        mon.on_image("b", int(t * S), t)
+    mon.set_calibration("a", object())
+    assert mon.state("a", 0.3) == (ns.OK, "")
+    assert mon.state("b", 0.3)[0] == ns.BAD_CALIBRATION  # no camera_info yet
+    assert mon.live_cameras(0.3) == ("a", "b")
+    # b stops; a goes on.
+    for t in (0.4, 0.8, 1.25):
+        mon.on_image("a", int(t * S), t)
+    state, reason = mon.state("b", 1.25)
+    assert state == ns.MISSING and "no image for" in reason
+    assert mon.live_cameras(1.25) == ("a",)
+    mon.on_image("b", int(1.3 * S), 1.3)
+    assert mon.live_cameras(1.3) == ("a", "b")
+
+
+def test_stale_camera_is_the_odd_one_out_for_long_enough():
+    mon = ns.CameraMonitor(["a", "b", "c"], timeout=0.5)
+    for name in "abc":
+        mon.set_calibration(name, object())
+
+    def feed(t, c_lag_s):
+        mon.on_image("a", int(t * S), t)
+        mon.on_image("b", int(t * S), t)
+        mon.on_image("c", int((t - c_lag_s) * S), t)
+        mon.update(t)
+
+    feed(0.0, 0.0)
+    assert mon.state("c", 0.0)[0] == ns.OK
+    feed(0.1, 5.0)  # c's stamps now 5 s behind: suspicious, not yet stale
+    assert mon.state("c", 0.1)[0] == ns.OK and mon.live_cameras(0.1) == ("a", "b", "c")
+    feed(0.7, 5.0)
+    assert mon.state("c", 0.7)[0] == ns.STALE
+    assert mon.live_cameras(0.7) == ("a", "b")
+    assert mon.state("a", 0.7)[0] == ns.OK
+    feed(0.8, 0.0)  # stamps line up again
+    assert mon.state("c", 0.8)[0] == ns.OK and mon.live_cameras(0.8) == ("a", "b", "c")
+
+
+def test_two_cameras_out_of_sync_are_not_stale():
+    # No majority: neither can be blamed; both stay and the synchroniser reports no sets.
+    mon = ns.CameraMonitor(["a", "b"], timeout=0.5)
+    for t in (0.0, 1.0, 2.0):
+        mon.on_image("a", int(t * S), t)
+        mon.on_image("b", int((t + 10) * S), t)
+        mon.update(t)
+    assert mon.live_cameras(2.0) == ("a", "b")
+
+
+def test_time_jump_detection_and_frame_states():
+    mon = ns.CameraMonitor(["a"], timeout=1.0)
+    assert not mon.on_image("a", 100 * S, 0.0)
+    assert not mon.on_image("a", 100 * S - S // 2, 0.1)  # reordering, not a jump
+    assert mon.on_image("a", 50 * S, 0.2)
+    assert mon.snapshot(0.2)["a"]["time_jumps"] == 1
+    mon.set_calibration("a", object())
+    mon.report_frame("a", ns.BAD_IMAGE, "truncated", 0.2)
+    assert mon.state("a", 0.3) == (ns.BAD_IMAGE, "truncated")
+    mon.on_image("a", 51 * S, 1.5)
+    assert mon.state("a", 1.5)[0] == ns.OK  # the bad frame is older than the timeout
+    mon.report_frame("a", ns.BAD_CALIBRATION, "image is 10x10", 1.5)
+    assert mon.state("a", 1.5)[0] == ns.BAD_CALIBRATION
+    mon.report_frame("a", ns.OK, "", 1.6)
+    assert mon.state("a", 1.6)[0] == ns.OK
+    mon.set_calibration("a", None, "invalid camera_info: K has NaN")
+    assert mon.state("a", 1.6) == (ns.BAD_CALIBRATION, "invalid camera_info: K has NaN")
+
+
+def test_snapshot_counts():
+    mon = ns.CameraMonitor(["a", "b"], timeout=1.0)
+    for k in range(5):
+        mon.on_image("a", k * S // 10, k * 0.1)
+    mon.on_matched(["a"])
+    mon.count_info("a")
+    snap = mon.snapshot(0.45)
+    assert snap["a"]["received"] == 5 and snap["a"]["matched"] == 1 and snap["a"]["camera_info_received"] == 1
+    assert snap["a"]["rate_hz"] == pytest.approx(2.5)  # 5 events in the 2 s window
+    assert snap["b"]["last_image_age_s"] == math.inf
+
+
+# -- hand-over, rates, latency -----------------------------------------------------------------------
+
+def test_latest_slot_keeps_the_newest_and_counts_drops():
+    slot = ns.LatestSlot()
+    assert slot.take(timeout=0.0) is None
+    assert slot.put(1) is False
+    assert slot.put(2) is True and slot.put(3) is True
+    assert slot.dropped == 2 and slot.put_count == 3
+    assert slot.take() == 3 and slot.take(timeout=0.0) is None
+    slot.put(4)
+    assert slot.clear() and slot.dropped == 2 and slot.take(timeout=0.0) is None
+
+
+def test_latest_slot_wakes_a_waiting_consumer_and_closes():
+    slot = ns.LatestSlot()
+    got = []
+    t = threading.Thread(target=lambda: got.append(slot.take(timeout=30.0)))
+    t.start()
+    slot.put("set")
+    t.join(timeout=30.0)
+    assert got == ["set"]
+    t = threading.Thread(target=lambda: got.append(slot.take(timeout=30.0)))
+    t.start()
+    slot.close()
+    t.join(timeout=30.0)
+    assert got == ["set", None] and slot.closed
+
+
+def test_rate_meter_decays_when_events_stop():
+    rm = ns.RateMeter(window=2.0)
+    for k in range(40):
+        rm.tick(k * 0.05)  # 20 Hz for 2 s
+    assert rm.rate(1.99) == pytest.approx(20.0, rel=0.05)
+    assert rm.rate(5.0) == 0.0
+    assert rm.count == 40
+
+
+def test_latency_stats():
+    ls = ns.LatencyStats(size=100)
+    assert math.isnan(ls.mean()) and math.isnan(ls.p95())
+    for v in range(1, 101):
+        ls.add(v / 1000.0)
+    ls.add(float("nan"))
+    assert len(ls) == 100
+    assert ls.mean() == pytest.approx(0.0505)
+    assert ls.p95() == pytest.approx(0.09505)
+
+
+# -- results and diagnostics -------------------------------------------------------------------------
+
+def _result(n_views=2, j=17):
+    return PoseResult(
+        keypoints_3d=np.zeros((j, 3)), confidences=np.ones(j), valid=np.ones(j, bool),
+        keypoints_2d=np.arange(n_views * j * 2, dtype=float).reshape(n_views, j, 2),
+        view_used=np.array([True, False][:n_views]), view_status=["ok", "no_person"][:n_views],
+        reprojection_errors=np.array([1.5, np.nan][:n_views]), boxes=np.ones((n_views, 4)),
+        box_source="coarse", method="volumetric", model="tiny_vol_softmax", unit="mm",
+    )
+
+
+def test_expand_result_places_views_and_keeps_the_rest():
+    res = _result()
+    full = ns.expand_result(res, [1, 3], 4, [ns.MISSING, ns.BAD_IMAGE, ns.BAD_CALIBRATION, ns.STALE])
+    assert full.view_status == ["missing", "ok", "bad_calibration", "no_person"]
+    assert full.view_used.tolist() == [False, True, False, False]
+    np.testing.assert_array_equal(full.keypoints_2d[1], res.keypoints_2d[0])
+    np.testing.assert_array_equal(full.keypoints_2d[3], res.keypoints_2d[1])
+    assert np.isnan(full.keypoints_2d[0]).all() and np.isnan(full.boxes[2]).all()
+    assert full.reprojection_errors[1] == 1.5 and np.isnan(full.reprojection_errors[0])
+    assert full.keypoints_3d is res.keypoints_3d
+    with pytest.raises(ValueError):
+        ns.expand_result(res, [0], 4, [ns.MISSING] * 4)
+
+
+def test_camera_diagnostic_levels():
+    info = dict(state=ns.OK, reason="", rate_hz=10.0, received=5, matched=4, camera_info_received=5,
+                last_image_age_s=0.1, time_jumps=0)
+    ok = ns.camera_diagnostic("node", "cam0", info)
+    assert ok.level == ns.LEVEL_OK and ok.name == "node: camera cam0" and ok.hardware_id == "cam0"
+    assert dict(ok.values)["input_rate_hz"] == "10.000"
+    for state, level in ((ns.MISSING, ns.LEVEL_ERROR), (ns.BAD_CALIBRATION, ns.LEVEL_ERROR),
+                         (ns.STALE, ns.LEVEL_WARN), (ns.BAD_IMAGE, ns.LEVEL_WARN)):
+        entry = ns.camera_diagnostic("node", "cam0", {**info, "state": state, "reason": "why"})
+        assert entry.level == level and entry.message == f"{state}: why"
+
+
+def _snapshot(**changes):
+    base = dict(model="tiny_alg", method="algebraic", device="cpu", precision="fp32", weights="w.pt",
+                output_rate_hz=5.0, latency_mean_s=0.1, latency_p95_s=0.2, sets_received=10, sets_dropped=2,
+                sets_processed=8, valid_outputs=8, frame_errors=0, last_error="", last_reason="",
+                live_cameras=("a", "b"), usable_cameras=2, min_views=2, set_rate_hz=9.0, images_unmatched=1,
+                sync_rebuilds=1, time_jumps=0, slop_s=0.02, synchronizer="x", seconds_since_set=0.1,
+                cameras_arriving=2)
+    base.update(changes)
+    return ns.PipelineSnapshot(**base)
+
+
+def test_pipeline_and_sync_diagnostics():
+    pipe, sync = ns.pipeline_diagnostics("node", _snapshot(), timeout=1.0)
+    assert pipe.level == ns.LEVEL_OK and sync.level == ns.LEVEL_OK
+    assert dict(pipe.values)["latency_p95_ms"] == "200.000" and dict(sync.values)["live_cameras"] == "a,b"
+    pipe, _ = ns.pipeline_diagnostics("node", _snapshot(weights=""), timeout=1.0)
+    assert pipe.level == ns.LEVEL_WARN and "random weights" in pipe.message
+    pipe, _ = ns.pipeline_diagnostics("node", _snapshot(usable_cameras=1), timeout=1.0)
+    assert pipe.level == ns.LEVEL_ERROR
+    _, sync = ns.pipeline_diagnostics("node", _snapshot(seconds_since_set=5.0), timeout=1.0)
+    assert sync.level == ns.LEVEL_WARN and "no synchronised set" in sync.message
+    _, sync = ns.pipeline_diagnostics("node", _snapshot(cameras_arriving=0), timeout=1.0)
+    assert sync.level == ns.LEVEL_ERROR
+
+
+# -- One-Euro filter ----------------------------------------------------------------------------------
+
+def test_one_euro_first_sample_passes_and_still_signal_is_smoothed():
+    f = OneEuroFilter(min_cutoff=1.0, beta=0.0)
+    rng = np.random.default_rng(0)
+    x0 = np.array([[1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(f(0.0, x0), x0)
+    noisy = [x0 + rng.normal(0, 0.01, (1, 3)) for _ in range(200)]
+    out = np.array([f(0.01 * (k + 1), x) for k, x in enumerate(noisy)])
+    raw_err = np.abs(np.array(noisy) - x0).mean()
+    assert np.abs(out[50:] - x0).mean() < 0.3 * raw_err
+
+
+def test_one_euro_matches_the_first_order_lowpass_when_beta_is_zero():
+    f = OneEuroFilter(min_cutoff=2.0, beta=0.0)
+    dt = 0.05
+    alpha = dt / (dt + 1.0 / (2 * math.pi * 2.0))
+    f(0.0, np.zeros((1, 1)))
+    y = f(dt, np.ones((1, 1)))
+    assert y[0, 0] == pytest.approx(alpha)
+    y2 = f(2 * dt, np.ones((1, 1)))
+    assert y2[0, 0] == pytest.approx(alpha + alpha * (1 - alpha))
+
+
+def test_one_euro_beta_reduces_lag_on_fast_motion():
+    def lag(beta):
+        f = OneEuroFilter(min_cutoff=0.5, beta=beta)
+        out = None
+        for k in range(100):
+            out = f(k * 0.02, np.array([[k * 0.02 * 2.0, 0.0, 0.0]]))  # 2 m/s
+        return 2.0 * 99 * 0.02 - out[0, 0]
+    assert lag(5.0) < 0.3 * lag(0.0)
+
+
+def test_one_euro_resets_on_invalid_joints_backward_time_and_gaps():
+    f = OneEuroFilter(min_cutoff=0.1, beta=0.0, max_gap=0.5)
+    f(0.0, np.zeros((2, 3)))
+    # Joint 1 invalid: NaN out, and its next value passes through unfiltered.
+    out = f(0.1, np.ones((2, 3)), valid=np.array([True, False]))
+    assert 0.0 < out[0, 0] < 1.0 and np.isnan(out[1]).all()
+    out = f(0.2, np.full((2, 3), 5.0))
+    assert out[1, 0] == 5.0 and out[0, 0] < 5.0
+    # Time going back (a looping bag): restart, the sample passes through.
+    np.testing.assert_array_equal(f(0.1, np.full((2, 3), 7.0)), np.full((2, 3), 7.0))
+    # A gap longer than max_gap: restart too.
+    np.testing.assert_array_equal(f(1.0, np.full((2, 3), -1.0)), np.full((2, 3), -1.0))
+    # NaN rows are invalid without a mask.
+    x = np.full((2, 3), 1.0)
+    x[0, 1] = np.nan
+    out = f(1.1, x)
+    assert np.isnan(out[0]).all() and np.isfinite(out[1]).all()
+    f.reset()
+    assert not f.initialised
+
+
+def test_one_euro_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="min_cutoff"):
+        OneEuroFilter(min_cutoff=0.0)
+    with pytest.raises(ValueError, match="beta"):
+        OneEuroFilter(beta=-1.0)
+    f = OneEuroFilter()
+    with pytest.raises(ValueError, match="shape"):
+        f(0.0, np.zeros(3))
+    with pytest.raises(ValueError, match="valid"):
+        f(0.0, np.zeros((2, 3)), valid=np.ones(3, bool))
