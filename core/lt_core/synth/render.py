@@ -211,6 +211,16 @@ class Capsule:
         return normal, local
 
 
+def _init_oriented(item, sizes_field: str) -> None:
+    """Normalise the centre, axes and positive per-axis sizes of an oriented primitive (frozen)."""
+    object.__setattr__(item, "center", np.asarray(item.center, dtype=np.float64).reshape(3))
+    object.__setattr__(item, "axes", _orthonormal(item.axes))
+    sizes = np.asarray(getattr(item, sizes_field), dtype=np.float64).reshape(3)
+    if not np.all(sizes > 0):
+        raise ValueError(f"{sizes_field} must be positive, got {sizes.tolist()}")
+    object.__setattr__(item, sizes_field, sizes)
+
+
 @dataclass(frozen=True)
 class Ellipsoid:
     """Centre, axes (columns, a rotation) and semi-axes in mm. Local coordinates: along the axes."""
@@ -220,12 +230,7 @@ class Ellipsoid:
     semi_axes: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "center", np.asarray(self.center, dtype=np.float64).reshape(3))
-        object.__setattr__(self, "axes", _orthonormal(self.axes))
-        semi = np.asarray(self.semi_axes, dtype=np.float64).reshape(3)
-        if not np.all(semi > 0):
-            raise ValueError(f"semi_axes must be positive, got {semi.tolist()}")
-        object.__setattr__(self, "semi_axes", semi)
+        _init_oriented(self, "semi_axes")
 
     def in_camera(self, R, t) -> "Ellipsoid":
         return Ellipsoid(R @ self.center + t, R @ self.axes, self.semi_axes)
@@ -269,12 +274,7 @@ class Box:
     half_sizes: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "center", np.asarray(self.center, dtype=np.float64).reshape(3))
-        object.__setattr__(self, "axes", _orthonormal(self.axes))
-        half = np.asarray(self.half_sizes, dtype=np.float64).reshape(3)
-        if not np.all(half > 0):
-            raise ValueError(f"half_sizes must be positive, got {half.tolist()}")
-        object.__setattr__(self, "half_sizes", half)
+        _init_oriented(self, "half_sizes")
 
     def in_camera(self, R, t) -> "Box":
         return Box(R @ self.center + t, R @ self.axes, self.half_sizes)

@@ -76,12 +76,13 @@ def triangulation_table(cameras, joints, detections, confidences):
     timings = {}
     ransac = None
     for name, run in (
-        ("DLT (all views equal)", lambda: triangulate_dlt(pts, proj).points),
-        ("RANSAC + Huber (paper baseline)", lambda: triangulate_ransac(pts, proj).points),
-        ("DLT weighted by detector confidence", lambda: triangulate_dlt(pts, proj, weights=conf).points),
+        ("DLT (all views equal)", lambda p, P, w: triangulate_dlt(p, P).points),
+        ("RANSAC + Huber (paper baseline)", lambda p, P, w: triangulate_ransac(p, P).points),
+        ("DLT weighted by detector confidence", lambda p, P, w: triangulate_dlt(p, P, weights=w).points),
     ):
+        run(pts[:1], proj[:1], conf[:1])  # warm-up: a first call pays one-time initialisation
         t0 = time.perf_counter()
-        est = run().numpy()
+        est = run(pts, proj, conf).numpy()
         timings[name] = time.perf_counter() - t0
         rows.append((name, mpjpe(est, joints), mpjpe_relative(est, joints), timings[name] * 1000.0))
         if name.startswith("RANSAC"):
