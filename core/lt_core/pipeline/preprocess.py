@@ -90,9 +90,16 @@ def crop_view(
     src, src_camera = image, camera
     factor = int(min((right - left) / out_w, (bottom - top) / out_h))
     if factor >= 2:
-        h, w = image.shape[0] // factor * factor, image.shape[1] // factor * factor
-        src = cv2.resize(image[:h, :w], (w // factor, h // factor), interpolation=cv2.INTER_AREA)
-        src_camera = camera.cropped(0, 0, w, h).resized(w // factor, h // factor, convention="exact")
+        # Only the part of the raw image that the box can read is reduced (the whole frame for a
+        # coarse pass, a fraction of it while tracking), on a grid aligned to ``factor``.
+        x0, y0, x1, y1 = _source_window(camera, (left, top, right, bottom), image.shape, margin=2 * factor)
+        x0, y0 = x0 // factor * factor, y0 // factor * factor
+        x1 = x0 + (x1 - x0) // factor * factor
+        y1 = y0 + (y1 - y0) // factor * factor
+        if x1 > x0 and y1 > y0:
+            w, h = (x1 - x0) // factor, (y1 - y0) // factor
+            src = cv2.resize(image[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA)
+            src_camera = camera.cropped(x0, y0, x1, y1).resized(w, h, convention="exact")
 
     if camera.distortion_model != "none":
         map_x, map_y = src_camera.remap_to(exact_camera)
@@ -108,6 +115,30 @@ def crop_view(
             borderMode=cv2.BORDER_CONSTANT,
         )
     return patch, patch_camera
+
+
+def _source_window(camera: Camera, box, shape, margin: int) -> tuple[int, int, int, int]:
+    """Integer (x0, y0, x1, y1) of the raw image holding every pixel a pinhole-plane box reads."""
+    left, top, right, bottom = box
+    if camera.distortion_model != "none":
+        # The box's outline through the lens (distortion bends edges; 9 points per side suffice
+        # for the smooth lens models here, the margin covers the rest).
+        t = np.linspace(0.0, 1.0, 9)
+        xs, ys = left + t * (right - left), top + t * (bottom - top)
+        outline = np.concatenate([
+            np.stack([xs, np.full_like(xs, top)], 1), np.stack([xs, np.full_like(xs, bottom)], 1),
+            np.stack([np.full_like(ys, left), ys], 1), np.stack([np.full_like(ys, right), ys], 1),
+        ])
+        raw = camera.distort_points(outline)
+        if not np.isfinite(raw).all():
+            return 0, 0, shape[1], shape[0]
+        left, top = raw.min(axis=0)
+        right, bottom = raw.max(axis=0)
+    x0 = max(0, math.floor(left) - margin)
+    y0 = max(0, math.floor(top) - margin)
+    x1 = min(shape[1], math.ceil(right) + margin)
+    y1 = min(shape[0], math.ceil(bottom) + margin)
+    return x0, y0, x1, y1
 
 
 def normalize_patches(
