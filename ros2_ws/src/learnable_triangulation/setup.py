@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "triangulation_node = learnable_triangulation.node:main",
+            "lt-bag = learnable_triangulation.bag_tools:main",
         ],
     },
 )

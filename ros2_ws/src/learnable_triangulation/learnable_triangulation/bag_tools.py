@@ -1,0 +1,504 @@
+"""``lt-bag``: rosbag2 (MCAP) tools that need no rosbag2 install, built on ``rosbags`` and rclpy.
+
+Subcommands
+    from-h36m       write one subject/action of a Human3.6M-format dataset (the prepared real
+                    data or ``lt-synth`` output) as a bag: per camera ``/<camera>/image_raw``
+                    (``sensor_msgs/Image`` rgb8; a camera name starting with a digit gets a
+                    ``cam_`` prefix, in topics and in the rig, since ROS names cannot start so, or ``/<camera>/image_raw/compressed`` with the
+                    stored JPEG bytes) and ``/<camera>/camera_info``, ``/camera_rig``
+                    (``lt_msgs/CameraRig``, metres, world frame) and ``/ground_truth/skeleton``
+                    (``lt_msgs/Skeleton3D``, metres); stamps ``frame_idx / rate``.
+    from-synthetic  the same with defaults for an ``lt-synth`` folder (first subject and action).
+    play            publish a bag's serialised messages with rclpy in real time x ``--rate``.
+    record          subscribe (raw) to topics and write their CDR to a bag.
+    eval            MPJPE (mm) of the skeletons of one topic against the ground truth topic,
+                    matched by header stamp.
+
+Bags are standard rosbag2 bags (metadata.yaml + MCAP, version 9): ``ros2 bag`` reads them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import signal
+import struct
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+GT_TOPIC = "/ground_truth/skeleton"
+PRED_TOPIC = "/triangulation_node/skeleton"
+RIG_TOPIC = "/camera_rig"
+WORLD_FRAME = "world"
+NS_PER_S = 1_000_000_000
+
+_MSG_DIR_CANDIDATES = ("ros2_ws/src/lt_msgs/msg",)
+
+
+class BagToolError(RuntimeError):
+    """A user-facing error of ``lt-bag`` (missing file, unknown subject or action, ...)."""
+
+
+# --- types ------------------------------------------------------------------------------------
+
+def _lt_msgs_dir() -> Path:
+    """The folder with lt_msgs' .msg files (source tree, or the installed share folder)."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        for rel in _MSG_DIR_CANDIDATES:
+            if (parent / rel).is_dir():
+                return parent / rel
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory("lt_msgs")) / "msg"
+        if share.is_dir():
+            return share
+    except Exception:  # noqa: BLE001 - not installed: fall through to the error
+        pass
+    raise BagToolError("cannot find the lt_msgs .msg files (ros2_ws/src/lt_msgs/msg)")
+
+
+def make_typestore():
+    """rosbags typestore of ROS 2 Jazzy plus the lt_msgs types."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for path in sorted(_lt_msgs_dir().glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"lt_msgs/msg/{path.stem}"))
+    ts.register(types)
+    return ts
+
+
+def rclpy_type(msgtype: str):
+    """The rclpy message class of ``pkg/msg/Name``."""
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def bag_qos(topic: str, msgtype: str):
+    """The offered QoS recorded in the bag's metadata (what ``ros2 bag play`` republishes with):
+    transient-local for the rig, best effort for sensor data, reliable otherwise."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(sec=0, nsec=0)
+    if topic == RIG_TOPIC or msgtype == "lt_msgs/msg/CameraRig":
+        rel, dur, depth = QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, 1
+    elif msgtype.startswith("sensor_msgs/msg/"):
+        rel, dur, depth = QosReliability.BEST_EFFORT, QosDurability.VOLATILE, 5
+    else:
+        rel, dur, depth = QosReliability.RELIABLE, QosDurability.VOLATILE, 10
+    return Qos(history=QosHistory.KEEP_LAST, depth=depth, reliability=rel, durability=dur, deadline=zero,
+               lifespan=zero, liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
+               avoid_ros_namespace_conventions=False)
+
+
+# --- from-h36m --------------------------------------------------------------------------------
+
+def ros_camera_name(name: str, prefix: str = "cam_") -> str:
+    """The camera's name in topics and in the rig: ROS name tokens must not start with a digit, so
+    Human3.6M's numeric camera ids (``54138969``) become ``cam_54138969``; other names are kept."""
+    name = str(name)
+    if not name or name[0].isdigit():
+        return prefix + name
+    return name
+
+
+def _cameras_of_subject(labels, subject_idx: int, sizes: dict, undistorted: bool):
+    from lt_core.camera.model import Camera
+
+    cams = {}
+    for c, name in enumerate(labels["camera_names"]):
+        rec = labels["cameras"][subject_idx, c]
+        width, height = sizes[name]
+        dist = np.zeros(5) if undistorted else np.asarray(rec["dist"], dtype=np.float64)
+        cams[name] = Camera(name=ros_camera_name(name), K=rec["K"], R=rec["R"], t=np.asarray(rec["t"]).reshape(3),
+                            dist=dist, distortion_model="plumb_bob", width=width, height=height,
+                            unit="mm").with_unit("m")
+    return cams
+
+
+def write_h36m_bag(root, subject: str, action: str, out, *, labels_path=None, compressed: bool = False,
+                   rate: float = 50.0, undistorted: bool = False, progress: bool = True) -> dict:
+    """Write one subject/action of a Human3.6M-format dataset as an MCAP rosbag2 bag at ``out``.
+
+    Returns a summary dict (frames, cameras, topics, path).
+    """
+    import cv2
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Point
+    from lt_core.datasets import h36m_format as fmt
+    from lt_core.skeleton import JOINT_NAMES
+    from lt_msgs.msg import Skeleton3D
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from sensor_msgs.msg import CompressedImage
+    from std_msgs.msg import Header
+    from tqdm import tqdm
+
+    from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
+
+    root = Path(root)
+    if not root.is_dir():
+        raise BagToolError(f"dataset root {root} does not exist or is not a folder")
+    if not rate > 0:
+        raise BagToolError(f"--rate must be positive, got {rate}")
+    labels_path = Path(labels_path) if labels_path else root / fmt.LABELS_FILENAME
+    try:
+        labels = fmt.load_labels(labels_path)
+    except fmt.LabelsFileError as exc:
+        raise BagToolError(str(exc)) from None
+    subjects, actions = list(labels["subject_names"]), list(labels["action_names"])
+    if subject not in subjects:
+        raise BagToolError(f"unknown subject {subject!r}; the labels have: {', '.join(subjects)}")
+    if action not in actions:
+        raise BagToolError(f"unknown action {action!r}; the labels have: {', '.join(actions)}")
+    s_idx, a_idx = subjects.index(subject), actions.index(action)
+    table = labels["table"]
+    rows = table[(table["subject_idx"] == s_idx) & (table["action_idx"] == a_idx)]
+    if len(rows) == 0:
+        raise BagToolError(f"the labels have no frames of {subject} {action}")
+    rows = rows[np.argsort(rows["frame_idx"], kind="stable")]
+    camera_names = list(labels["camera_names"])
+    out = Path(out)
+    if out.exists():
+        raise BagToolError(f"output {out} exists already")
+
+    def img_path(cam, frame_idx):
+        return fmt.image_path(root, subject, action, cam, int(frame_idx), undistorted=undistorted)
+
+    # Image sizes from the first existing image of each camera.
+    sizes = {}
+    for c, cam in enumerate(camera_names):
+        for row in rows:
+            p = img_path(cam, row["frame_idx"])
+            if p.is_file():
+                img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+                if img is None:
+                    raise BagToolError(f"cannot decode image {p}")
+                sizes[cam] = (img.shape[1], img.shape[0])
+                break
+        else:
+            raise BagToolError(f"no images of camera {cam} found (first expected at {img_path(cam, rows[0]['frame_idx'])})")
+    cameras = _cameras_of_subject(labels, s_idx, sizes, undistorted)
+
+    ts = make_typestore()
+    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        def conn(topic, msgtype):
+            return writer.add_connection(topic, msgtype, typestore=ts,
+                                         offered_qos_profiles=[bag_qos(topic, msgtype)])
+
+        img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+        img_suffix = "/image_raw/compressed" if compressed else "/image_raw"
+        img_conns = {cam: conn(f"/{ros_camera_name(cam)}{img_suffix}", img_type) for cam in camera_names}
+        info_conns = {cam: conn(f"/{ros_camera_name(cam)}/camera_info", "sensor_msgs/msg/CameraInfo")
+                      for cam in camera_names}
+        rig_conn = conn(RIG_TOPIC, "lt_msgs/msg/CameraRig")
+        gt_conn = conn(GT_TOPIC, "lt_msgs/msg/Skeleton3D")
+
+        def stamp(ns):
+            return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+        first_ns = int(round(int(rows[0]["frame_idx"]) / rate * NS_PER_S))
+        rig = cameras_to_rig({cameras[c].name: cameras[c] for c in camera_names}, Header(stamp=stamp(first_ns), frame_id=WORLD_FRAME))
+        writer.write(rig_conn, first_ns, serialize_message(rig))
+        infos = {cam: camera_to_camera_info(cameras[cam]) for cam in camera_names}
+        skipped = 0
+        for row in tqdm(rows, desc=f"{subject} {action}", unit="frame", disable=not progress):
+            frame_idx = int(row["frame_idx"])
+            ns = int(round(frame_idx / rate * NS_PER_S))
+            for c, cam in enumerate(camera_names):
+                p = img_path(cam, frame_idx)
+                if not p.is_file():
+                    skipped += 1
+                    continue
+                header = Header(stamp=stamp(ns), frame_id=f"{ros_camera_name(cam)}_optical_frame")
+                if compressed:
+                    msg = CompressedImage(header=header, format="jpeg", data=p.read_bytes())
+                else:
+                    bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+                    if bgr is None:
+                        raise BagToolError(f"cannot decode image {p}")
+                    msg = numpy_to_image(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "rgb8", header)
+                writer.write(img_conns[cam], ns, serialize_message(msg))
+                info = infos[cam]
+                info.header = header
+                writer.write(info_conns[cam], ns, serialize_message(info))
+            kp_m = np.asarray(row["keypoints"], dtype=np.float64) / 1000.0
+            sk = Skeleton3D()
+            sk.header = Header(stamp=stamp(ns), frame_id=WORLD_FRAME)
+            sk.joint_names = list(JOINT_NAMES[: len(kp_m)])
+            sk.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in kp_m]
+            sk.confidences = [1.0] * len(kp_m)
+            sk.valid = [bool(np.isfinite(p).all()) for p in kp_m]
+            sk.method = "ground_truth"
+            sk.model = ""
+            writer.write(gt_conn, ns, serialize_message(sk))
+    return {"path": str(out), "frames": int(len(rows)), "cameras": [ros_camera_name(c) for c in camera_names],
+            "missing_images": skipped}
+
+
+# --- play -------------------------------------------------------------------------------------
+
+def _restamp(raw: bytes, ns: int) -> bytes:
+    """``raw`` CDR of a message that starts with a std_msgs/Header, with the stamp set to ``ns``."""
+    little = raw[1] & 1  # encapsulation kind: 0x0001 CDR_LE, 0x0000 CDR_BE
+    packed = struct.pack("<iI" if little else ">iI", ns // NS_PER_S, ns % NS_PER_S)
+    return raw[:4] + packed + raw[12:]
+
+
+def _has_header(cls) -> bool:
+    fields = list(cls.get_fields_and_field_types().items())
+    return bool(fields) and fields[0] == ("header", "std_msgs/Header")
+
+
+def _qos_for(topic: str, msgtype: str):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+    if topic == RIG_TOPIC or msgtype == "lt_msgs/msg/CameraRig":
+        return QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    if msgtype.startswith("sensor_msgs/msg/"):
+        return qos_profile_sensor_data
+    return QoSProfile(depth=10)
+
+
+def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float = 0.0, restamp: bool = False,
+             wait_subscribers: float = 0.0) -> int:
+    """Publish the bag's messages; returns the number published."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rosbags.rosbag2 import Reader
+
+    bag = Path(bag)
+    if not bag.exists():
+        raise BagToolError(f"bag {bag} does not exist")
+    if not rate > 0:
+        raise BagToolError(f"--rate must be positive, got {rate}")
+    rclpy.init()
+    node = rclpy.create_node("lt_bag_player")
+    published = 0
+    try:
+        with Reader(bag) as reader:
+            pubs, header_of = {}, {}
+            for c in reader.connections:
+                cls = rclpy_type(c.msgtype)
+                pubs[c.id] = node.create_publisher(cls, c.topic, _qos_for(c.topic, c.msgtype))
+                header_of[c.id] = _has_header(cls)
+            deadline = time.monotonic() + wait_subscribers
+            while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs.values()):
+                time.sleep(0.05)
+            t0 = reader.start_time + int(start_offset * NS_PER_S)
+            while rclpy.ok():
+                wall0 = time.monotonic()
+                for c, t, raw in reader.messages():
+                    if t < t0 and c.topic != RIG_TOPIC:
+                        continue
+                    delay = max(0, t - t0) / NS_PER_S / rate - (time.monotonic() - wall0)
+                    if delay > 0:
+                        time.sleep(delay)
+                    if not rclpy.ok():
+                        break
+                    data = bytes(raw)
+                    if restamp and header_of[c.id]:
+                        data = _restamp(data, node.get_clock().now().nanoseconds)
+                    try:
+                        pubs[c.id].publish(data)
+                    except Exception:  # noqa: BLE001 - the context was shut down by Ctrl-C meanwhile
+                        if rclpy.ok():
+                            raise
+                        break
+                    published += 1
+                if not loop:
+                    break
+            # Leave reliable/transient-local data time to reach late subscribers.
+            time.sleep(0.3)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return published
+
+
+# --- record -----------------------------------------------------------------------------------
+
+def record_bag(out, topics, *, duration: float | None = None, discovery_timeout: float = 10.0) -> dict:
+    """Record ``topics`` (raw CDR) into a bag until SIGINT or ``duration`` seconds; returns counts."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    out = Path(out)
+    if out.exists():
+        raise BagToolError(f"output {out} exists already")
+    ts = make_typestore()
+    rclpy.init()
+    node = rclpy.create_node("lt_bag_recorder")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    counts = {t: 0 for t in topics}
+    stop = {"flag": False}
+    prev = signal.signal(signal.SIGINT, lambda *_: stop.update(flag=True))
+    try:
+        types = {}
+        deadline = time.monotonic() + discovery_timeout
+        while len(types) < len(topics) and time.monotonic() < deadline and not stop["flag"]:
+            for name, tlist in node.get_topic_names_and_types():
+                if name in counts and tlist:
+                    types[name] = tlist[0]
+            executor.spin_once(timeout_sec=0.05)
+        missing = [t for t in topics if t not in types]
+        if missing:
+            raise BagToolError(f"no publisher of {', '.join(missing)} found within {discovery_timeout} s")
+        with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            conns = {t: writer.add_connection(t, types[t], typestore=ts, offered_qos_profiles=[bag_qos(t, types[t])])
+                     for t in topics}
+
+            def callback(topic):
+                def cb(raw):
+                    writer.write(conns[topic], node.get_clock().now().nanoseconds, bytes(raw))
+                    counts[topic] += 1
+                return cb
+
+            for t in topics:
+                node.create_subscription(rclpy_type(types[t]), t, callback(t), _qos_for(t, types[t]), raw=True)
+            end = time.monotonic() + duration if duration else None
+            while not stop["flag"] and rclpy.ok() and (end is None or time.monotonic() < end):
+                executor.spin_once(timeout_sec=0.05)
+    except ExternalShutdownException:
+        pass
+    finally:
+        signal.signal(signal.SIGINT, prev)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return counts
+
+
+# --- eval -------------------------------------------------------------------------------------
+
+def _skeletons(reader, ts, topic) -> dict:
+    conns = [c for c in reader.connections if c.topic == topic]
+    out = {}
+    for c, _t, raw in reader.messages(connections=conns):
+        msg = ts.deserialize_cdr(raw, c.msgtype)
+        ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
+        valid = np.asarray(msg.valid, dtype=bool)
+        if valid.size != len(pos):
+            valid = np.ones(len(pos), dtype=bool)
+        out[ns] = (pos, valid & np.isfinite(pos).all(axis=1))
+    return out
+
+
+def evaluate_bag(bag, *, gt_topic: str = GT_TOPIC, topic: str = PRED_TOPIC) -> dict:
+    """MPJPE in mm of ``topic``'s skeletons against ``gt_topic``'s, matched by header stamp."""
+    from rosbags.rosbag2 import Reader
+
+    bag = Path(bag)
+    if not bag.exists():
+        raise BagToolError(f"bag {bag} does not exist")
+    ts = make_typestore()
+    with Reader(bag) as reader:
+        topics = sorted({c.topic for c in reader.connections})
+        for t in (gt_topic, topic):
+            if t not in topics:
+                raise BagToolError(f"bag {bag} has no topic {t}; it has: {', '.join(topics)}")
+        gt, pred = _skeletons(reader, ts, gt_topic), _skeletons(reader, ts, topic)
+    errors = []
+    matched = 0
+    for ns, (p, pv) in pred.items():
+        if ns not in gt:
+            continue
+        g, gv = gt[ns]
+        if len(g) != len(p):
+            continue
+        matched += 1
+        ok = pv & gv
+        errors.extend(np.linalg.norm(p[ok] - g[ok], axis=1) * 1000.0)
+    mpjpe = float(np.mean(errors)) if errors else float("nan")
+    return {"mpjpe_mm": mpjpe, "matched": matched, "predictions": len(pred), "ground_truth": len(gt),
+            "joints": len(errors)}
+
+
+# --- CLI --------------------------------------------------------------------------------------
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="lt-bag", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def add_convert(p, synthetic):
+        p.add_argument("--root", required=True, help="dataset folder (with the labels file)")
+        p.add_argument("--labels", help="labels file (default: <root>/human36m-multiview-labels-GTbboxes.npy)")
+        p.add_argument("--subject", required=not synthetic, help="subject, e.g. S9" + (" (default: the first)" if synthetic else ""))
+        p.add_argument("--action", required=not synthetic, help="action folder, e.g. Directions-1" + (" (default: the first)" if synthetic else ""))
+        p.add_argument("--out", required=True, help="output bag folder (must not exist)")
+        p.add_argument("--compressed", action="store_true", help="write the JPEG bytes as CompressedImage")
+        p.add_argument("--rate", type=float, default=50.0, help="frame rate of frame_idx (Hz, default 50)")
+        p.add_argument("--undistorted", action="store_true", help="use imageSequence-undistorted, zero distortion")
+        p.add_argument("--no-progress", action="store_true")
+
+    add_convert(sub.add_parser("from-h36m", help="Human3.6M-format subject/action -> bag"), False)
+    add_convert(sub.add_parser("from-synthetic", help="lt-synth folder -> bag"), True)
+    p = sub.add_parser("play", help="publish a bag")
+    p.add_argument("--bag", required=True)
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor")
+    p.add_argument("--loop", action="store_true")
+    p.add_argument("--start-offset", type=float, default=0.0, help="seconds into the bag to start at")
+    p.add_argument("--restamp", action="store_true", help="set header stamps to now")
+    p.add_argument("--wait-subscribers", type=float, default=0.0,
+                   help="wait up to this many seconds for a subscriber on every topic before playing")
+    p = sub.add_parser("record", help="record topics to a bag")
+    p.add_argument("--out", required=True)
+    p.add_argument("--topics", nargs="+", required=True)
+    p.add_argument("--duration", type=float, help="seconds (default: until Ctrl-C)")
+    p = sub.add_parser("eval", help="MPJPE of recorded skeletons vs ground truth")
+    p.add_argument("--bag", required=True)
+    p.add_argument("--gt-topic", default=GT_TOPIC)
+    p.add_argument("--topic", default=PRED_TOPIC)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command in ("from-h36m", "from-synthetic"):
+            subject, action = args.subject, args.action
+            if args.command == "from-synthetic" and (subject is None or action is None):
+                from lt_core.datasets import h36m_format as fmt
+                labels_path = Path(args.labels) if args.labels else Path(args.root) / fmt.LABELS_FILENAME
+                if not Path(args.root).is_dir():
+                    raise BagToolError(f"dataset root {args.root} does not exist or is not a folder")
+                try:
+                    labels = fmt.load_labels(labels_path)
+                except fmt.LabelsFileError as exc:
+                    raise BagToolError(str(exc)) from None
+                subject = subject or labels["subject_names"][0]
+                action = action or labels["action_names"][0]
+            s = write_h36m_bag(args.root, subject, action, args.out, labels_path=args.labels,
+                               compressed=args.compressed, rate=args.rate, undistorted=args.undistorted,
+                               progress=not args.no_progress)
+            print(f"wrote {s['path']}: {s['frames']} frames x {len(s['cameras'])} cameras"
+                  + (f" ({s['missing_images']} images missing)" if s["missing_images"] else ""))
+        elif args.command == "play":
+            n = play_bag(args.bag, rate=args.rate, loop=args.loop, start_offset=args.start_offset,
+                         restamp=args.restamp, wait_subscribers=args.wait_subscribers)
+            print(f"published {n} messages")
+        elif args.command == "record":
+            counts = record_bag(args.out, args.topics, duration=args.duration)
+            print("recorded " + ", ".join(f"{t}: {n}" for t, n in counts.items()))
+        elif args.command == "eval":
+            r = evaluate_bag(args.bag, gt_topic=args.gt_topic, topic=args.topic)
+            print(f"MPJPE {r['mpjpe_mm']:.2f} mm over {r['matched']} matched skeletons "
+                  f"({r['predictions']} predictions, {r['ground_truth']} ground truth, {r['joints']} joints)")
+    except BagToolError as exc:
+        print(f"lt-bag: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
