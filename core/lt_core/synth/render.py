@@ -148,6 +148,14 @@ class Sphere:
         return rel / np.float32(self.radius), rel
 
 
+def _init_segment(item) -> None:
+    """Normalise the end points and check the radius of a segment primitive (frozen)."""
+    object.__setattr__(item, "p0", np.asarray(item.p0, dtype=np.float64).reshape(3))
+    object.__setattr__(item, "p1", np.asarray(item.p1, dtype=np.float64).reshape(3))
+    if not item.radius > 0:
+        raise ValueError(f"radius must be positive, got {item.radius}")
+
+
 @dataclass(frozen=True)
 class Capsule:
     """Segment ``p0``-``p1`` with a radius: a cylinder with hemispherical ends.
@@ -160,10 +168,7 @@ class Capsule:
     radius: float
 
     def __post_init__(self):
-        object.__setattr__(self, "p0", np.asarray(self.p0, dtype=np.float64).reshape(3))
-        object.__setattr__(self, "p1", np.asarray(self.p1, dtype=np.float64).reshape(3))
-        if not self.radius > 0:
-            raise ValueError(f"radius must be positive, got {self.radius}")
+        _init_segment(self)
 
     @property
     def length(self) -> float:
@@ -319,10 +324,7 @@ class Cylinder:
     radius: float
 
     def __post_init__(self):
-        object.__setattr__(self, "p0", np.asarray(self.p0, dtype=np.float64).reshape(3))
-        object.__setattr__(self, "p1", np.asarray(self.p1, dtype=np.float64).reshape(3))
-        if not self.radius > 0:
-            raise ValueError(f"radius must be positive, got {self.radius}")
+        _init_segment(self)
         if np.linalg.norm(self.p1 - self.p0) <= 0:
             raise ValueError("a cylinder needs p1 != p0")
 
