@@ -1,21 +1,32 @@
-# lt-train --config config/models/live_alg.yaml
-# Data: lt-synth --out data/synth/train --motion 01_01 --rig h36m --num-rigs 8 --frames 400
-#       lt-synth --out data/synth/test  --motion 01_03 --rig h36m --num-rigs 2  --frames 200 --seed 1
+# Stage 2b of the shipped weights: the algebraic model with learned confidences, from the
+# stage-1 2D backbone (non-strict init: the confidence head starts from scratch); same steps and
+# losses as stage 2a (live_alg_noconf.yaml).
+#   lt-train --config config/models/live_alg.yaml
 name: live_alg
 model: live_alg
+init_weights: runs/live_backbone_2d/weights.pth
 out_dir: runs/live_alg
 seed: 0
 device: auto
-amp: none
+amp: bf16
 batch_size: 8
-epochs: 10
-lr: 1.0e-4            # no pretrained backbone here: higher than the paper's 1e-5 fine-tuning rate
+epochs: 100           # bounded by max_steps
+max_steps: 1000
+lr: 3.0e-4            # fine-tuning the stage-1 backbone with the triangulation loss
+lr_schedule: cosine
+warmup_steps: 50
+loss_2d_weight: 1.0   # soft-argmax 2D L1 (crop px)
+heatmap_loss_weight: 10.0  # keeps the stage-1 heatmaps sharp
 soft_mse_threshold: 400.0
 log_every: 20
+checkpoint_every: 200
+val_every: 300
+val_max_samples: 150
 data:
   root: data/synth/train
   val_root: data/synth/test   # the held-out motion 01_03, never mixed with training
-  every_nth_val: 5
+  every_nth_val: 1
+  num_workers: 1
   min_views: 2
   box_jitter: true
-  p_whole_frame: 0.1  # the live pipeline's coarse pass feeds whole letterboxed frames
+  p_whole_frame: 0.1

@@ -245,3 +245,81 @@ def volumetric_loss(
     if beta == 0:
         return l1
     return l1 + beta * volumetric_ce_loss(probabilities_at_gt, valid)
+
+
+def keypoints_2d_loss(pred: Tensor, target: Tensor, weights: Tensor, *, scale: float = 1.0) -> Tensor:
+    """L1 between per-view 2D joints: sum |scale x (pred - target)| x weights / (2 x sum(weights)).
+
+    The 2D supervision that the paper gets from its COCO-pretrained backbone: with no pretrained
+    weights at hand, adding it to the triangulation losses teaches the heatmaps directly (and
+    keeps a volumetric model's own heatmaps, which place its cube at inference, meaningful).
+
+    Args:
+        pred, target: (B, V, J, 2) pixel coordinates (NaN allowed where the weight is 0).
+        weights: (B, V, J) bool or float: which view/joint pairs count (e.g. seen, inside the crop).
+        scale: multiplier of the coordinates (e.g. 1 / crop size for a size-free loss).
+    Returns:
+        scalar tensor in scaled pixels (0 with zero gradient when nothing counts).
+    """
+    _check_positive("scale", scale)
+    if not isinstance(pred, Tensor) or pred.ndim != 4 or pred.shape[-1] != 2:
+        raise ValueError(f"pred must have shape (B, V, J, 2), got {tuple(getattr(pred, 'shape', ()))}")
+    if not isinstance(target, Tensor) or target.shape != pred.shape:
+        raise ValueError(f"target must have the shape of pred {tuple(pred.shape)}, got {tuple(getattr(target, 'shape', ()))}")
+    if not isinstance(weights, Tensor) or weights.shape != pred.shape[:3]:
+        raise ValueError(f"weights must have shape {tuple(pred.shape[:3])}, got {tuple(getattr(weights, 'shape', ()))}")
+    weights = weights.to(pred.dtype)
+    zero = torch.zeros((), dtype=pred.dtype, device=pred.device)
+    diff = torch.where((weights != 0)[..., None], (pred - target.to(pred.dtype)) * scale, zero)
+    return (diff.abs() * weights[..., None]).sum() / (2.0 * weights.sum().clamp(min=1.0))
+
+
+def gaussian_heatmaps(coords: Tensor, size: tuple[int, int], sigma: float) -> Tensor:
+    """Unnormalised Gaussians (peak 1) centred at ``coords``, the 2D targets of "simple baselines".
+
+    Args:
+        coords: (..., 2) heatmap-pixel coordinates (x, y), pixel centres at integers.
+        size: (h, w) of the heatmaps.
+        sigma: standard deviation in heatmap pixels.
+    Returns:
+        (..., h, w) in coords' dtype.
+    """
+    _check_positive("sigma", sigma)
+    h, w = size
+    ys = torch.arange(h, dtype=coords.dtype, device=coords.device)
+    xs = torch.arange(w, dtype=coords.dtype, device=coords.device)
+    dx = (xs - coords[..., 0:1]) ** 2  # (..., w)
+    dy = (ys - coords[..., 1:2]) ** 2  # (..., h)
+    return torch.exp(-(dy[..., :, None] + dx[..., None, :]) / (2.0 * sigma**2))
+
+
+def heatmap_mse_loss(heatmaps: Tensor, coords: Tensor, weights: Tensor, *, sigma: float = 1.5) -> Tensor:
+    """Squared error of heatmaps against Gaussian targets at ``coords``: sum over pixels, mean over
+    the counted (view, joint) pairs.
+
+    How "simple baselines" trains its 2D heatmaps (the backbone the paper starts from, pretrained
+    on COCO): regressed directly, not through a softmax. Those heatmaps peak near 1 at the joint,
+    which the soft-argmax's x100 multiplier then turns into a sharp distribution.
+
+    Args:
+        heatmaps: (B, V, J, h, w) raw heatmaps (the model's output before the soft-argmax).
+        coords: (B, V, J, 2) target positions in heatmap pixels (NaN allowed where not counted).
+        weights: (B, V, J) bool or float.
+        sigma: target width in heatmap pixels.
+    Returns:
+        scalar tensor (0 with zero gradient when nothing counts).
+    """
+    if not isinstance(heatmaps, Tensor) or heatmaps.ndim != 5:
+        raise ValueError(f"heatmaps must have shape (B, V, J, h, w), got {tuple(getattr(heatmaps, 'shape', ()))}")
+    if not isinstance(coords, Tensor) or coords.shape != heatmaps.shape[:3] + (2,):
+        raise ValueError(f"coords must have shape {tuple(heatmaps.shape[:3]) + (2,)}, "
+                         f"got {tuple(getattr(coords, 'shape', ()))}")
+    if not isinstance(weights, Tensor) or weights.shape != heatmaps.shape[:3]:
+        raise ValueError(f"weights must have shape {tuple(heatmaps.shape[:3])}, got {tuple(getattr(weights, 'shape', ()))}")
+    weights = weights.to(heatmaps.dtype)
+    counted = weights != 0
+    safe = torch.where(counted[..., None], coords.to(heatmaps.dtype), torch.zeros_like(coords, dtype=heatmaps.dtype))
+    target = gaussian_heatmaps(safe, heatmaps.shape[-2:], sigma)
+    per_map = ((heatmaps - target) ** 2).sum(dim=(-2, -1))
+    per_map = torch.where(counted, per_map, torch.zeros_like(per_map))
+    return (per_map * weights).sum() / weights.sum().clamp(min=1.0)

@@ -7,6 +7,9 @@ import torch
 
 from lt_core.losses import (
     CE_EPS,
+    gaussian_heatmaps,
+    heatmap_mse_loss,
+    keypoints_2d_loss,
     l1_loss,
     pelvis_relative,
     relative_where,
@@ -220,3 +223,43 @@ def test_bad_input_raises():
         pelvis_relative(pred, 40)
     with pytest.raises(ValueError, match="torch"):
         l1_loss(pred.numpy(), pred.numpy())
+
+
+def test_keypoints_2d_loss_value_mask_and_nan_safety():
+    pred = torch.zeros(1, 2, 3, 2, dtype=torch.float64, requires_grad=True)
+    target = torch.tensor([[[[3.0, 4.0], [1.0, -1.0], [float("nan"), 0.0]],
+                            [[10.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]], dtype=torch.float64)
+    weights = torch.tensor([[[True, True, False], [False, True, True]]])
+    loss = keypoints_2d_loss(pred, target, weights)
+    # |3|+|4| + |1|+|-1| + 0 + 0 over 2 x 4 counted pairs; the NaN target and the 10 px miss are not counted
+    assert loss.item() == pytest.approx(9.0 / 8.0)
+    loss.backward()
+    assert torch.isfinite(pred.grad).all() and pred.grad[0, 1, 0].abs().sum() == 0
+    assert keypoints_2d_loss(pred, target, weights, scale=0.5).item() == pytest.approx(9.0 / 16.0)
+    nothing = keypoints_2d_loss(pred, target, torch.zeros(1, 2, 3, dtype=torch.bool))
+    assert nothing.item() == 0.0
+    with pytest.raises(ValueError, match="weights must have shape"):
+        keypoints_2d_loss(pred, target, weights[:, :1])
+
+
+def test_gaussian_heatmaps_peak_where_asked():
+    coords = torch.tensor([[3.0, 5.0], [0.5, 0.0]], dtype=torch.float64)
+    maps = gaussian_heatmaps(coords, (8, 6), sigma=1.0)
+    assert maps.shape == (2, 8, 6)
+    assert maps[0, 5, 3] == 1.0 and maps[0].argmax() == 5 * 6 + 3  # (x=3, y=5): row 5, column 3
+    assert maps[1, 0, 0] == pytest.approx(math.exp(-0.125)) and maps[1, 0, 1] == pytest.approx(math.exp(-0.125))
+
+
+def test_heatmap_mse_loss_zero_at_target_and_masked():
+    coords = torch.tensor([[[[2.0, 3.0], [float("nan"), 1.0]]]], dtype=torch.float64)  # (1, 1, 2, 2)
+    weights = torch.tensor([[[True, False]]])
+    perfect = torch.zeros(1, 1, 2, 6, 6, dtype=torch.float64)
+    perfect[0, 0, 0] = gaussian_heatmaps(coords[0, 0, 0], (6, 6), 1.5)
+    assert heatmap_mse_loss(perfect, coords, weights).item() == pytest.approx(0.0, abs=1e-12)
+    flat = torch.zeros_like(perfect, requires_grad=True)
+    loss = heatmap_mse_loss(flat, coords, weights)
+    assert loss.item() == pytest.approx(float((perfect[0, 0, 0] ** 2).sum()))
+    loss.backward()
+    assert torch.isfinite(flat.grad).all() and flat.grad[0, 0, 1].abs().sum() == 0  # the masked joint
+    with pytest.raises(ValueError, match="coords must have shape"):
+        heatmap_mse_loss(flat, coords[..., :1], weights)

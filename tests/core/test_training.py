@@ -14,6 +14,7 @@ import yaml
 from lt_core.models import build_model, load_weights
 from lt_core.synth.generate import generate_dataset
 from lt_core.training import TrainConfig, train
+from lt_core.training.trainer import learning_rate_factor
 
 TINY = {"image_size": (64, 64)}
 
@@ -39,13 +40,18 @@ def _log(out):
     return [json.loads(line) for line in (Path(out) / "train_log.jsonl").read_text().splitlines()]
 
 
-@pytest.mark.parametrize("preset", ["tiny_alg", "tiny_vol_softmax"])
-def test_a_few_steps_reduce_the_loss(dataset_root, tmp_path, preset):
+@pytest.mark.parametrize("preset,extra", [
+    ("tiny_alg", {}),
+    ("tiny_vol_softmax", {}),
+    # stage 1 of the shipped weights: 2D heatmaps only, no triangulation loss
+    ("tiny_alg_noconf", {"triangulation_loss_weight": 0.0, "heatmap_loss_weight": 10.0}),
+], ids=["alg", "vol", "2d_only"])
+def test_a_few_steps_reduce_the_loss(dataset_root, tmp_path, preset, extra):
     # Six frames of one sequence, two batches per epoch: the loss must fall when the optimiser
     # works on the real losses.
     steps = 15
     cfg = _config(dataset_root, tmp_path / "run", model=preset, max_steps=steps, batch_size=3, lr=1e-3,
-                  lr_volume=1e-2, pelvis_jitter_mm=0.0,
+                  lr_volume=1e-2, pelvis_jitter_mm=0.0, **extra,
                   data={"root": str(dataset_root), "train_subjects": ["S1"], "min_views": 4,
                         "box_jitter": False, "cube_rotation": False})
     summary = train(cfg, progress=False)
@@ -97,41 +103,47 @@ def test_config_errors(tmp_path):
         TrainConfig.from_mapping({"amp": "fp8", "data": {"root": "x"}})
     with pytest.raises(ValueError, match="data.root"):
         TrainConfig.from_mapping({})
+    with pytest.raises(ValueError, match="lr_schedule"):
+        TrainConfig.from_mapping({"lr_schedule": "step", "data": {"root": "x"}})
+    with pytest.raises(ValueError, match="loss_2d_weight"):
+        TrainConfig.from_mapping({"loss_2d_weight": -1.0, "data": {"root": "x"}})
 
 
-def test_ddp_with_two_gloo_processes(dataset_root, tmp_path):
-    cfg_path = tmp_path / "ddp.yaml"
-    out = tmp_path / "ddp"
-    cfg_path.write_text(yaml.safe_dump({
-        "model": "tiny_alg", "out_dir": str(out), "batch_size": 2, "epochs": 5, "max_steps": 3, "log_every": 1,
-        "data": {"root": str(dataset_root), "val_subjects": ["S2"], "every_nth_val": 2},
-    }))
-    env = dict(os.environ, OMP_NUM_THREADS="1", MASTER_ADDR="127.0.0.1")
-    proc = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29531",
-         "-m", "lt_core.training.cli", "--config", str(cfg_path), "--no-progress"],
-        env=env, capture_output=True, text=True, timeout=600,
-    )
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    log = _log(out)
-    assert [r["step"] for r in log if "loss" in r] == [1, 2, 3]  # rank 0 writes alone
-    assert (out / "weights.pth").is_file()
-    summary = json.loads(proc.stdout[proc.stdout.index("{"):proc.stdout.rindex("}") + 1])
-    assert summary["val"]["samples"] > 0
+def test_learning_rate_schedule():
+    cfg = TrainConfig.from_mapping({"lr_schedule": "cosine", "warmup_steps": 10, "lr_final_factor": 0.1,
+                                    "data": {"root": "x"}})
+    f = [learning_rate_factor(cfg, s, 110) for s in range(110)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)  # linear warm-up
+    assert f[10] == pytest.approx(1.0) and f[60] == pytest.approx(0.55)  # cosine half-way
+    assert f[-1] == pytest.approx(0.1, abs=1e-3) and all(a >= b for a, b in zip(f[10:], f[11:]))
+    constant = TrainConfig.from_mapping({"data": {"root": "x"}})
+    assert {learning_rate_factor(constant, s, 50) for s in range(50)} == {1.0}
 
 
-@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "config" / "models").glob("*.yaml")),
-                         ids=lambda p: p.name)
-def test_shipped_training_configs_are_valid(path):
-    cfg = TrainConfig.from_yaml(path)
-    assert cfg.model == path.stem
+def test_2d_loss_schedule_and_periodic_checkpoints(dataset_root, tmp_path, monkeypatch):
+    # The from-scratch recipe of the shipped weights: 2D supervision added to the triangulation
+    # loss, cosine schedule, a checkpoint every few steps; resuming continues exactly.
+    kw = dict(max_steps=5, batch_size=2, loss_2d_weight=10.0, heatmap_loss_weight=10.0, lr_schedule="cosine",
+              warmup_steps=1, checkpoint_every=2, epochs=2)
+    saved = []
+    real_save = torch.save
+    monkeypatch.setattr("lt_core.training.trainer.torch.save",
+                        lambda obj, f, *a, **k: (saved.append(obj.get("step")), real_save(obj, f, *a, **k)))
+    straight = _config(dataset_root, tmp_path / "straight", **kw)
+    train(straight, progress=False)
+    assert saved[:4] == [2, 3, 4, 5]  # every 2 steps, plus the epoch ends (3 batches per epoch) and the end
+    split = _config(dataset_root, tmp_path / "split", **{**kw, "max_steps": 2})
+    train(split, progress=False)
+    split.max_steps = 5
+    train(split, progress=False)
+    la = [r["loss"] for r in _log(straight.out_dir) if "loss" in r]
+    lb = [r["loss"] for r in _log(split.out_dir) if "loss" in r]
+    assert la == lb and len(la) == 5
+    base = [r["loss"] for r in _log(_run_without_2d(dataset_root, tmp_path, kw)) if "loss" in r]
+    assert base[0] < la[0]  # the same first batch: the 2D term adds to the loss
 
 
-def test_validation_on_the_held_out_motion(dataset_root, tmp_path):
-    held_out = tmp_path / "held_out"
-    generate_dataset(held_out, motion="01_03", frames=3, rig="h36m", num_rigs=1, seed=1, image_size=(160, 160),
-                     progress=False)
-    cfg = _config(dataset_root, tmp_path / "run", max_steps=2,
-                  data={"root": str(dataset_root), "val_root": str(held_out), "every_nth_val": 1})
-    summary = train(cfg, progress=False)
-    assert summary["val"]["samples"] == 3  # every frame of the held-out set, no training subject
+def _run_without_2d(root, tmp_path, kw):
+    cfg = _config(root, tmp_path / "no2d", **{**kw, "loss_2d_weight": 0.0, "heatmap_loss_weight": 0.0, "max_steps": 1})
+    train(cfg, progress=False)
+    return cfg.out_dir

@@ -163,7 +163,7 @@ def test_mismatch_errors_name_file_and_keys(tmp_path):
     # Non-strict tolerates missing / unexpected keys, never a shape mismatch.
     noconf = build_model("tiny_alg_noconf")
     load_weights(noconf, path, strict=False)
-    with pytest.raises(WeightsMismatchError, match=r"shape mismatch.*file \(256, 512, 3, 3\) vs model \(32, 512, 3, 3\)"):
+    with pytest.raises(WeightsMismatchError, match=r"shape mismatch.*backbone\.conv1\.weight: file \(32, 3, 7, 7\) vs model \(64, 3, 7, 7\)"):
         load_weights(build_model("tiny_alg"), save_weights(build_model("live_alg"), tmp_path / "live.pth"), strict=False)
 
 

@@ -48,6 +48,7 @@ class ModelConfig:
     method: str = "algebraic"
     # 2D backbone
     backbone_depth: int = 152
+    backbone_width: int = 64  # stem / first-stage channels (64: the standard ResNet)
     num_deconv: int = 3
     deconv_channels: int = 256
     num_joints: int = NUM_JOINTS
@@ -95,6 +96,9 @@ class ModelConfig:
             bad("backbone_depth", f"must be one of {sorted(RESNET_LAYOUTS)}")
         if not 0 <= self.num_deconv <= 5:
             bad("num_deconv", "must be in 0..5")
+        if isinstance(self.backbone_width, bool) or int(self.backbone_width) != self.backbone_width \
+                or self.backbone_width < 1:
+            bad("backbone_width", "must be a positive integer")
         if self.deconv_channels < 1 or self.num_joints < 1:
             bad("deconv_channels" if self.deconv_channels < 1 else "num_joints", "must be positive")
         if len(self.image_size) != 2 or any(int(s) != s or s <= 0 or s % 32 for s in self.image_size):
@@ -160,14 +164,18 @@ def _check_fields(values: Mapping[str, Any]) -> None:
 
 _PAPER = ModelConfig(name="paper", pixel_convention="published")
 
-# Live (CPU) presets: ResNet-18 trunk, 3 deconvs of 128 channels, narrow confidence heads, exact
-# conventions and plain RGB ImageNet normalisation (we train these ourselves).
+# Live (CPU) presets: a half-width ResNet-18 trunk (32-64-128-256 channels: a quarter of the
+# compute and parameters), 3 deconvs of 128 channels, narrow confidence heads, exact conventions
+# and plain RGB ImageNet normalisation (we train these ourselves, from scratch). 128x128 crops
+# (32x32 heatmaps) for every method. Chosen for 2 CPU cores: 4 views in a few tens of ms, a
+# training step 4x cheaper than the full-width trunk, and three shipped models in < 30 MB (fp16).
 _LIVE = dataclasses.replace(
     _PAPER,
     name="live",
     backbone_depth=18,
+    backbone_width=32,
     deconv_channels=128,
-    image_size=(192, 192),
+    image_size=(128, 128),
     confidence_conv_channels=(256, 128),
     confidence_fc_channels=(256, 128),
     pixel_convention="exact",
@@ -184,7 +192,6 @@ _LIVE_VOL = dataclasses.replace(
     _LIVE,
     method="volumetric",
     use_confidences=False,
-    image_size=(128, 128),
     volume_size=32,
     volume_features=16,
     v2v_front_channels=16,
@@ -196,6 +203,7 @@ _LIVE_VOL = dataclasses.replace(
 _TINY = dataclasses.replace(
     _LIVE,
     name="tiny",
+    backbone_width=64,
     deconv_channels=32,
     image_size=(64, 64),
     confidence_conv_channels=(32, 32),
@@ -285,6 +293,7 @@ def build_model(name: Union[str, ModelConfig], **overrides) -> nn.Module:
         ),
         confidence_conv_channels=config.confidence_conv_channels,
         confidence_fc_channels=config.confidence_fc_channels,
+        width=config.backbone_width,
     )
     if config.method == "algebraic":
         model = AlgebraicTriangulationNet(

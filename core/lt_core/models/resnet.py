@@ -119,6 +119,9 @@ class PoseResNet(nn.Module):
             0 for none.
         confidence_conv_channels, confidence_fc_channels: widths of both heads; the paper's (512, 256)
             and (512, 256) read a 2048-channel layer4, smaller backbones want narrower heads.
+        width: channels of the stem and of the first stage (the stages have width x 1, 2, 4, 8):
+            64 is the standard ResNet (and the only width that published weights fit); 32 gives a
+            quarter of the trunk's compute and parameters.
     """
 
     def __init__(
@@ -131,12 +134,15 @@ class PoseResNet(nn.Module):
         vol_confidence_outputs: int = 0,
         confidence_conv_channels: Sequence[int] = (512, 256),
         confidence_fc_channels: Sequence[int] = (512, 256),
+        width: int = 64,
     ):
         super().__init__()
         if depth not in RESNET_LAYOUTS:
             raise ValueError(f"depth must be one of {sorted(RESNET_LAYOUTS)}, got {depth!r}")
         if not 0 <= num_deconv <= 5:
             raise ValueError(f"num_deconv must be in 0..5 (the trunk has stride 32), got {num_deconv!r}")
+        if width < 1:
+            raise ValueError(f"width must be positive, got {width!r}")
         if num_joints < 1 or deconv_channels < 1:
             raise ValueError(f"num_joints and deconv_channels must be positive, got {num_joints}, {deconv_channels}")
         block, layout = RESNET_LAYOUTS[depth]
@@ -144,13 +150,13 @@ class PoseResNet(nn.Module):
         self.num_joints = num_joints
         self.num_deconv = num_deconv
 
-        self.conv1 = nn.Conv2d(3, 64, 7, stride=2, padding=3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
+        self.conv1 = nn.Conv2d(3, width, 7, stride=2, padding=3, bias=False)
+        self.bn1 = nn.BatchNorm2d(width)
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
-        channels = 64
+        channels = width
         stages = []
-        for i, (planes, blocks) in enumerate(zip((64, 128, 256, 512), layout)):
+        for i, (planes, blocks) in enumerate(zip((width, 2 * width, 4 * width, 8 * width), layout)):
             stride = 1 if i == 0 else 2
             layers = []
             for b in range(blocks):
@@ -158,7 +164,7 @@ class PoseResNet(nn.Module):
                 channels = planes * block.expansion
             stages.append(nn.Sequential(*layers))
         self.layer1, self.layer2, self.layer3, self.layer4 = stages
-        self.trunk_channels = channels  # 512 (basic) or 2048 (bottleneck)
+        self.trunk_channels = channels  # 8 x width (basic) or 32 x width (bottleneck)
         # Heads registered before the upsampling layers: the published state dict lists them there.
         self.alg_confidences = (
             ConfidenceHead(channels, alg_confidence_outputs, confidence_conv_channels, confidence_fc_channels)

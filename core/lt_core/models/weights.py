@@ -30,7 +30,8 @@ from typing import Any, Optional, Union
 import torch
 from torch import Tensor, nn
 
-__all__ = ["load_weights", "save_weights", "read_checkpoint", "WeightsMismatchError", "BACKBONE_PREFIX"]
+__all__ = ["load_weights", "save_weights", "read_checkpoint", "WeightsMismatchError", "BACKBONE_PREFIX",
+           "default_weights_path", "export_weights", "DEFAULT_WEIGHTS_DIR"]
 
 log = logging.getLogger(__name__)
 
@@ -253,3 +254,55 @@ def save_weights(
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+# The default weights shipped with the package (trained by tools/train_default_weights.sh).
+DEFAULT_WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "data" / "weights"
+
+
+def default_weights_path(preset: str) -> Path:
+    """Path of the shipped weights of ``preset``; FileNotFoundError (listing what ships) if none."""
+    path = DEFAULT_WEIGHTS_DIR / f"{preset}.pth"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in DEFAULT_WEIGHTS_DIR.glob("*.pth"))
+        raise FileNotFoundError(f"no shipped weights for preset {preset!r} (shipped: {shipped}); "
+                                f"pass a weights file trained with lt-train")
+    return path
+
+
+def export_weights(source, destination, *, half: bool = True, overwrite: bool = False) -> Path:
+    """Re-save a training run's weights (or a checkpoint) for shipping: the preset's model is
+    rebuilt from the file's metadata and loaded strictly, so a file that does not fit is refused."""
+    from .presets import build_model
+
+    state, meta, label = read_checkpoint(source)
+    preset = meta.get("preset")
+    if not preset:
+        raise ValueError(f"{label} records no preset: cannot rebuild its model")
+    model = load_weights(build_model(preset, **(meta.get("overrides") or {})), state, strict=True)
+    extra = {k: v for k, v in meta.items() if k not in ("format", "half", "preset", "config")}
+    return save_weights(model, destination, half=half, metadata=extra, overwrite=overwrite)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m lt_core.models.weights",
+                                     description="Re-save weights for shipping (strict load, optional fp16).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    export = sub.add_parser("export", help="SRC -> DST, loaded strictly into the preset recorded in SRC")
+    export.add_argument("source")
+    export.add_argument("destination")
+    export.add_argument("--half", action="store_true", help="store float tensors as float16")
+    export.add_argument("--overwrite", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        path = export_weights(args.source, args.destination, half=args.half, overwrite=args.overwrite)
+    except (OSError, ValueError) as exc:
+        parser.exit(2, f"error: {exc}\n")
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -10,6 +11,7 @@ from ..models import get_config
 
 AMP_MODES = ("none", "bf16", "fp16")
 PELVIS_SOURCES = ("gt", "model")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass
@@ -53,12 +55,21 @@ class TrainConfig:
     max_steps: int | None = None  # stop early after this many optimiser steps
     lr: float = 1e-5  # backbone (and the whole algebraic model), the paper's algebraic setting
     lr_volume: float = 1e-3  # volumetric part: feature 1x1 conv and V2V
+    lr_schedule: str = "constant"  # or "cosine": decay to lr_final_factor x lr over the run
+    lr_final_factor: float = 0.01
+    warmup_steps: int = 0  # linear warm-up of the learning rates
+    triangulation_loss_weight: float = 1.0  # the paper's 3D loss; 0: 2D only (pretraining a backbone)
+    # 2D supervision for backbones trained from scratch (the paper starts from a COCO-trained one):
+    loss_2d_weight: float = 0.0  # > 0: add the L1 of the soft-argmax 2D joints (crop pixels)
+    heatmap_loss_weight: float = 0.0  # > 0: add the heatmap MSE against Gaussians ("simple baselines")
+    heatmap_sigma: float = 1.5  # of those Gaussians, heatmap pixels
     soft_mse_threshold: float = 400.0  # cm^2 (coordinates scaled by 0.1)
     volumetric_beta: float = 0.01
     pelvis_source: str = "gt"  # cube centre while training: ground truth (+ jitter) or the model's own
     pelvis_jitter_mm: float = 100.0  # so the net tolerates a pelvis off by a few centimetres
     log_every: int = 10
     val_every: int = 0  # steps; 0: at the end of each epoch
+    checkpoint_every: int = 0  # steps; 0: at the end of each epoch only
     val_max_samples: int | None = None
 
     @classmethod
@@ -98,6 +109,18 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0 or self.lr_volume <= 0:
             raise ValueError("learning rates must be positive")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not 0 <= self.lr_final_factor <= 1:
+            raise ValueError(f"lr_final_factor must be in [0, 1], got {self.lr_final_factor}")
+        for name in ("warmup_steps", "checkpoint_every", "val_every"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("loss_2d_weight", "heatmap_loss_weight", "triangulation_loss_weight"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)}")
+        if not (math.isfinite(self.heatmap_sigma) and self.heatmap_sigma > 0):
+            raise ValueError(f"heatmap_sigma must be a positive number, got {self.heatmap_sigma}")
         if not self.data.root:
             raise ValueError("data.root is required")
 

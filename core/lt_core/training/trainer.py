@@ -35,7 +35,8 @@ from ..datasets.h36m_format import LABELS_FILENAME
 from ..datasets.human36m import Human36MMultiView
 from ..datasets.multiview import collate_multiview
 from ..geometry import volume_values_at
-from ..losses import soft_mse_loss, volumetric_loss
+from ..geometry.projection import pixel_rescale_matrix, project_points
+from ..losses import heatmap_mse_loss, keypoints_2d_loss, soft_mse_loss, volumetric_loss
 from ..metrics import mpjpe, mpjpe_relative
 from ..models import build_model, get_config, load_weights, save_weights
 from .config import TrainConfig
@@ -140,6 +141,25 @@ def _param_groups(model, cfg: TrainConfig):
     return groups
 
 
+def learning_rate_factor(cfg: TrainConfig, step: int, total: int) -> float:
+    """Multiplier of the configured learning rates at optimiser step ``step`` (0-based) of ``total``:
+    a linear warm-up over ``warmup_steps``, then constant or a cosine decay to ``lr_final_factor``.
+    A pure function of the step, so a resumed run follows the same schedule."""
+    if cfg.warmup_steps and step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    if cfg.lr_schedule == "constant":
+        return 1.0
+    span = max(1, total - cfg.warmup_steps)
+    progress = min(1.0, (step - cfg.warmup_steps) / span)
+    return cfg.lr_final_factor + (1.0 - cfg.lr_final_factor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def _set_learning_rates(optimizer, cfg: TrainConfig, step: int, total: int) -> None:
+    factor = learning_rate_factor(cfg, step, total)
+    for group in optimizer.param_groups:
+        group["lr"] = (cfg.lr_volume if group.get("name") == "volume" else cfg.lr) * factor
+
+
 def _to(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
@@ -161,7 +181,35 @@ def compute_loss(model, batch: dict, cfg: TrainConfig, method: str, generator: t
     else:
         out = model(images, proj, view_mask=mask)
         loss = soft_mse_loss(out.keypoints_3d, gt, valid, threshold=cfg.soft_mse_threshold, relative=relative)
+    loss = cfg.triangulation_loss_weight * loss
+    if cfg.loss_2d_weight > 0 or cfg.heatmap_loss_weight > 0:
+        convention = getattr(getattr(model, "module", model), "pixel_convention", "exact")  # DDP wraps the model
+        loss = loss + _losses_2d(out, gt, valid, proj, mask, images.shape[-2:], cfg, convention)
     return loss, out.keypoints_3d
+
+
+def _losses_2d(out, gt, valid, proj, view_mask, image_hw, cfg: TrainConfig, convention: str) -> torch.Tensor:
+    """The 2D terms: L1 of the soft-argmax joints in crop pixels and the heatmap MSE, against the
+    ground truth projected into each crop, counting the joints that a view sees in front of it and
+    inside (or just outside) its crop."""
+    with torch.autocast(out.keypoints_2d.device.type, enabled=False):
+        # (B, V, 1, 3, 4) against (B, 1, J, 3): every joint in every view
+        target, depth = project_points(proj.double()[:, :, None], gt.double()[:, None], return_depth=True)
+        H, W = image_hw
+        margin = 0.1 * max(H, W)
+        inside = ((target[..., 0] > -margin) & (target[..., 0] < W + margin)
+                  & (target[..., 1] > -margin) & (target[..., 1] < H + margin))
+        weights = view_mask[..., None] & valid.bool()[:, None] & (depth > 0) & inside
+        loss = torch.zeros((), device=out.keypoints_2d.device)
+        if cfg.loss_2d_weight > 0:
+            loss = loss + cfg.loss_2d_weight * keypoints_2d_loss(out.keypoints_2d.float(), target.float(), weights)
+        if cfg.heatmap_loss_weight > 0:
+            h, w = out.heatmaps.shape[-2:]
+            scale = pixel_rescale_matrix(w / W, h / H, convention, dtype=torch.float64, device=proj.device)
+            target_hm = project_points((scale @ proj.double())[:, :, None], gt.double()[:, None])
+            loss = loss + cfg.heatmap_loss_weight * heatmap_mse_loss(out.heatmaps.float(), target_hm.float(), weights,
+                                                                     sigma=cfg.heatmap_sigma)
+        return loss
 
 
 @torch.no_grad()
@@ -285,6 +333,7 @@ def train(cfg: TrainConfig, *, resume: bool = True, progress: bool = True) -> di
         for batch in loader:
             if step >= total:
                 break
+            _set_learning_rates(optimizer, cfg, step, total)
             batch = _to(batch, device)
             with _autocast(cfg, device):
                 loss, pred = compute_loss(net, batch, cfg, method, loss_generator)
@@ -303,6 +352,8 @@ def train(cfg: TrainConfig, *, resume: bool = True, progress: bool = True) -> di
                         "time_s": round(time.perf_counter() - t0, 2)}
                 log.write(last)
                 bar.set_postfix(loss=f"{last['loss']:.3g}", mpjpe=f"{err:.1f}")
+            if cfg.checkpoint_every and step % cfg.checkpoint_every == 0:
+                save_checkpoint()
             if cfg.val_every and step % cfg.val_every == 0 and val_set is not None:
                 log.write({"step": step, "val": evaluate(net, val_set, cfg, device, method, info, cfg.val_max_samples)})
         if position >= len(order):
