@@ -3,18 +3,23 @@ SHELL := /bin/bash
 .DEFAULT_GOAL := help
 ENV := source tools/env.sh &&
 
-.PHONY: help setup demo test test-core bench clean
+.PHONY: help setup demo demo-core test test-core bench bench-ros clean
 
 help:
-	@echo "make demo   set up (first time: a few minutes) and run the demo on built-in data"
-	@echo "make test   set up and run all tests"
-	@echo "make bench  speed benchmarks (prints a Markdown table)"
+	@echo "make demo       set up (first time: a few minutes) and run the ROS demo on built-in data"
+	@echo "make test       set up and run all tests"
+	@echo "make demo-core  the core library's demo (no ROS): triangulation baselines, pipeline timing"
+	@echo "make bench      speed benchmarks (prints Markdown tables)"
+	@echo "make bench-ros  the node's 5-minute performance run: 4 cameras, 1000x1000, 25 Hz"
 
 setup:
 	@bash tools/setup.sh
 
 demo: setup
-	@$(ENV) python -m lt_core.tools.demo --out out/demo
+	@$(ENV) python -m learnable_triangulation.demo --out out/demo
+
+demo-core: setup
+	@$(ENV) python -m lt_core.tools.demo --out out/demo-core
 
 test: setup
 	@$(ENV) python -m pytest -n 2 -q tests
@@ -24,6 +29,9 @@ test-core: setup
 
 bench: setup
 	@$(ENV) python -m lt_core.benchmarks.run
+
+bench-ros: setup
+	@$(ENV) python -m learnable_triangulation.demo --out out/demo --duration 300
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log out

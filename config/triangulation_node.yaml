@@ -14,7 +14,8 @@
     rig_file: ""
     rig_topic: /camera_rig
     world_frame: world
-    # Model: lt_core preset (live_* run on CPUs), weights file ('' = random: output meaningless).
+    # Model: lt_core preset (live_* run on CPUs); weights: a file, '' = the preset's shipped weights
+    # (live_alg, live_alg_noconf, live_vol_softmax), random = seeded random init (timing/tests only).
     model: live_vol_softmax
     weights: ""
     device: cpu

@@ -155,10 +155,13 @@ def test_play_round_trip(bag, ros_node, spawn_ros_process, wait_for, restamp):
     types, recorded = _read(bag)
     counts = {t: 0 for t in types}
     stamps = []
+    stamps_by_topic = {t: [] for t in types}
 
     def cb(topic):
         def f(msg):
             counts[topic] += 1
+            if hasattr(msg, "header"):
+                stamps_by_topic[topic].append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec)
             if topic == "/ground_truth/skeleton":
                 stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec)
         return f
@@ -180,6 +183,10 @@ def test_play_round_trip(bag, ros_node, spawn_ros_process, wait_for, restamp):
         # Frames 20 ms apart played at rate 0.1: 400 ms from the first to the last frame on the
         # player's schedule; only a first frame published over 200 ms late could shrink it below 200.
         assert stamps[-1] - stamps[0] >= 200_000_000
+        # One shift for the whole bag: each frame's images carry its ground truth's stamp.
+        for topic, got in stamps_by_topic.items():
+            if topic.endswith(("image_raw", "camera_info")):
+                assert got == stamps, topic
     else:
         assert stamps == [t for t, _ in recorded["/ground_truth/skeleton"]]
     proc.wait(timeout=15)

@@ -34,6 +34,25 @@ def test_valid_settings_and_topics(tmp_path):
     assert compressed.image_topics()["a"] == "/a/image_raw/compressed"
 
 
+def test_weights_resolution(tmp_path):
+    rig = tmp_path / "rig.toml"
+    rig.write_text("")
+    shipped = tmp_path / "tiny_alg.pth"
+    shipped.write_bytes(b"x")
+    base = dict(cameras=["a", "b"], rig_file=str(rig), model="tiny_alg")
+    lookup = {"tiny_alg": str(shipped)}.get
+    # '' = the preset's shipped weights, where the package ships some ...
+    assert ns.validate_settings({**base, "weights": ""}, PRESETS, lookup)[0].weights == str(shipped)
+    # ... else a random initialisation; 'random' asks for one explicitly.
+    assert ns.validate_settings({**base, "model": "tiny_alg_noconf", "weights": ""}, PRESETS, lookup)[0].weights == ""
+    assert ns.validate_settings({**base, "weights": "random"}, PRESETS, lookup)[0].weights == ""
+    assert ns.validate_settings({**base, "weights": str(shipped)}, PRESETS, lookup)[0].weights == str(shipped)
+    # The preset the method rule picks is the one looked up.
+    settings, preset = ns.validate_settings({**base, "model": "tiny_vol_softmax", "method": "algebraic"}, PRESETS,
+                                            lookup)
+    assert preset == "tiny_alg" and settings.weights == str(shipped)
+
+
 def test_every_problem_is_reported_at_once(tmp_path):
     with pytest.raises(ns.ConfigError) as err:
         _settings(tmp_path, cameras=["a", "a"], image_transport="theora", precision="fp8", min_views=0,

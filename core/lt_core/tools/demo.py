@@ -8,9 +8,9 @@
 3. Triangulation of every frame with the project's batched geometry: plain DLT, the RANSAC +
    Huber baseline of the paper, and the confidence-weighted DLT with detector confidences that
    drop on the gross errors (what the paper's learned confidences are trained to do). MPJPE of each.
-4. The live network preset end to end through the inference pipeline on 4 full-size frames, for
-   its speed. Its weights are random until trained default weights ship (issue 3): the demo
-   reports its timing only, never its (meaningless) pose.
+4. The live network preset end to end through the inference pipeline on 4 full-size frames of
+   noise, for its speed only (the network's accuracy on rendered people is what `make demo`, the
+   ROS demo, and `lt-eval` measure).
 
 Writes a Markdown report and a PNG (skeletons reprojected into the four camera views, and a 3D
 view) to --out.
@@ -94,7 +94,13 @@ def pipeline_timing(cameras, repeats=3):
     """Run the live preset through the whole pipeline on four full-size frames."""
     from ..pipeline import PipelineConfig, PosePipeline
 
-    pipe = PosePipeline(PipelineConfig(model="live_vol_softmax", track=False))
+    from ..models.weights import default_weights_path
+
+    try:
+        weights = str(default_weights_path("live_vol_softmax"))
+    except FileNotFoundError:
+        weights = None  # the timing does not depend on the values of the weights
+    pipe = PosePipeline(PipelineConfig(model="live_vol_softmax", weights=weights, track=False))
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8) for c in cameras]
     # Given boxes: the speed of the steady (tracking) state, one backbone pass per view.
@@ -175,7 +181,7 @@ def main(argv=None) -> int:
         lines += [
             "",
             "Live network preset `live_vol_softmax` through the whole pipeline, 4 views of 1000x1000:",
-            "random weights until the default weights are trained (issue 3): timing only.",
+            "images of noise: timing only (accuracy: `make demo` and `lt-eval`).",
             "",
             "| stage | ms (median) |",
             "|---|---|",

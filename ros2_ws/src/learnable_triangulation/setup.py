@@ -14,7 +14,8 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
         ("share/" + package_name + "/rviz", glob("rviz/*.rviz")),
         # The node's defaults live with the project's other YAML in the repository's config/.
-        ("share/" + package_name + "/config", ["../../../config/triangulation_node.yaml"]),
+        ("share/" + package_name + "/config", ["../../../config/triangulation_node.yaml",
+                                                "../../../config/fastdds_profile.xml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -26,6 +27,7 @@ setup(
         "console_scripts": [
             "triangulation_node = learnable_triangulation.node:main",
             "lt-bag = learnable_triangulation.bag_tools:main",
+            "lt-demo = learnable_triangulation.demo:main",
         ],
     },
 )

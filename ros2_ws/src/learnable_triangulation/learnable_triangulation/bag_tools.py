@@ -250,6 +250,12 @@ def _restamp(raw: bytes, ns: int) -> bytes:
     return raw[:4] + packed + raw[12:]
 
 
+def _stamp_of(raw: bytes) -> int:
+    """Header stamp (ns) of the CDR of a message that starts with a std_msgs/Header."""
+    sec, nsec = struct.unpack("<iI" if raw[1] & 1 else ">iI", raw[4:12])
+    return sec * NS_PER_S + nsec
+
+
 def _has_header(cls) -> bool:
     fields = list(cls.get_fields_and_field_types().items())
     return bool(fields) and fields[0] == ("header", "std_msgs/Header")
@@ -293,6 +299,10 @@ def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float 
             t0 = reader.start_time + int(start_offset * NS_PER_S)
             while rclpy.ok():
                 wall0 = time.monotonic()
+                # Restamping maps bag time onto the clock as played (t0 -> now, scaled by 1/rate):
+                # messages that shared a stamp (one frame's images, its ground truth) still do,
+                # and a loop continues forward in time.
+                now0 = node.get_clock().now().nanoseconds
                 for c, t, raw in reader.messages():
                     if t < t0 and c.topic != RIG_TOPIC:
                         continue
@@ -303,7 +313,7 @@ def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float 
                         break
                     data = bytes(raw)
                     if restamp and header_of[c.id]:
-                        data = _restamp(data, node.get_clock().now().nanoseconds)
+                        data = _restamp(data, now0 + int(max(0, _stamp_of(data) - t0) / rate))
                     try:
                         pubs[c.id].publish(data)
                     except Exception:  # noqa: BLE001 - the context was shut down by Ctrl-C meanwhile
@@ -448,13 +458,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=1.0, help="speed factor")
     p.add_argument("--loop", action="store_true")
     p.add_argument("--start-offset", type=float, default=0.0, help="seconds into the bag to start at")
-    p.add_argument("--restamp", action="store_true", help="set header stamps to now")
+    p.add_argument("--restamp", action="store_true",
+                   help="shift header stamps onto the current clock (keeps stamps shared within a frame)")
     p.add_argument("--wait-subscribers", type=float, default=0.0,
                    help="wait up to this many seconds for a subscriber on every topic before playing")
     p = sub.add_parser("record", help="record topics to a bag")
     p.add_argument("--out", required=True)
     p.add_argument("--topics", nargs="+", required=True)
     p.add_argument("--duration", type=float, help="seconds (default: until Ctrl-C)")
+    p.add_argument("--discovery-timeout", type=float, default=10.0,
+                   help="seconds to wait for a publisher of every topic (default 10)")
     p = sub.add_parser("eval", help="MPJPE of recorded skeletons vs ground truth")
     p.add_argument("--bag", required=True)
     p.add_argument("--gt-topic", default=GT_TOPIC)
@@ -488,7 +501,8 @@ def main(argv=None) -> int:
                          restamp=args.restamp, wait_subscribers=args.wait_subscribers)
             print(f"published {n} messages")
         elif args.command == "record":
-            counts = record_bag(args.out, args.topics, duration=args.duration)
+            counts = record_bag(args.out, args.topics, duration=args.duration,
+                                discovery_timeout=args.discovery_timeout)
             print("recorded " + ", ".join(f"{t}: {n}" for t, n in counts.items()))
         elif args.command == "eval":
             r = evaluate_bag(args.bag, gt_topic=args.gt_topic, topic=args.topic)

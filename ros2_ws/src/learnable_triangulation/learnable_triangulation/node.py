@@ -139,8 +139,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("world_frame", "world", "Frame of the rig and of every output (REP-103, metres)."),
     ParameterSpec("model", "live_vol_softmax", "Model preset (lt_core.models.list_presets(): live_* for CPUs, "
                   "paper_h36m_* for the published checkpoints, tiny_* for tests)."),
-    ParameterSpec("weights", "", "Weights file for the preset; '' = random initialisation, seeded (output "
-                  "meaningless: tests and timing only)."),
+    ParameterSpec("weights", "", "Weights file for the preset; '' = the weights shipped with lt_core for the "
+                  "preset (live_alg, live_alg_noconf, live_vol_softmax), random where none ship; 'random' = a "
+                  "seeded random initialisation (output meaningless: tests and timing only)."),
     ParameterSpec("device", "cpu", "Torch device: cpu, cuda, cuda:1, ..."),
     ParameterSpec("precision", "fp32", "fp32, or bf16 (autocast; CPUs with bf16 units or CUDA).",
                   additional_constraints="fp32 | bf16"),
@@ -174,6 +175,16 @@ _VIEW_TO_STATE = {ns.OK: CameraContribution.STATE_OK, ns.MISSING: CameraContribu
                   ns.BAD_IMAGE: CameraContribution.STATE_BAD_IMAGE}
 _LEVELS = {ns.LEVEL_OK: DiagnosticStatus.OK, ns.LEVEL_WARN: DiagnosticStatus.WARN,
            ns.LEVEL_ERROR: DiagnosticStatus.ERROR}
+
+
+def _shipped_weights(preset: str) -> str | None:
+    """The weights file lt_core ships for ``preset``, or None."""
+    from lt_core.models.weights import default_weights_path
+
+    try:
+        return str(default_weights_path(preset))
+    except FileNotFoundError:
+        return None
 
 
 @dataclass
@@ -211,7 +222,7 @@ class TriangulationNode(Node):
 
         values, problems = self._declare_parameters()
         try:
-            settings, preset = ns.validate_settings(values, PRESETS)
+            settings, preset = ns.validate_settings(values, PRESETS, _shipped_weights)
         except ns.ConfigError as exc:
             raise ns.ConfigError(problems + exc.problems) from None
         if problems:
@@ -297,8 +308,9 @@ class TriangulationNode(Node):
                  f"{settings.precision}; synchroniser: {'message_filters' if self._mf_native else 'built-in'} "
                  f"(slop {settings.sync_slop:g} s); outputs in '{settings.world_frame}' (metres)")
         if not settings.weights:
-            log.warning("weights:='' -> the model is RANDOMLY INITIALISED: the published poses are meaningless "
-                        "(use this for tests and timing only; set weights to a trained checkpoint)")
+            log.warning(f"no weights for {preset} (weights:=random, or none given and none shipped for it) -> the model "
+                        "is RANDOMLY INITIALISED: the published poses are meaningless (use this for tests and timing "
+                        "only; set weights to a trained checkpoint)")
 
     def _declare_parameters(self) -> tuple[dict, list[str]]:
         """Declared values, and the problems of those that could not be declared (wrong type, out

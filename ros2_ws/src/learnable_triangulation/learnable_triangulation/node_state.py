@@ -24,7 +24,7 @@ import re
 import threading
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -141,8 +141,16 @@ class NodeSettings:
 _FRAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_./-]*$")
 
 
-def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any]) -> tuple[NodeSettings, str]:
+WEIGHTS_RANDOM = "random"  # the weights value that asks for a (seeded) random initialisation
+
+
+def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
+                      shipped_weights: Callable[[str], str | None] = lambda preset: None) -> tuple[NodeSettings, str]:
     """Check parameter values; returns the settings and the model preset to run.
+
+    ``weights`` comes back resolved: '' (the default) becomes ``shipped_weights(preset)``, the
+    weights the package ships for that preset, or stays '' (random) where it ships none;
+    ``random`` becomes '' (random initialisation); anything else must be an existing file.
 
     Raises:
         ConfigError: listing every invalid value.
@@ -196,8 +204,13 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any]) -> 
     except ValueError as exc:
         problems.append(str(exc))
         preset = settings.model
-    if settings.weights and not os.path.isfile(settings.weights):
-        problems.append(f"weights file not found: {settings.weights!r} (use weights:='' for random weights)")
+    if settings.weights == WEIGHTS_RANDOM:
+        settings = dataclasses.replace(settings, weights="")
+    elif not settings.weights:
+        settings = dataclasses.replace(settings, weights=shipped_weights(preset) or "")
+    elif not os.path.isfile(settings.weights):
+        problems.append(f"weights file not found: {settings.weights!r} (weights:='' for the preset's shipped "
+                        f"weights, weights:={WEIGHTS_RANDOM} for a random initialisation)")
     if settings.pipeline_config and not os.path.isfile(settings.pipeline_config):
         problems.append(f"pipeline_config {settings.pipeline_config!r} does not exist")
     if settings.precision not in PRECISIONS:

@@ -1,0 +1,467 @@
+"""``lt-demo`` (``make demo``): the whole ROS path on built-in data, in a few minutes.
+
+1. Renders a short multi-camera clip of the held-out CMU motion (01_03, never trained on) in
+   the real Human3.6M rig (four 1000x1000 cameras with their lens distortion), 25 Hz
+   (``lt_core.synth``), and writes it as a rosbag2 MCAP bag (``lt-bag from-synthetic``): raw
+   images, camera_info, the rig on ``/camera_rig`` and the ground truth skeleton.
+2. Starts, as separate processes on a ROS domain of its own (localhost discovery, the project's
+   Fast DDS profile): ``triangulation_node`` with the shipped default weights, a recorder of the
+   node's skeletons, the ground truth and ``/diagnostics`` (``lt-bag record``), and the player
+   (``lt-bag play --restamp``: stamps on the live clock, so latency is measured as on a robot).
+3. Stops everything (SIGINT, then SIGTERM / SIGKILL), reads the recorded bag and reports MPJPE
+   against the ground truth, output rate, latency (image stamp to published skeleton), sets
+   received / processed / dropped, and the outputs lost (processed sets without a skeleton).
+4. Writes pictures: the skeleton reprojected on the four camera images beside a 3D view (PNG)
+   and an animated GIF of the clip; ``report.md`` and ``summary.json``.
+
+``--duration S`` loops the bag for S seconds (the performance benchmark of the README: 4 cameras
+at 1000x1000 and 25 Hz) and also samples the node's resident memory to show it stays flat.
+
+Generated data and bags are kept under ``--out`` and reused by later runs with the same settings;
+each run writes its recording and report to a new ``runs/<time>`` folder there (nothing is
+overwritten).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import bag_tools
+
+PACKAGE = "learnable_triangulation"
+SKELETON_TOPIC = bag_tools.PRED_TOPIC
+DIAGNOSTICS_TOPIC = "/diagnostics"
+DEFAULT_DOMAIN_ID = 73  # not 0: the demo must not talk to a robot's cameras on the default domain
+
+
+# --- files the demo needs (repository checkout or installed package) -----------------------
+
+def config_file(name: str) -> Path:
+    """``config/<name>`` of the repository (source or --symlink-install), else the package share."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        candidate = parent / "config" / name
+        if candidate.is_file() and (parent / "ros2_ws").is_dir():
+            return candidate
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidate = Path(get_package_share_directory(PACKAGE)) / "config" / name
+        if candidate.is_file():
+            return candidate
+    except Exception:  # noqa: BLE001 - not installed with ament: fall through to the error
+        pass
+    raise FileNotFoundError(f"cannot find config/{name} (repository checkout or share/{PACKAGE}/config)")
+
+
+# --- processes ------------------------------------------------------------------------------
+
+class ManagedProcess:
+    """A child process in its own session, output to a log file, stopped like Ctrl-C would."""
+
+    def __init__(self, name: str, args: list[str], log_path: Path, env: dict):
+        self.name, self.log_path = name, log_path
+        self._log = open(log_path, "wb")
+        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT (rclpy shuts down cleanly), then SIGTERM, then SIGKILL, to the whole group."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if self.proc.poll() is not None:
+                break
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        self._log.close()
+        return self.proc.wait()
+
+    def tail(self, lines: int = 25) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory of a process (Linux /proc), NaN where unavailable."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def default_precision() -> str:
+    """bf16 where the CPU computes it natively (AVX512-BF16 / AMX: about 2x faster here), else fp32."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "fp32"
+    return "bf16" if ("avx512_bf16" in flags or "amx_bf16" in flags) else "fp32"
+
+
+class DemoError(RuntimeError):
+    """A step of the demo failed; the message says which and where its log is."""
+
+
+# --- data -----------------------------------------------------------------------------------
+
+def prepare_data(out: Path, frames: int, seed: int, progress: bool = True) -> Path:
+    """The rendered held-out clip (reused when a previous run made the same one)."""
+    from lt_core.synth.generate import MANIFEST_NAME, generate_dataset
+
+    root = out / f"data-01_03-{frames}f-seed{seed}"
+    manifest = root / MANIFEST_NAME
+    if manifest.is_file():
+        return root
+    print(f"[demo] rendering {frames} frames of the held-out motion 01_03 in the Human3.6M rig -> {root}")
+    generate_dataset(root, motion="01_03", frames=frames, every_nth=2, rig="h36m", num_rigs=1, seed=seed,
+                     overwrite=root.exists(), progress=progress)
+    return root
+
+
+def prepare_bag(root: Path, progress: bool = True) -> tuple[Path, list[str]]:
+    """The clip as a bag (reused when present); returns the bag and the ROS camera names."""
+    from lt_core.datasets import h36m_format as fmt
+
+    labels = fmt.load_labels(root / fmt.LABELS_FILENAME)
+    cameras = [bag_tools.ros_camera_name(c) for c in labels["camera_names"]]
+    bag = root.parent / (root.name + ".bag")
+    if not (bag / "metadata.yaml").is_file():
+        if bag.exists():  # an interrupted conversion of ours: only its own folder is replaced
+            import shutil
+
+            shutil.rmtree(bag)
+        print(f"[demo] writing the bag {bag}")
+        bag_tools.write_h36m_bag(root, labels["subject_names"][0], labels["action_names"][0], bag, rate=50.0,
+                                 progress=progress)
+    return bag, cameras
+
+
+# --- the ROS session ------------------------------------------------------------------------
+
+@dataclass
+class Session:
+    run_dir: Path
+    recorded: Path
+    rss_mb: list[tuple[float, float]] = field(default_factory=list)  # (seconds since play start, MB)
+    node_log: Path | None = None
+    played_s: float = 0.0
+    duration: float | None = None  # looped for this long (performance run), None: played once
+
+
+def ros_env(run_dir: Path, domain_id: int) -> dict:
+    env = dict(os.environ)
+    env.update({
+        "ROS_DOMAIN_ID": str(domain_id),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_LOG_DIR": str(run_dir / "ros_log"),
+        "RCUTILS_COLORIZED_OUTPUT": "0",
+        "PYTHONUNBUFFERED": "1",
+    })
+    env.pop("ROS_STATIC_PEERS", None)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_profile.xml")))
+    return env
+
+
+def write_node_params(path: Path, cameras: list[str], model: str, precision: str, weights: str) -> Path:
+    import yaml
+
+    params = {"cameras": cameras, "model": model, "precision": precision, "weights": weights,
+              "rig_topic": bag_tools.RIG_TOPIC, "rig_file": ""}
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+    return path
+
+
+def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, precision: str, weights: str,
+                domain_id: int, duration: float | None, rate: float = 1.0) -> Session:
+    """Node + recorder + player as separate processes; every process is stopped on the way out."""
+    env = ros_env(run_dir, domain_id)
+    py = sys.executable
+    params = write_node_params(run_dir / "node_params.yaml", cameras, model, precision, weights)
+    session = Session(run_dir=run_dir, recorded=run_dir / "recorded", duration=duration)
+    procs: dict[str, ManagedProcess] = {}
+
+    def start(name, args):
+        procs[name] = ManagedProcess(name, [py, *args], run_dir / f"{name}.log", env)
+        return procs[name]
+
+    def check_alive(*names):
+        for name in names:
+            p = procs[name]
+            if not p.running():
+                raise DemoError(f"{name} exited with code {p.proc.returncode}; its log ({p.log_path}) ends with:\n"
+                                f"{p.tail()}")
+
+    try:
+        node = start("node", ["-m", f"{PACKAGE}.node", "--ros-args", "--params-file",
+                              str(config_file("triangulation_node.yaml")), "--params-file", str(params)])
+        session.node_log = node.log_path
+        start("recorder", ["-m", f"{PACKAGE}.bag_tools", "record", "--out", str(session.recorded),
+                           "--discovery-timeout", "120", "--topics", SKELETON_TOPIC, bag_tools.GT_TOPIC,
+                           DIAGNOSTICS_TOPIC])
+        player = start("player", ["-m", f"{PACKAGE}.bag_tools", "play", "--bag", str(bag), "--restamp",
+                                  "--rate", str(rate), "--wait-subscribers", "120",
+                                  *(["--loop"] if duration else [])])
+        print(f"[demo] node, recorder and player started (ROS_DOMAIN_ID={domain_id}); logs in {run_dir}")
+        t0 = time.monotonic()
+        next_sample = t0
+        while player.running():
+            check_alive("node", "recorder")
+            now = time.monotonic()
+            if now >= next_sample:
+                session.rss_mb.append((now - t0, rss_mb(node.pid)))
+                next_sample = now + 2.0
+            if duration and now - t0 >= duration + 2.0:  # + the player's discovery wait, roughly
+                player.stop()
+                break
+            time.sleep(0.1)
+        session.played_s = time.monotonic() - t0
+        if player.proc.returncode not in (0, None, -signal.SIGINT):
+            raise DemoError(f"player exited with code {player.proc.returncode}:\n{player.tail()}")
+        # The last set in the model, then a diagnostics period, before the recorder stops.
+        time.sleep(2.5)
+        check_alive("node", "recorder")
+        session.rss_mb.append((time.monotonic() - t0, rss_mb(node.pid)))
+        procs["recorder"].stop()
+        code = node.stop()
+        if code not in (0, -signal.SIGINT):
+            raise DemoError(f"the node exited with code {code}:\n{node.tail()}")
+    finally:
+        for p in procs.values():
+            if p.running():
+                p.stop()
+    return session
+
+
+# --- results --------------------------------------------------------------------------------
+
+def read_recording(path: Path) -> dict:
+    """Skeletons (with receive times and latencies), ground truth and the last pipeline diagnostics."""
+    from rosbags.rosbag2 import Reader
+
+    ts = bag_tools.make_typestore()
+    skeletons, truth, pipeline = [], {}, {}
+    with Reader(path) as reader:
+        for conn, t, raw in reader.messages():
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            if conn.topic == DIAGNOSTICS_TOPIC:
+                for status in msg.status:  # the node's latest pipeline and synchronisation counters
+                    if status.name.endswith((": pipeline", ": synchronization")):
+                        pipeline.update({kv.key: kv.value for kv in status.values})
+                continue
+            stamp = msg.header.stamp.sec * bag_tools.NS_PER_S + msg.header.stamp.nanosec
+            pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3) * 1000.0
+            if conn.topic == bag_tools.GT_TOPIC:
+                truth[stamp] = pos
+            elif conn.topic == SKELETON_TOPIC:
+                skeletons.append({"stamp": stamp, "received": t, "positions_mm": pos,
+                                  "valid": np.asarray(msg.valid, bool),
+                                  "latency_s": msg.latency.sec + msg.latency.nanosec * 1e-9})
+    return {"skeletons": skeletons, "truth": truth, "pipeline": pipeline}
+
+
+def _number(value: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
+    """Accuracy over every skeleton; rate and latency over those stamped ``warmup_s`` or more after
+    the first image (the first frames pay one-time costs: undistortion maps, allocator warm-up)."""
+    everything = recording["skeletons"]
+    pipe = recording["pipeline"]
+    first_image = min(recording["truth"]) if recording["truth"] else 0
+    sk = [s for s in everything if s["stamp"] - first_image >= warmup_s * 1e9]
+    errors, frames_valid = [], 0
+    for s in everything:
+        gt = recording["truth"].get(s["stamp"])
+        if gt is None or len(gt) != len(s["positions_mm"]):
+            continue
+        ok = s["valid"] & np.isfinite(s["positions_mm"]).all(axis=1)
+        if ok.any():
+            frames_valid += 1
+            errors.extend(np.linalg.norm(s["positions_mm"][ok] - gt[ok], axis=1))
+    received = np.array([s["received"] for s in sk], dtype=np.float64) * 1e-9
+    latency = np.array([s["latency_s"] for s in sk]) * 1000.0
+    span = float(received[-1] - received[0]) if len(received) > 1 else float("nan")
+    rss = [(t, m) for t, m in session.rss_mb if t >= warmup_s and np.isfinite(m)] if session.duration else []
+    processed = _number(pipe.get("sets_processed"))
+    out = {
+        "skeletons": len(everything),
+        "steady_state_after_s": warmup_s,
+        "first_output_latency_ms": everything[0]["latency_s"] * 1000.0 if everything else float("nan"),
+        "matched_with_truth": frames_valid,
+        "mpjpe_mm": float(np.mean(errors)) if errors else float("nan"),
+        "output_rate_hz": (len(sk) - 1) / span if span and span > 0 else float("nan"),
+        "latency_ms": {"mean": float(np.mean(latency)) if len(latency) else float("nan"),
+                       "p50": float(np.percentile(latency, 50)) if len(latency) else float("nan"),
+                       "p95": float(np.percentile(latency, 95)) if len(latency) else float("nan"),
+                       "max": float(np.max(latency)) if len(latency) else float("nan")},
+        "sets_received": _number(pipe.get("sets_received")),
+        "sets_processed": processed,
+        "sets_dropped": _number(pipe.get("sets_dropped")),
+        "lost_outputs": processed - len(everything) if np.isfinite(processed) else float("nan"),
+        "played_s": round(session.played_s, 1),
+    }
+    if rss:
+        t = np.array([a for a, _ in rss])
+        m = np.array([b for _, b in rss])
+        slope = float(np.polyfit(t, m, 1)[0] * 60.0) if len(rss) > 2 and np.ptp(t) > 0 else float("nan")
+        out["node_rss_mb"] = {"first": float(m[0]), "last": float(m[-1]), "max": float(m.max()),
+                              "slope_mb_per_min": slope, "samples": len(rss), "after_s": warmup_s}
+    return out
+
+
+def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> list[Path]:
+    """PNG (a middle frame: views + 3D) and GIF (the clip), from the recording and the images."""
+    import cv2
+    from lt_core.camera import cameras_from_h36m_labels
+    from lt_core.datasets import h36m_format as fmt
+    from lt_core.tools.visualize import overlay_views, save_figure, save_gif
+
+    labels = fmt.load_labels(root / fmt.LABELS_FILENAME)
+    subject, action = labels["subject_names"][0], labels["action_names"][0]
+    cams = cameras_from_h36m_labels(labels)[subject]
+    names = list(labels["camera_names"])
+    table = labels["table"]
+    rows = table[(table["subject_idx"] == 0) & (table["action_idx"] == 0)]
+    truth_rows = rows["keypoints"].reshape(len(rows), -1, 3).astype(np.float64)
+    shown = [s for s in recording["skeletons"] if s["stamp"] in recording["truth"] and s["valid"].any()]
+    if not shown:
+        return []
+
+    def frame_of(s):  # the dataset row whose ground truth is the recorded one (stamps are restamped)
+        gt = recording["truth"][s["stamp"]]
+        return int(np.argmin(((truth_rows - gt[None]) ** 2).sum(axis=(1, 2))))
+
+    def views(s, width):
+        r = frame_of(s)
+        images = []
+        for c in names:
+            img = cv2.imread(str(fmt.image_path(root, subject, action, c, int(rows["frame_idx"][r]))))
+            if img is None:
+                raise DemoError(f"cannot read the image of camera {c}, frame {int(rows['frame_idx'][r])} in {root}")
+            images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        return overlay_views(images, [cams[c] for c in names], s["positions_mm"], truth_rows[r], valid=s["valid"],
+                             tile_width=width, labels=[bag_tools.ros_camera_name(c) for c in names]), r
+
+    paths = []
+    middle = shown[len(shown) // 2]
+    tiled, r = views(middle, 480)
+    err = np.linalg.norm(middle["positions_mm"] - truth_rows[r], axis=1)[middle["valid"]].mean()
+    paths.append(save_figure(run_dir / "demo.png", tiled, middle["positions_mm"], truth_rows[r], valid=middle["valid"],
+                             title=f"triangulation_node on the held-out motion 01_03 (frame {int(rows['frame_idx'][r])}): "
+                                   f"estimate orange, truth white/grey, {err:.0f} mm"))
+    step = max(1, len(shown) // gif_frames)
+    paths.append(save_gif([views(s, 240)[0] for s in shown[::step][:gif_frames]], run_dir / "demo.gif", fps=8))
+    return paths
+
+
+def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -> str:
+    lat = summary["latency_ms"]
+    lines = [
+        "# lt-demo: triangulation_node on the held-out motion",
+        "",
+        f"Settings: {json.dumps(settings)}",
+        "",
+        "| metric | value |",
+        "|---|---|",
+        f"| MPJPE vs ground truth (valid joints) | {summary['mpjpe_mm']:.1f} mm over {summary['matched_with_truth']} skeletons |",
+        f"| output rate (after the first {summary['steady_state_after_s']:g} s) | {summary['output_rate_hz']:.1f} Hz |",
+        f"| latency, image stamp to publication (after the first {summary['steady_state_after_s']:g} s): "
+        f"mean / p50 / p95 / max | {lat['mean']:.0f} / {lat['p50']:.0f} / {lat['p95']:.0f} / {lat['max']:.0f} ms |",
+        f"| latency of the first output (one-time costs) | {summary['first_output_latency_ms']:.0f} ms |",
+        f"| sets received / processed / dropped (newest set wins) | {summary['sets_received']:.0f} / {summary['sets_processed']:.0f} / {summary['sets_dropped']:.0f} |",
+        f"| skeletons published / lost (processed, not published) | {summary['skeletons']} / {summary['lost_outputs']:.0f} |",
+        f"| played | {summary['played_s']:.0f} s |",
+    ]
+    if "node_rss_mb" in summary:
+        m = summary["node_rss_mb"]
+        lines.append(f"| node RSS after {m['after_s']:.0f} s: first / last / max, slope | {m['first']:.0f} / {m['last']:.0f} / "
+                     f"{m['max']:.0f} MB, {m['slope_mb_per_min']:+.2f} MB/min ({m['samples']} samples) |")
+    lines += ["", *[f"![{p.name}]({p.name})" for p in pictures if p.suffix in (".png", ".gif")]]
+    text = "\n".join(lines) + "\n"
+    (run_dir / "report.md").write_text(text)
+    (run_dir / "summary.json").write_text(json.dumps({"settings": settings, **summary}, indent=2) + "\n")
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="lt-demo", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("out/demo"), help="working folder (default out/demo)")
+    ap.add_argument("--frames", type=int, default=150, help="frames of the clip, at 25 Hz (default 150: 6 s)")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--model", default="live_vol_softmax", help="node model preset (default live_vol_softmax)")
+    ap.add_argument("--precision", default=default_precision(), choices=("fp32", "bf16"),
+                    help="node precision (default: bf16 where the CPU has bf16 units, else fp32)")
+    ap.add_argument("--weights", default="", help="node weights ('' = the preset's shipped weights)")
+    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    ap.add_argument("--duration", type=float, help="loop the bag this many seconds (performance run)")
+    ap.add_argument("--warmup", type=float,
+                    help="rate, latency and memory trend after this many seconds (default 1; 30 with --duration)")
+    ap.add_argument("--domain-id", type=int, default=int(os.environ.get("LT_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID)))
+    ap.add_argument("--no-pictures", action="store_true")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    if args.frames < 10:
+        ap.error("--frames must be at least 10")
+    if not 0 <= args.domain_id <= 232:
+        ap.error("--domain-id must be 0..232")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        root = prepare_data(args.out, args.frames, args.seed, progress=not args.no_progress)
+        bag, cameras = prepare_bag(root, progress=not args.no_progress)
+        run_dir = args.out / "runs" / time.strftime("%Y%m%d-%H%M%S")
+        while run_dir.exists():
+            run_dir = run_dir.with_name(run_dir.name + "-1")
+        run_dir.mkdir(parents=True)
+        settings = {"model": args.model, "precision": args.precision, "weights": args.weights or "(shipped)",
+                    "cameras": len(cameras), "bag": str(bag), "rate": args.rate, "duration_s": args.duration}
+        session = run_session(bag, cameras, run_dir, model=args.model, precision=args.precision, weights=args.weights,
+                              domain_id=args.domain_id, duration=args.duration, rate=args.rate)
+        recording = read_recording(session.recorded)
+        warmup = args.warmup if args.warmup is not None else (30.0 if args.duration else 1.0)
+        summary = summarize(recording, session, warmup_s=warmup)
+        pictures = [] if args.no_pictures else draw(recording, root, run_dir)
+        print(report(summary, run_dir, settings, pictures))
+        print(f"[demo] report, pictures and the recorded bag: {run_dir}")
+    except (DemoError, bag_tools.BagToolError, FileNotFoundError, ValueError) as exc:
+        print(f"lt-demo: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("lt-demo: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

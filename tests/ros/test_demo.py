@@ -1,0 +1,60 @@
+"""`make demo` through its real path: rendered held-out clip -> bag -> node, recorder and player
+as separate processes with real DDS -> recorded bag -> MPJPE, rate, latency, pictures."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lt_core.models.weights import DEFAULT_WEIGHTS_DIR
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SHIPPED = (DEFAULT_WEIGHTS_DIR / "live_alg.pth").is_file()
+
+
+def _run_demo(out: Path, ros_test_env, *extra) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    return subprocess.run([sys.executable, "-m", "learnable_triangulation.demo", "--out", str(out), "--frames", "12",
+                           "--no-progress", "--domain-id", ros_test_env["ROS_DOMAIN_ID"], *extra],
+                          cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
+
+
+def _leftover_processes(marker: str) -> list[str]:
+    out = subprocess.run(["pgrep", "-af", marker], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if "pgrep" not in line]
+
+
+@pytest.mark.skipif(not SHIPPED, reason="needs the shipped default weights (tools/train_default_weights.sh)")
+def test_demo_with_the_shipped_weights(tmp_path, ros_test_env):
+    out = tmp_path / "demo"
+    result = _run_demo(out, ros_test_env, "--model", "live_alg", "--precision", "fp32")
+    assert result.returncode == 0, result.stdout + result.stderr
+    run_dir = next((out / "runs").iterdir())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["skeletons"] >= 1 and summary["lost_outputs"] == 0
+    assert summary["sets_received"] >= summary["sets_processed"] >= summary["skeletons"]
+    assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 150.0, summary
+    assert (run_dir / "demo.png").stat().st_size > 10_000 and (run_dir / "demo.gif").stat().st_size > 10_000
+    assert "MPJPE" in result.stdout and (run_dir / "report.md").is_file()
+    assert not _leftover_processes(str(run_dir)), "the demo left processes running"
+
+
+def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
+    # A preset without shipped weights runs with a random initialisation: the pipeline, the
+    # processes and the report work; accuracy is the other test's business.
+    out = tmp_path / "demo"
+    result = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures")
+    assert result.returncode == 0, result.stdout + result.stderr
+    run_dir = next((out / "runs").iterdir())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["skeletons"] >= 1 and summary["lost_outputs"] == 0, summary
+    assert summary["sets_received"] >= summary["sets_processed"] >= 1
+    assert "RANDOMLY INITIALISED" in (run_dir / "node.log").read_text()
+    assert not _leftover_processes(str(run_dir)), "the demo left processes running"
+    # A second run reuses the rendered clip and the bag and writes a new run folder.
+    again = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures")
+    assert again.returncode == 0 and "rendering" not in again.stdout, again.stdout + again.stderr
+    assert len(list((out / "runs").iterdir())) == 2
