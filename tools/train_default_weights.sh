@@ -26,10 +26,17 @@ for stage in live_backbone_2d live_alg_noconf live_alg live_vol_softmax; do
   cp "runs/$stage/config.json" "docs/training/$stage.config.json"
 done
 
-# The README's table and camera sweep: the held-out motion, the 4 Human3.6M cameras.
+# The README's table (every rendered frame: every 5th of the motion) and camera sweep (every
+# 50th frame, 2 random subsets per camera count): the held-out motion, the Human3.6M cameras.
 W=core/lt_core/data/weights
-lt-eval --data data/synth/test --every-nth 1 --sweep --out docs/results --overwrite \
-  --method ransac=live_ransac:$W/live_alg_noconf.pth \
-  --method algebraic_noconf=live_alg_noconf:$W/live_alg_noconf.pth \
-  --method algebraic=live_alg:$W/live_alg.pth \
-  --method volumetric_softmax=live_vol_softmax:$W/live_vol_softmax.pth
+METHODS=(--method ransac=live_ransac:$W/live_alg_noconf.pth
+         --method algebraic_noconf=live_alg_noconf:$W/live_alg_noconf.pth
+         --method algebraic=live_alg:$W/live_alg.pth
+         --method volumetric_softmax=live_vol_softmax:$W/live_vol_softmax.pth)
+lt-eval --data data/synth/test --every-nth 1 --out docs/results --overwrite "${METHODS[@]}"
+lt-eval --data data/synth/test --every-nth 10 --sweep --subsets-per-count 2 --out docs/results/sweep --overwrite \
+  "${METHODS[@]}"
+python -m lt_core.training.curves --out docs/training/learning_curves.png \
+  --title "shipped weights: training motion 01_01 vs held-out 01_03" \
+  runs/live_backbone_2d/train_log.jsonl runs/live_alg_noconf/train_log.jsonl runs/live_alg/train_log.jsonl \
+  runs/live_vol_softmax/train_log.jsonl

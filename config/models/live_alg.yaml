@@ -11,8 +11,8 @@ device: auto
 amp: bf16
 batch_size: 8
 epochs: 100           # bounded by max_steps
-max_steps: 1000
-lr: 3.0e-4            # fine-tuning the stage-1 backbone with the triangulation loss
+max_steps: 800
+lr: 5.0e-5            # fine-tuning the stage-1 backbone with the triangulation loss (3e-4 diverged)
 lr_schedule: cosine
 warmup_steps: 50
 loss_2d_weight: 1.0   # soft-argmax 2D L1 (crop px)

@@ -10,8 +10,8 @@ device: auto
 amp: bf16
 batch_size: 4
 epochs: 100           # bounded by max_steps
-max_steps: 1200
-lr: 2.0e-4            # backbone
+max_steps: 400
+lr: 1.0e-4            # backbone
 lr_volume: 1.0e-3     # 1x1 feature conv and V2V, as in the paper
 lr_schedule: cosine
 warmup_steps: 50
@@ -22,7 +22,7 @@ pelvis_source: gt
 pelvis_jitter_mm: 100.0
 log_every: 20
 checkpoint_every: 200
-val_every: 500
+val_every: 200
 val_max_samples: 150
 data:
   root: data/synth/train

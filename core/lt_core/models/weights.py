@@ -249,6 +249,7 @@ def save_weights(
     os.close(fd)
     try:
         torch.save({"state_dict": state, "meta": meta}, tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; weights are for sharing
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -137,7 +137,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("rig_topic", "/camera_rig", "lt_msgs/CameraRig topic (transient local) with the extrinsics; "
                   "'' for none. The latest rig overrides rig_file."),
     ParameterSpec("world_frame", "world", "Frame of the rig and of every output (REP-103, metres)."),
-    ParameterSpec("model", "live_vol_softmax", "Model preset (lt_core.models.list_presets(): live_* for CPUs, "
+    ParameterSpec("model", "live_alg", "Model preset (lt_core.models.list_presets(): live_* for CPUs, "
                   "paper_h36m_* for the published checkpoints, tiny_* for tests)."),
     ParameterSpec("weights", "", "Weights file for the preset; '' = the weights shipped with lt_core for the "
                   "preset (live_alg, live_alg_noconf, live_vol_softmax), random where none ship; 'random' = a "

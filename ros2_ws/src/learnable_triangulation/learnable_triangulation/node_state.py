@@ -114,7 +114,7 @@ class NodeSettings:
     rig_file: str = ""
     rig_topic: str = "/camera_rig"
     world_frame: str = "world"
-    model: str = "live_vol_softmax"
+    model: str = "live_alg"
     weights: str = ""
     device: str = "cpu"
     precision: str = "fp32"
