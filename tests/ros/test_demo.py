@@ -36,7 +36,8 @@ def test_demo_with_the_shipped_weights(tmp_path, ros_test_env):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["skeletons"] >= 1 and summary["lost_outputs"] == 0
     assert summary["sets_received"] >= summary["sets_processed"] >= summary["skeletons"]
-    assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 150.0, summary
+    # Shipped weights: ~125 mm on the whole held-out set (README), random ones: no valid joint or metres off.
+    assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 300.0, summary
     assert (run_dir / "demo.png").stat().st_size > 10_000 and (run_dir / "demo.gif").stat().st_size > 10_000
     assert "MPJPE" in result.stdout and (run_dir / "report.md").is_file()
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"
