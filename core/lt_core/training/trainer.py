@@ -205,8 +205,9 @@ def _losses_2d(out, gt, valid, proj, view_mask, image_hw, cfg: TrainConfig, conv
             loss = loss + cfg.loss_2d_weight * keypoints_2d_loss(out.keypoints_2d.float(), target.float(), weights)
         if cfg.heatmap_loss_weight > 0:
             h, w = out.heatmaps.shape[-2:]
+            # crop pixels -> heatmap pixels: the affine rescale of the model's own convention
             scale = pixel_rescale_matrix(w / W, h / H, convention, dtype=torch.float64, device=proj.device)
-            target_hm = project_points((scale @ proj.double())[:, :, None], gt.double()[:, None])
+            target_hm = target @ scale[:2, :2].T + scale[:2, 2]
             loss = loss + cfg.heatmap_loss_weight * heatmap_mse_loss(out.heatmaps.float(), target_hm.float(), weights,
                                                                      sigma=cfg.heatmap_sigma)
         return loss
