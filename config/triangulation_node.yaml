@@ -20,6 +20,7 @@
     weights: ""
     device: cpu
     precision: fp32               # fp32 | bf16
+    num_threads: 0                # torch threads, 0 = one per core; fewer leave cores to drivers
     method: ""                    # '' = the preset's; ransac | algebraic | volumetric
     min_views: 2
     # Synchronisation: stamps of one set within sync_slop (keep below half the frame period).

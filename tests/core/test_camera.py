@@ -414,6 +414,29 @@ def test_remap_to_undistorted_equals_undistortion_maps(rng):
     cam.remap_to(cam.undistorted().with_unit("m"))
 
 
+@pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "equidistant"])
+def test_remap_to_on_a_coarse_grid_matches_the_exact_maps(rng, model):
+    cam = random_camera(rng, model)
+    for box in [(0, 0, cam.width, cam.height), (cam.width // 3, cam.height // 4, cam.width // 2, cam.height // 2)]:
+        target = cam.undistorted().cropped(*box).resized(128, 128)
+        exact, coarse = cam.remap_to(target), cam.remap_to(target, step=4)
+        assert coarse[0].shape == (128, 128) and coarse[0].dtype == np.float32
+        seen = exact[0] != REMAP_OUTSIDE
+        # Nodes (every 127/32-th pixel, corners included) are exact; in between, bilinear, with an
+        # error that is a tiny fraction of a target pixel (source pixels per target pixel: scale).
+        scale = (box[2] - box[0]) / 128
+        for e, c in zip(exact, coarse):
+            assert np.abs(e - c)[seen].max() / scale < 0.05
+            assert np.abs(e[0, 0] - c[0, 0]) < 1e-3 and np.abs(e[-1, -1] - c[-1, -1]) < 1e-3
+    # Where part of the target is unseen, the exact maps (with the sentinel) come back.
+    half_turn = np.diag([-1.0, 1.0, -1.0])
+    backwards = cam.undistorted().with_pose(half_turn @ cam.R, half_turn @ cam.t)
+    assert np.all(cam.remap_to(backwards, step=4)[0] == REMAP_OUTSIDE)
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="step"):
+            cam.remap_to(target, step=bad)
+
+
 def test_remap_to_other_centre_raises(rng):
     cam = random_camera(rng)
     with pytest.raises(CameraError, match="centre"):

@@ -133,6 +133,26 @@ def test_given_boxes_and_published_convention(cameras, poses):
     assert float(oracle.pelvis_offsets.max()) < 1.5  # published K differs by < 0.5 px from exact
 
 
+def test_given_boxes_are_squared_like_the_training_crops(cameras, poses):
+    """A detector's tall box is squared about its centre (the networks never saw squeezed people);
+    unusable boxes mean no person in that view, not an exception."""
+    joints = poses[1]
+    pipe, oracle = make_pipeline(joints, preset="tiny_alg")
+    square = boxes_from_3d(joints, cameras, 1.25, 32.0)
+    tall = square.copy()
+    centre_x, width = square[:, [0, 2]].mean(1), square[:, 2] - square[:, 0]
+    tall[:, 0], tall[:, 2] = centre_x - width / 4, centre_x + width / 4  # half as wide as high
+    result = pipe.process(render(cameras, joints), cameras, boxes=list(tall))
+    side = np.maximum(tall[:, 2] - tall[:, 0], tall[:, 3] - tall[:, 1])
+    np.testing.assert_allclose(result.boxes[:, 2] - result.boxes[:, 0], side)
+    np.testing.assert_allclose(result.boxes[:, 3] - result.boxes[:, 1], side)
+    np.testing.assert_allclose(result.boxes[:, [0, 2]].mean(1), tall[:, [0, 2]].mean(1))
+    np.testing.assert_allclose(result.keypoints_3d, joints, atol=0.05)
+    bad = [square[0], (np.nan, 0, 10, 10), (50, 50, 40, 60), None]
+    result = pipe.process(render(cameras, joints), cameras, boxes=bad)
+    assert result.view_status == ["ok", "no_person", "no_person", "no_person"]
+
+
 def test_missing_and_bad_views(cameras, poses):
     joints = poses[0]
     pipe, _ = make_pipeline(joints, track=False)

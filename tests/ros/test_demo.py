@@ -55,7 +55,22 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     assert summary["sets_received"] >= summary["sets_processed"] >= 1
     assert "RANDOMLY INITIALISED" in (run_dir / "node.log").read_text()
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"
-    # A second run reuses the rendered clip and the bag and writes a new run folder.
-    again = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures")
+    # A second run reuses the rendered clip, writes a JPEG bag for the compressed transport (the
+    # node decodes CompressedImage) and a new run folder; the node used the threads asked for.
+    again = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures",
+                      "--transport", "compressed", "--threads", "2")
     assert again.returncode == 0 and "rendering" not in again.stdout, again.stdout + again.stderr
-    assert len(list((out / "runs").iterdir())) == 2
+    assert "writing the bag" in again.stdout and any(p.name.endswith("-jpeg.bag") for p in out.iterdir())
+    runs = sorted((out / "runs").iterdir())
+    assert len(runs) == 2
+    summary = json.loads((runs[1] / "summary.json").read_text())
+    assert summary["skeletons"] >= 1 and summary["settings"]["transport"] == "compressed", summary
+    assert summary["node_threads"] == 2
+    assert "image_transport: compressed" in (runs[1] / "node_params.yaml").read_text()
+    # A node that cannot start (weights file missing) fails the demo with the node's own words,
+    # and leaves nothing running.
+    failed = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--weights", str(tmp_path / "missing.pth"),
+                       "--no-pictures")
+    assert failed.returncode == 1, failed.stdout + failed.stderr
+    assert "node exited with code 2" in failed.stderr and "weights file not found" in failed.stderr, failed.stderr
+    assert not _leftover_processes(str(out / "runs")), "the failed demo left processes running"

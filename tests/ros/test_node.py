@@ -280,7 +280,7 @@ def assert_alive(proc):
 def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, wait_for):
     cams = ring_cameras(["cam0", "cam1", "cam2"])
     # The shipped defaults file first, the test's settings over it: both load as --params-file.
-    proc = start_node(spawn_ros_process, tmp_path, base_params(tmp_path, cams), defaults=True)
+    proc = start_node(spawn_ros_process, tmp_path, base_params(tmp_path, cams, num_threads=1), defaults=True)
     h = harness_factory(cams)
     skeletons = h.wait_outputs(3, timeout=START_TIMEOUT, pred=lambda s: all(c.used for c in s.cameras))
     assert_alive(proc)
@@ -341,6 +341,7 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     v = values(pipe)
     assert pipe.level == DiagnosticStatus.WARN and "random weights" in pipe.message
     assert v["model"] == "tiny_vol_softmax" and v["device"] == "cpu" and v["method"] == "volumetric"
+    assert v["threads"] == "1"  # num_threads reached torch
     assert float(v["output_rate_hz"]) > 0.0
     assert float(v["latency_mean_ms"]) >= 0.0 and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
     assert int(v["sets_dropped"]) >= 0 and int(v["frame_errors"]) == 0
@@ -597,8 +598,9 @@ def test_startup_errors(tmp_path, spawn_ros_process):
     # file and the weights are checked once the values are valid.
     cases = {
         "parameters": ({**no_cameras, "sync_slop": 1, "min_views": 0, "image_transport": "theora",
-                        "model": "huge_vol", "weights": str(tmp_path / "nope.pt")},
+                        "model": "huge_vol", "weights": str(tmp_path / "nope.pt"), "num_threads": -1},
                        ["cameras is required", "sync_slop: wrong type", "(write e.g. 1.0, not 1)", "min_views:",
+                        "num_threads:",
                         "out of range", "image_transport must be one of", "unknown preset 'huge_vol'",
                         "weights file not found"]),
         "rig_lacks_camera": ({**good, "cameras": ["cam0", "cam9"]}, ["has no camera(s) ['cam9']"]),

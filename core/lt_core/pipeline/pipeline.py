@@ -36,7 +36,8 @@ import torch
 from ..camera import Camera, check_camera_list
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..skeleton import JOINT_NAMES, PELVIS
-from .preprocess import box_around_points, boxes_from_3d, crop_view, full_image_box, normalize_patches, as_three_channel_uint8
+from .preprocess import (as_three_channel_uint8, box_around_points, boxes_from_3d, crop_view, full_image_box,
+                         normalize_patches, square_box)
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -179,7 +180,9 @@ class PosePipeline:
         Args:
             images: N images, uint8 (H, W, 3) in ``color_order`` or (H, W) grey; None = missing.
             cameras: N cameras of those images (raw, with their distortion), world in one unit.
-            boxes: optional N person boxes (left, top, right, bottom) in pinhole-plane pixels.
+            boxes: optional N person boxes (left, top, right, bottom) in pinhole-plane pixels,
+                squared about their centre (side = the longer side) as in training; None or an
+                empty box: that view has no person.
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
@@ -211,7 +214,11 @@ class PosePipeline:
             box_source = "given"
             for i, b in enumerate(boxes):
                 if b is not None and rgb[i] is not None:
-                    view_boxes[i] = np.asarray(b, dtype=float)
+                    # Square, as the networks were trained: a detector's tall box would otherwise
+                    # be squeezed into the square crop.
+                    box = np.asarray(b, dtype=float)
+                    if box.shape == (4,) and np.isfinite(box).all() and box[2] > box[0] and box[3] > box[1]:
+                        view_boxes[i] = square_box(box)  # else NaN: the view reports no_person
         elif self._trusted(self._previous):
             box_source = "tracking"
             prev = self._previous

@@ -18,6 +18,7 @@ import torch
 from ..camera import Camera
 
 COLOR_ORDERS = ("rgb", "bgr")
+REMAP_STEP = 4  # pixels between exactly computed lens-map nodes of a crop (Camera.remap_to)
 
 
 def square_box(box: Sequence[float], scale: float = 1.0, min_size: float = 1.0) -> np.ndarray:
@@ -102,7 +103,9 @@ def crop_view(
             src_camera = camera.cropped(x0, y0, x1, y1).resized(w, h, convention="exact")
 
     if camera.distortion_model != "none":
-        map_x, map_y = src_camera.remap_to(exact_camera)
+        # Maps on a 4-pixel grid, interpolated: far below the resampling's error, several
+        # times faster than per pixel (see Camera.remap_to).
+        map_x, map_y = src_camera.remap_to(exact_camera, step=REMAP_STEP)
         patch = cv2.remap(src, map_x, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     else:
         # Pinhole: one affine warp, patch pixel -> source pixel through the two intrinsics.

@@ -2,11 +2,12 @@
 
 ``body`` builds the person from the 17 joints of a frame, ``render`` ray casts it through the
 camera models (lens distortion included), ``rigs`` gives the Human3.6M rig and random calibrated
-rigs, ``generate`` writes datasets in the Human3.6M-as-prepared format (CLI: ``lt-synth``).
+rigs, ``poses`` mirrors and perturbs captured poses for diversity, ``generate`` writes datasets in the Human3.6M-as-prepared format (CLI: ``lt-synth``).
 """
 
 from .body import Appearance, BodyShape, body_items, random_appearance, random_body_shape
 from .generate import GenerateSummary, check_motions, generate_dataset
+from .poses import mirror_pose, perturb_pose
 from .render import Floor, Item, Light, Material, NoiseField, ViewRender, ViewRenderer, finish_image
 from .rigs import Rig, h36m_rig, random_lens, random_rig
 
@@ -26,6 +27,8 @@ __all__ = [
     "check_motions",
     "finish_image",
     "generate_dataset",
+    "mirror_pose",
+    "perturb_pose",
     "h36m_rig",
     "random_appearance",
     "random_body_shape",

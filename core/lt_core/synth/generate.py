@@ -53,6 +53,7 @@ from .. import skeleton as sk
 from ..datasets import h36m_format as fmt
 from ..datasets.mocap import MOTIONS, load_cmu_motion, motion_split, place_motion
 from .body import body_items, random_appearance, random_body_shape
+from .poses import mirror_pose, perturb_pose
 from .render import (Box, Cylinder, Floor, Item, Light, Material, NoiseField, ViewRenderer, finish_image,
                      random_background)
 from .rigs import IMAGE_SIZES, Rig, h36m_rig, random_lens, random_rig
@@ -277,6 +278,7 @@ def generate_dataset(out_dir, *, motion="01_01", frames: int | None = None, rate
                      every_nth: int = 1, rig: str = "h36m", num_rigs: int = 1, num_cameras=None, seed: int = 0,
                      image_size=None, occluder_prob: float = 0.3, floor_prob: float = 0.7,
                      lens_pool: int | None = 8, jpeg_quality: int = 92, undistorted_copies: bool = False,
+                     mirror_prob: float = 0.0, pose_jitter_deg: float = 0.0,
                      overwrite: bool = False, progress: bool = True) -> GenerateSummary:
     """Render a dataset of ``num_rigs`` sequences to ``out_dir`` (see the module notes).
 
@@ -300,6 +302,10 @@ def generate_dataset(out_dir, *, motion="01_01", frames: int | None = None, rate
             (seconds per lens at 1000x1000); None: a new lens for every camera.
         jpeg_quality: 1..100.
         undistorted_copies: also write ``imageSequence-undistorted`` (undistorted with the same K).
+        mirror_prob: share of frames whose pose is mirrored with left and right swapped
+            (:func:`lt_core.synth.poses.mirror_pose`): pose diversity for training sets.
+        pose_jitter_deg: standard deviation of random limb rotations applied to every frame's
+            pose (:func:`lt_core.synth.poses.perturb_pose`); 0 renders the captured poses.
         overwrite: write into a non-empty folder, replacing an earlier ``lt-synth`` dataset there.
         progress: show a tqdm bar.
     """
@@ -325,6 +331,10 @@ def generate_dataset(out_dir, *, motion="01_01", frames: int | None = None, rate
     lo_cams, hi_cams = _camera_count(rig, num_cameras)
     if not (0 <= occluder_prob <= 1 and 0 <= floor_prob <= 1):
         raise ValueError(f"occluder_prob and floor_prob must lie in [0, 1], got {occluder_prob}, {floor_prob}")
+    if not 0 <= mirror_prob <= 1:
+        raise ValueError(f"mirror_prob must lie in [0, 1], got {mirror_prob!r}")
+    if not (math.isfinite(pose_jitter_deg) and 0 <= pose_jitter_deg <= 90):
+        raise ValueError(f"pose_jitter_deg must lie in [0, 90], got {pose_jitter_deg!r}")
     if not 1 <= int(jpeg_quality) <= 100:
         raise ValueError(f"jpeg_quality must be in 1..100, got {jpeg_quality!r}")
     random_size = isinstance(image_size, str)
@@ -413,10 +423,16 @@ def generate_dataset(out_dir, *, motion="01_01", frames: int | None = None, rate
         for f, frame_idx in enumerate(frame_ids):
             t0 = time.perf_counter()
             frng = np.random.default_rng([seed, 1, k, int(frame_idx)])
-            items = body_items(joints[f], shape, look)
+            # Pose changes draw from their own stream: the same seed renders the same scenes
+            # (placement, clothes, occluders, noise) with or without them.
+            prng = np.random.default_rng([seed, 3, k, int(frame_idx)])
+            pose = perturb_pose(joints[f], prng, pose_jitter_deg)
+            if prng.random() < mirror_prob:
+                pose = mirror_pose(pose)
+            items = body_items(pose, shape, look)
             used_cams = [c for c, on in zip(the_rig.cameras, active) if on]
             if frng.random() < occluder_prob:
-                items += random_occluders(frng, joints[f], used_cams, count=int(frng.integers(1, 3)))
+                items += random_occluders(frng, pose, used_cams, count=int(frng.integers(1, 3)))
             boxes = np.zeros((len(camera_names), 4), dtype=np.int16)
             for v, cam in enumerate(the_rig.cameras):
                 if not active[v]:
@@ -431,7 +447,7 @@ def generate_dataset(out_dir, *, motion="01_01", frames: int | None = None, rate
                     _write_jpeg(fmt.image_path(out, subject, name, cam.name, int(frame_idx), undistorted=True),
                                 cam.undistort_image(rgb), jpeg_quality)
                 images += 1
-            table[row] = (k, 0, int(frame_idx), joints[f].astype(np.float32), boxes)
+            table[row] = (k, 0, int(frame_idx), pose.astype(np.float32), boxes)
             row += 1
             render_seconds += time.perf_counter() - t0
             bar.update(1)
@@ -444,6 +460,7 @@ def generate_dataset(out_dir, *, motion="01_01", frames: int | None = None, rate
         "every_nth": every_nth, "frames_per_sequence": count, "num_cameras": [lo_cams, hi_cams],
         "image_size": image_size, "lens_pool": lens_pool if rig == "random" else None,
         "occluder_prob": occluder_prob, "floor_prob": floor_prob,
+        "mirror_prob": mirror_prob, "pose_jitter_deg": pose_jitter_deg,
         "jpeg_quality": int(jpeg_quality), "camera_names": camera_names, "subjects": manifest_subjects,
     }
     (out / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")

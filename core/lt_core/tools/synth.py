@@ -37,6 +37,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="random rigs: number of distinct lenses drawn per dataset (0: one per camera)")
     p.add_argument("--occluder-prob", type=float, default=0.3, help="share of frames with occluding objects")
     p.add_argument("--floor-prob", type=float, default=0.7, help="share of sequences with a floor")
+    p.add_argument("--mirror-prob", type=float, default=0.0,
+                   help="share of frames rendered with the pose mirrored, left and right swapped (training sets)")
+    p.add_argument("--pose-jitter-deg", type=float, default=0.0,
+                   help="std. dev. of random limb rotations per frame, degrees (training sets; default 0)")
     p.add_argument("--jpeg-quality", type=int, default=92)
     p.add_argument("--undistorted-copies", action="store_true", help="also write imageSequence-undistorted")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
@@ -57,7 +61,7 @@ def main(argv=None) -> int:
             args.out, motion=args.motion, frames=args.frames, rate_hz=args.rate_hz, every_nth=args.every_nth,
             rig=args.rig, num_rigs=args.num_rigs, num_cameras=num_cameras, seed=args.seed,
             image_size=args.image_size, lens_pool=args.lens_pool or None, occluder_prob=args.occluder_prob,
-            floor_prob=args.floor_prob,
+            floor_prob=args.floor_prob, mirror_prob=args.mirror_prob, pose_jitter_deg=args.pose_jitter_deg,
             jpeg_quality=args.jpeg_quality, undistorted_copies=args.undistorted_copies, overwrite=args.overwrite,
             progress=not args.no_progress)
     except (FileExistsError, ValueError) as exc:

@@ -20,11 +20,13 @@ Bags are standard rosbag2 bags (metadata.yaml + MCAP, version 9): ``ros2 bag`` r
 from __future__ import annotations
 
 import argparse
+import collections
 import importlib
 import signal
 import struct
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -247,7 +249,8 @@ def _restamp(raw: bytes, ns: int) -> bytes:
     """``raw`` CDR of a message that starts with a std_msgs/Header, with the stamp set to ``ns``."""
     little = raw[1] & 1  # encapsulation kind: 0x0001 CDR_LE, 0x0000 CDR_BE
     packed = struct.pack("<iI" if little else ">iI", ns // NS_PER_S, ns % NS_PER_S)
-    return raw[:4] + packed + raw[12:]
+    # One copy of a (megabytes) image message, not one per slice.
+    return b"".join((raw[:4], packed, memoryview(raw)[12:]))
 
 
 def _stamp_of(raw: bytes) -> int:
@@ -297,12 +300,15 @@ def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float 
             while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs.values()):
                 time.sleep(0.05)
             t0 = reader.start_time + int(start_offset * NS_PER_S)
+            last_stamp = 0
             while rclpy.ok():
                 wall0 = time.monotonic()
-                # Restamping maps bag time onto the clock as played (t0 -> now, scaled by 1/rate):
-                # messages that shared a stamp (one frame's images, its ground truth) still do,
-                # and a loop continues forward in time.
-                now0 = node.get_clock().now().nanoseconds
+                # Restamping stamps each frame with the clock at the moment its first message is
+                # published, as a camera driver stamps at capture and publishes at once: messages
+                # that shared a stamp (one frame's images, its ground truth) still do, a loop
+                # continues forward in time, and a player that falls behind its schedule (a
+                # loaded machine) does not make the data look older than it is to subscribers.
+                restamped: collections.OrderedDict[int, int] = collections.OrderedDict()
                 for c, t, raw in reader.messages():
                     if t < t0 and c.topic != RIG_TOPIC:
                         continue
@@ -311,9 +317,15 @@ def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float 
                         time.sleep(delay)
                     if not rclpy.ok():
                         break
-                    data = bytes(raw)
+                    data = raw if isinstance(raw, bytes) else bytes(raw)
                     if restamp and header_of[c.id]:
-                        data = _restamp(data, now0 + int(max(0, _stamp_of(data) - t0) / rate))
+                        original = _stamp_of(data)
+                        if original not in restamped:
+                            if len(restamped) >= 1024:  # only the newest frames are still being played
+                                restamped.popitem(last=False)
+                            last_stamp = max(node.get_clock().now().nanoseconds, last_stamp + 1)
+                            restamped[original] = last_stamp
+                        data = _restamp(data, restamped[original])
                     try:
                         pubs[c.id].publish(data)
                     except Exception:  # noqa: BLE001 - the context was shut down by Ctrl-C meanwhile
@@ -390,18 +402,57 @@ def record_bag(out, topics, *, duration: float | None = None, discovery_timeout:
 
 # --- eval -------------------------------------------------------------------------------------
 
-def _skeletons(reader, ts, topic) -> dict:
-    conns = [c for c in reader.connections if c.topic == topic]
-    out = {}
-    for c, _t, raw in reader.messages(connections=conns):
+@dataclass(frozen=True)
+class RecordedSkeleton:
+    """One lt_msgs/Skeleton3D read back from a bag."""
+
+    stamp_ns: int  # header stamp: the input images' stamp
+    received_ns: int  # when the recorder received it (the bag's message time)
+    positions_m: np.ndarray  # (J, 3) float64, world frame
+    valid: np.ndarray  # (J,) bool: flagged valid and finite
+    latency_s: float  # the node's own latency field (image stamp to publication)
+
+
+def read_skeletons(reader, ts, topic: str) -> list[RecordedSkeleton]:
+    """Every Skeleton3D of ``topic`` in an open rosbags ``Reader``, in bag order."""
+    out = []
+    for c, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
         msg = ts.deserialize_cdr(raw, c.msgtype)
-        ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
         valid = np.asarray(msg.valid, dtype=bool)
-        if valid.size != len(pos):
+        if valid.size != len(pos):  # a producer that leaves valid empty means all valid
             valid = np.ones(len(pos), dtype=bool)
-        out[ns] = (pos, valid & np.isfinite(pos).all(axis=1))
+        out.append(RecordedSkeleton(
+            stamp_ns=msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec, received_ns=int(t),
+            positions_m=pos, valid=valid & np.isfinite(pos).all(axis=1),
+            latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9))
     return out
+
+
+def joint_errors_mm(predictions, truth) -> tuple[np.ndarray, int, int]:
+    """Joint position errors of predictions against the ground truth of the same header stamp.
+
+    Args:
+        predictions: RecordedSkeletons of the estimates.
+        truth: RecordedSkeletons of the ground truth (the last one of a stamp counts).
+    Returns:
+        (errors in mm of every joint valid in both, predictions matched to a truth of the same
+        joint count, of those the ones with at least one such joint).
+    """
+    from lt_core.units import from_metres
+
+    by_stamp = {s.stamp_ns: s for s in truth}
+    errors, matched, scored = [], 0, 0
+    for p in predictions:
+        g = by_stamp.get(p.stamp_ns)
+        if g is None or len(g.positions_m) != len(p.positions_m):
+            continue
+        matched += 1
+        ok = p.valid & g.valid
+        if ok.any():
+            scored += 1
+            errors.append(from_metres(np.linalg.norm(p.positions_m[ok] - g.positions_m[ok], axis=1), "mm"))
+    return (np.concatenate(errors) if errors else np.zeros(0)), matched, scored
 
 
 def evaluate_bag(bag, *, gt_topic: str = GT_TOPIC, topic: str = PRED_TOPIC) -> dict:
@@ -417,21 +468,11 @@ def evaluate_bag(bag, *, gt_topic: str = GT_TOPIC, topic: str = PRED_TOPIC) -> d
         for t in (gt_topic, topic):
             if t not in topics:
                 raise BagToolError(f"bag {bag} has no topic {t}; it has: {', '.join(topics)}")
-        gt, pred = _skeletons(reader, ts, gt_topic), _skeletons(reader, ts, topic)
-    errors = []
-    matched = 0
-    for ns, (p, pv) in pred.items():
-        if ns not in gt:
-            continue
-        g, gv = gt[ns]
-        if len(g) != len(p):
-            continue
-        matched += 1
-        ok = pv & gv
-        errors.extend(np.linalg.norm(p[ok] - g[ok], axis=1) * 1000.0)
-    mpjpe = float(np.mean(errors)) if errors else float("nan")
+        gt, pred = read_skeletons(reader, ts, gt_topic), read_skeletons(reader, ts, topic)
+    errors, matched, _ = joint_errors_mm(pred, gt)
+    mpjpe = float(np.mean(errors)) if errors.size else float("nan")
     return {"mpjpe_mm": mpjpe, "matched": matched, "predictions": len(pred), "ground_truth": len(gt),
-            "joints": len(errors)}
+            "joints": int(errors.size)}
 
 
 # --- CLI --------------------------------------------------------------------------------------
@@ -459,7 +500,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--loop", action="store_true")
     p.add_argument("--start-offset", type=float, default=0.0, help="seconds into the bag to start at")
     p.add_argument("--restamp", action="store_true",
-                   help="shift header stamps onto the current clock (keeps stamps shared within a frame)")
+                   help="stamp each frame with the clock when it is published (messages sharing a stamp keep "
+                        "sharing one)")
     p.add_argument("--wait-subscribers", type=float, default=0.0,
                    help="wait up to this many seconds for a subscriber on every topic before playing")
     p = sub.add_parser("record", help="record topics to a bag")

@@ -42,6 +42,8 @@ PACKAGE = "learnable_triangulation"
 SKELETON_TOPIC = bag_tools.PRED_TOPIC
 DIAGNOSTICS_TOPIC = "/diagnostics"
 DEFAULT_DOMAIN_ID = 73  # not 0: the demo must not talk to a robot's cameras on the default domain
+DEFAULT_TRANSPORT = "compressed"  # JPEG: 10x fewer bytes through DDS; the node decodes only the sets it processes
+DEFAULT_THREADS = 1  # the node's torch threads in the demo: the player and DDS need the other core
 
 
 # --- files the demo needs (repository checkout or installed package) -----------------------
@@ -145,13 +147,15 @@ def prepare_data(out: Path, frames: int, seed: int, progress: bool = True) -> Pa
     return root
 
 
-def prepare_bag(root: Path, progress: bool = True) -> tuple[Path, list[str]]:
-    """The clip as a bag (reused when present); returns the bag and the ROS camera names."""
+def prepare_bag(root: Path, progress: bool = True, transport: str = "raw") -> tuple[Path, list[str]]:
+    """The clip as a bag (reused when present); returns the bag and the ROS camera names.
+
+    ``transport``: "raw" (sensor_msgs/Image rgb8) or "compressed" (CompressedImage JPEG)."""
     from lt_core.datasets import h36m_format as fmt
 
     labels = fmt.load_labels(root / fmt.LABELS_FILENAME)
     cameras = [bag_tools.ros_camera_name(c) for c in labels["camera_names"]]
-    bag = root.parent / (root.name + ".bag")
+    bag = root.parent / (root.name + ("-jpeg" if transport == "compressed" else "") + ".bag")
     if not (bag / "metadata.yaml").is_file():
         if bag.exists():  # an interrupted conversion of ours: only its own folder is replaced
             import shutil
@@ -159,7 +163,7 @@ def prepare_bag(root: Path, progress: bool = True) -> tuple[Path, list[str]]:
             shutil.rmtree(bag)
         print(f"[demo] writing the bag {bag}")
         bag_tools.write_h36m_bag(root, labels["subject_names"][0], labels["action_names"][0], bag, rate=50.0,
-                                 progress=progress)
+                                 compressed=transport == "compressed", progress=progress)
     return bag, cameras
 
 
@@ -190,21 +194,25 @@ def ros_env(run_dir: Path, domain_id: int) -> dict:
     return env
 
 
-def write_node_params(path: Path, cameras: list[str], model: str, precision: str, weights: str) -> Path:
+def write_node_params(path: Path, cameras: list[str], model: str, precision: str, weights: str,
+                      num_threads: int = 0, transport: str = "raw") -> Path:
     import yaml
 
     params = {"cameras": cameras, "model": model, "precision": precision, "weights": weights,
+              "num_threads": num_threads, "image_transport": transport,
               "rig_topic": bag_tools.RIG_TOPIC, "rig_file": ""}
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
     return path
 
 
 def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, precision: str, weights: str,
-                domain_id: int, duration: float | None, rate: float = 1.0) -> Session:
+                domain_id: int, duration: float | None, rate: float = 1.0, num_threads: int = 0,
+                transport: str = "raw") -> Session:
     """Node + recorder + player as separate processes; every process is stopped on the way out."""
     env = ros_env(run_dir, domain_id)
     py = sys.executable
-    params = write_node_params(run_dir / "node_params.yaml", cameras, model, precision, weights)
+    params = write_node_params(run_dir / "node_params.yaml", cameras, model, precision, weights, num_threads,
+                               transport)
     session = Session(run_dir=run_dir, recorded=run_dir / "recorded", duration=duration)
     procs: dict[str, ManagedProcess] = {}
 
@@ -263,27 +271,19 @@ def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, pre
 # --- results --------------------------------------------------------------------------------
 
 def read_recording(path: Path) -> dict:
-    """Skeletons (with receive times and latencies), ground truth and the last pipeline diagnostics."""
+    """The recorded skeletons, the ground truth (by stamp) and the node's last pipeline counters."""
     from rosbags.rosbag2 import Reader
 
     ts = bag_tools.make_typestore()
-    skeletons, truth, pipeline = [], {}, {}
+    pipeline = {}
     with Reader(path) as reader:
-        for conn, t, raw in reader.messages():
-            msg = ts.deserialize_cdr(raw, conn.msgtype)
-            if conn.topic == DIAGNOSTICS_TOPIC:
-                for status in msg.status:  # the node's latest pipeline and synchronisation counters
-                    if status.name.endswith((": pipeline", ": synchronization")):
-                        pipeline.update({kv.key: kv.value for kv in status.values})
-                continue
-            stamp = msg.header.stamp.sec * bag_tools.NS_PER_S + msg.header.stamp.nanosec
-            pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3) * 1000.0
-            if conn.topic == bag_tools.GT_TOPIC:
-                truth[stamp] = pos
-            elif conn.topic == SKELETON_TOPIC:
-                skeletons.append({"stamp": stamp, "received": t, "positions_mm": pos,
-                                  "valid": np.asarray(msg.valid, bool),
-                                  "latency_s": msg.latency.sec + msg.latency.nanosec * 1e-9})
+        skeletons = bag_tools.read_skeletons(reader, ts, SKELETON_TOPIC)
+        truth = {s.stamp_ns: s for s in bag_tools.read_skeletons(reader, ts, bag_tools.GT_TOPIC)}
+        diagnostics = [c for c in reader.connections if c.topic == DIAGNOSTICS_TOPIC]
+        for conn, _t, raw in reader.messages(connections=diagnostics):
+            for status in ts.deserialize_cdr(raw, conn.msgtype).status:
+                if status.name.endswith((": pipeline", ": synchronization")):  # the latest counters win
+                    pipeline.update({kv.key: kv.value for kv in status.values})
     return {"skeletons": skeletons, "truth": truth, "pipeline": pipeline}
 
 
@@ -300,27 +300,19 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
     everything = recording["skeletons"]
     pipe = recording["pipeline"]
     first_image = min(recording["truth"]) if recording["truth"] else 0
-    sk = [s for s in everything if s["stamp"] - first_image >= warmup_s * 1e9]
-    errors, frames_valid = [], 0
-    for s in everything:
-        gt = recording["truth"].get(s["stamp"])
-        if gt is None or len(gt) != len(s["positions_mm"]):
-            continue
-        ok = s["valid"] & np.isfinite(s["positions_mm"]).all(axis=1)
-        if ok.any():
-            frames_valid += 1
-            errors.extend(np.linalg.norm(s["positions_mm"][ok] - gt[ok], axis=1))
-    received = np.array([s["received"] for s in sk], dtype=np.float64) * 1e-9
-    latency = np.array([s["latency_s"] for s in sk]) * 1000.0
+    sk = [s for s in everything if s.stamp_ns - first_image >= warmup_s * 1e9]
+    errors, _, frames_valid = bag_tools.joint_errors_mm(everything, recording["truth"].values())
+    received = np.array([s.received_ns for s in sk], dtype=np.float64) * 1e-9
+    latency = np.array([s.latency_s for s in sk]) * 1000.0
     span = float(received[-1] - received[0]) if len(received) > 1 else float("nan")
     rss = [(t, m) for t, m in session.rss_mb if t >= warmup_s and np.isfinite(m)] if session.duration else []
     processed = _number(pipe.get("sets_processed"))
     out = {
         "skeletons": len(everything),
         "steady_state_after_s": warmup_s,
-        "first_output_latency_ms": everything[0]["latency_s"] * 1000.0 if everything else float("nan"),
+        "first_output_latency_ms": everything[0].latency_s * 1000.0 if everything else float("nan"),
         "matched_with_truth": frames_valid,
-        "mpjpe_mm": float(np.mean(errors)) if errors else float("nan"),
+        "mpjpe_mm": float(np.mean(errors)) if errors.size else float("nan"),
         "output_rate_hz": (len(sk) - 1) / span if span and span > 0 else float("nan"),
         "latency_ms": {"mean": float(np.mean(latency)) if len(latency) else float("nan"),
                        "p50": float(np.percentile(latency, 50)) if len(latency) else float("nan"),
@@ -331,6 +323,7 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "sets_dropped": _number(pipe.get("sets_dropped")),
         "lost_outputs": processed - len(everything) if np.isfinite(processed) else float("nan"),
         "played_s": round(session.played_s, 1),
+        "node_threads": _number(pipe.get("threads")),
     }
     if rss:
         t = np.array([a for a, _ in rss])
@@ -347,6 +340,7 @@ def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> li
     from lt_core.camera import cameras_from_h36m_labels
     from lt_core.datasets import h36m_format as fmt
     from lt_core.tools.visualize import overlay_views, save_figure, save_gif
+    from lt_core.units import from_metres
 
     labels = fmt.load_labels(root / fmt.LABELS_FILENAME)
     subject, action = labels["subject_names"][0], labels["action_names"][0]
@@ -355,12 +349,15 @@ def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> li
     table = labels["table"]
     rows = table[(table["subject_idx"] == 0) & (table["action_idx"] == 0)]
     truth_rows = rows["keypoints"].reshape(len(rows), -1, 3).astype(np.float64)
-    shown = [s for s in recording["skeletons"] if s["stamp"] in recording["truth"] and s["valid"].any()]
+    shown = [s for s in recording["skeletons"] if s.stamp_ns in recording["truth"] and s.valid.any()]
     if not shown:
         return []
 
+    def mm(skeleton):  # the dataset's unit
+        return from_metres(skeleton.positions_m, "mm")
+
     def frame_of(s):  # the dataset row whose ground truth is the recorded one (stamps are restamped)
-        gt = recording["truth"][s["stamp"]]
+        gt = mm(recording["truth"][s.stamp_ns])
         return int(np.argmin(((truth_rows - gt[None]) ** 2).sum(axis=(1, 2))))
 
     def views(s, width):
@@ -371,14 +368,14 @@ def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> li
             if img is None:
                 raise DemoError(f"cannot read the image of camera {c}, frame {int(rows['frame_idx'][r])} in {root}")
             images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-        return overlay_views(images, [cams[c] for c in names], s["positions_mm"], truth_rows[r], valid=s["valid"],
+        return overlay_views(images, [cams[c] for c in names], mm(s), truth_rows[r], valid=s.valid,
                              tile_width=width, labels=[bag_tools.ros_camera_name(c) for c in names]), r
 
     paths = []
     middle = shown[len(shown) // 2]
     tiled, r = views(middle, 480)
-    err = np.linalg.norm(middle["positions_mm"] - truth_rows[r], axis=1)[middle["valid"]].mean()
-    paths.append(save_figure(run_dir / "demo.png", tiled, middle["positions_mm"], truth_rows[r], valid=middle["valid"],
+    err = np.linalg.norm(mm(middle) - truth_rows[r], axis=1)[middle.valid].mean()
+    paths.append(save_figure(run_dir / "demo.png", tiled, mm(middle), truth_rows[r], valid=middle.valid,
                              title=f"triangulation_node on the held-out motion 01_03 (frame {int(rows['frame_idx'][r])}): "
                                    f"estimate orange, truth white/grey, {err:.0f} mm"))
     step = max(1, len(shown) // gif_frames)
@@ -425,6 +422,10 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", default=default_precision(), choices=("fp32", "bf16"),
                     help="node precision (default: bf16 where the CPU has bf16 units, else fp32)")
     ap.add_argument("--weights", default="", help="node weights ('' = the preset's shipped weights)")
+    ap.add_argument("--threads", type=int, default=DEFAULT_THREADS,
+                    help=f"the node's torch threads (num_threads; default {DEFAULT_THREADS}: the player shares the cores)")
+    ap.add_argument("--transport", choices=("raw", "compressed"), default=DEFAULT_TRANSPORT,
+                    help=f"images in the bag: raw rgb8 Image or JPEG CompressedImage (default {DEFAULT_TRANSPORT})")
     ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     ap.add_argument("--duration", type=float, help="loop the bag this many seconds (performance run)")
     ap.add_argument("--warmup", type=float,
@@ -435,20 +436,24 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.frames < 10:
         ap.error("--frames must be at least 10")
+    if args.threads < 0:
+        ap.error("--threads must be 0 (torch's default) or positive")
     if not 0 <= args.domain_id <= 232:
         ap.error("--domain-id must be 0..232")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         root = prepare_data(args.out, args.frames, args.seed, progress=not args.no_progress)
-        bag, cameras = prepare_bag(root, progress=not args.no_progress)
+        bag, cameras = prepare_bag(root, progress=not args.no_progress, transport=args.transport)
         run_dir = args.out / "runs" / time.strftime("%Y%m%d-%H%M%S")
         while run_dir.exists():
             run_dir = run_dir.with_name(run_dir.name + "-1")
         run_dir.mkdir(parents=True)
         settings = {"model": args.model, "precision": args.precision, "weights": args.weights or "(shipped)",
-                    "cameras": len(cameras), "bag": str(bag), "rate": args.rate, "duration_s": args.duration}
+                    "num_threads": args.threads, "transport": args.transport, "cameras": len(cameras), "bag": str(bag), "rate": args.rate,
+                    "duration_s": args.duration}
         session = run_session(bag, cameras, run_dir, model=args.model, precision=args.precision, weights=args.weights,
-                              domain_id=args.domain_id, duration=args.duration, rate=args.rate)
+                              domain_id=args.domain_id, duration=args.duration, rate=args.rate,
+                              num_threads=args.threads, transport=args.transport)
         recording = read_recording(session.recorded)
         warmup = args.warmup if args.warmup is not None else (30.0 if args.duration else 1.0)
         summary = summarize(recording, session, warmup_s=warmup)

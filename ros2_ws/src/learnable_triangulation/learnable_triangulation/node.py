@@ -61,6 +61,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -145,6 +146,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("device", "cpu", "Torch device: cpu, cuda, cuda:1, ..."),
     ParameterSpec("precision", "fp32", "fp32, or bf16 (autocast; CPUs with bf16 units or CUDA).",
                   additional_constraints="fp32 | bf16"),
+    ParameterSpec("num_threads", 0, "Torch intra-op threads of the model; 0 = torch's default (one per core). "
+                  "Where camera drivers or a bag player share the cores, fewer threads leave them room.",
+                  integer_range=_int_range(0, 1024)),
     ParameterSpec("method", "", "'' = the preset's method; ransac | algebraic | volumetric pick the preset of the "
                   "model's family (<family>_ransac, <family>_alg, <family>_vol_softmax) unless the model already "
                   "uses that method."),
@@ -235,6 +239,9 @@ class TriangulationNode(Node):
         if settings.rig_file:
             self._load_rig_file(settings)
         self._pipeline = self._build_pipeline(settings, preset)
+        import torch
+
+        self._threads = torch.get_num_threads()  # what num_threads (or torch's default) gave
         self._preset = preset
         self._model_unit = self._pipeline.model_config.unit
         self._method = self._pipeline.model_config.method
@@ -380,12 +387,14 @@ class TriangulationNode(Node):
         if settings.pipeline_config:
             overridden = [f"{k}: {getattr(base, k)!r} -> {v!r}" for k, v in
                           (("model", preset), ("weights", settings.weights or None), ("device", settings.device),
-                           ("precision", settings.precision), ("min_views", settings.min_views))
+                           ("precision", settings.precision), ("min_views", settings.min_views),
+                           ("max_threads", settings.num_threads or base.max_threads))
                           if getattr(base, k) != v]
             if overridden:
                 self.get_logger().info(f"node parameters override pipeline_config values: {', '.join(overridden)}")
         config = dataclasses.replace(base, model=preset, weights=settings.weights or None, device=settings.device,
-                                     precision=settings.precision, min_views=settings.min_views)
+                                     precision=settings.precision, min_views=settings.min_views,
+                                     max_threads=settings.num_threads or base.max_threads)
         try:
             device = torch.device(settings.device)
         except (RuntimeError, ValueError) as exc:
@@ -603,7 +612,7 @@ class TriangulationNode(Node):
             self._pipeline.reset()
             self._filter.reset()
         statuses = [ns.MISSING] * len(names)
-        images, cameras, used = [], [], []
+        images, orders, cameras, used = [], [], [], []
         for i, name in enumerate(names):
             msg = item.msgs.get(name)
             if msg is None:
@@ -630,15 +639,21 @@ class TriangulationNode(Node):
                 self._camera_loggers[name].warning(f"camera {name}: {problem}; camera excluded",
                                                    throttle_duration_sec=_THROTTLE_S)
                 continue
-            if order == "bgr":
-                image = image[..., ::-1]
             self._monitor.report_frame(name, ns.OK, "", now)
             images.append(image)
+            orders.append(order)
             cameras.append(camera)
             used.append(i)
 
+        # The pipeline takes one channel order and swaps channels on the small crops; only a set
+        # that mixes rgb and bgr cameras (rare) converts whole images, the bgr ones. Mono images
+        # have no order.
+        colour = {o for o in orders if o != "mono"}
+        color_order = colour.pop() if len(colour) == 1 else "rgb"
+        images = [cv2.cvtColor(im, cv2.COLOR_BGR2RGB) if o == "bgr" and color_order == "rgb" else im
+                  for im, o in zip(images, orders)]
         was_tracking = self._pipeline.tracking
-        result = self._pipeline.process(images, cameras, color_order="rgb")
+        result = self._pipeline.process(images, cameras, color_order=color_order)
         result = ns.expand_result(result, used, len(names), statuses)
         result = self._smooth(result, item.stamp_ns, was_tracking)
         self._publish(result, item)
@@ -692,7 +707,7 @@ class TriangulationNode(Node):
         gen = self._generation
         snapshot = ns.PipelineSnapshot(
             model=self._preset, method=self._method, device=self.settings.device,
-            precision=self.settings.precision, weights=self.settings.weights,
+            precision=self.settings.precision, weights=self.settings.weights, threads=self._threads,
             output_rate_hz=self._out_rate.rate(now), latency_mean_s=self._latency.mean(),
             latency_p95_s=self._latency.p95(), sets_received=self._sets_received, sets_dropped=self._slot.dropped,
             sets_processed=self._processed, valid_outputs=self._valid_outputs, frame_errors=self._frame_errors,

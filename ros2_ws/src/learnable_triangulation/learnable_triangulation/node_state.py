@@ -118,6 +118,7 @@ class NodeSettings:
     weights: str = ""
     device: str = "cpu"
     precision: str = "fp32"
+    num_threads: int = 0
     method: str = ""
     min_views: int = 2
     sync_slop: float = 0.02
@@ -215,6 +216,8 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
         problems.append(f"pipeline_config {settings.pipeline_config!r} does not exist")
     if settings.precision not in PRECISIONS:
         problems.append(f"precision must be one of {PRECISIONS}, got {settings.precision!r}")
+    if isinstance(settings.num_threads, bool) or not isinstance(settings.num_threads, int) or settings.num_threads < 0:
+        problems.append(f"num_threads must be 0 (torch's default) or a positive integer, got {settings.num_threads!r}")
     if not settings.device:
         problems.append("device must not be empty (cpu, cuda, cuda:1, ...)")
 
@@ -589,6 +592,7 @@ class PipelineSnapshot:
     synchronizer: str
     seconds_since_set: float  # inf when none yet
     cameras_arriving: int
+    threads: int = 0  # torch intra-op threads the model runs with
 
 
 def pipeline_diagnostics(prefix: str, s: PipelineSnapshot, timeout: float) -> list[DiagnosticEntry]:
@@ -598,6 +602,7 @@ def pipeline_diagnostics(prefix: str, s: PipelineSnapshot, timeout: float) -> li
         ("method", s.method),
         ("device", s.device),
         ("precision", s.precision),
+        ("threads", _fmt(s.threads)),
         ("weights", s.weights or "(random initialisation)"),
         ("output_rate_hz", _fmt(s.output_rate_hz)),
         ("latency_mean_ms", _fmt(s.latency_mean_s * 1000.0)),
