@@ -505,12 +505,13 @@ def test_compressed_images_rig_topic_and_corrupt_data(tmp_path, spawn_ros_proces
 
     from learnable_triangulation.conversions import cameras_to_rig
 
-    names = ["good0", "good1", "corrupt"]
+    names = ["good0", "good1", "corrupt", "unrigged"]
     cams = ring_cameras(names)
-    # Extrinsics from a latched lt_msgs/CameraRig published before the node exists.
+    # Extrinsics from a latched lt_msgs/CameraRig published before the node exists; it lacks one
+    # camera, whose camera_info and images still arrive.
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     rig_pub = ros_node.create_publisher(CameraRig, "/test_rig", qos)
-    rig_pub.publish(cameras_to_rig(cams, Header(frame_id="world")))
+    rig_pub.publish(cameras_to_rig(cams[:3], Header(frame_id="world")))
     # rectified: intrinsics from P (here P = [K | 0] and R = I, so the same cameras).
     params = base_params(tmp_path, cams, image_transport="compressed", rig_file="", rig_topic="/test_rig",
                          rectified=True)
@@ -524,13 +525,23 @@ def test_compressed_images_rig_topic_and_corrupt_data(tmp_path, spawn_ros_proces
         return CompressedImage(header=header, format="jpeg", data=bytes(jpeg))
 
     h.make_image["corrupt"] = corrupt
-    expected = {"good0": OK, "good1": OK, "corrupt": BAD_IMAGE}
+    expected = {"good0": OK, "good1": OK, "corrupt": BAD_IMAGE, "unrigged": BAD_CALIBRATION}
     skeletons = h.wait_outputs(2, timeout=START_TIMEOUT, pred=lambda s: camera_states(s) == expected)
-    assert all([c.used for c in s.cameras] == [True, True, False] for s in skeletons)
+    assert all([c.used for c in s.cameras] == [True, True, False, False] for s in skeletons)
     st = h.wait_status("camera corrupt", lambda st: values(st)["state"] == "bad_image")
     assert "decode" in st.message
+    st = h.wait_status("camera unrigged", lambda st: values(st)["state"] == "bad_calibration")
+    assert "no extrinsics" in st.message
     out = proc.read_output()
     assert "rig received on /test_rig" in out and "extrinsics from rig_topic" in out
+    assert "not in the rig: ['unrigged']" in out
+    # Waiting for a latched rig is normal for a few seconds; a camera that still has none is warned of.
+    deadline = time.monotonic() + 30.0
+    while "excluded: no extrinsics for them" not in out and time.monotonic() < deadline:
+        time.sleep(0.5)
+        out = proc.read_output()
+    assert "cameras ['unrigged'] excluded: no extrinsics for them" in out, out[-3000:]
+    assert "bad calibration, camera excluded: no extrinsics" not in out
     assert_alive(proc)
 
 

@@ -92,6 +92,7 @@ EXIT_CONFIG_ERROR = 2
 
 _INT_MAX = 2**31 - 1
 _THROTTLE_S = 5.0
+_RIG_GRACE_S = 5.0  # seconds a camera with camera_info may wait for its extrinsics before a warning
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -489,7 +490,11 @@ class TriangulationNode(Node):
         was_ok = self._monitor.calibration(name) is not None
         self._monitor.set_calibration(name, camera, problem)
         logger = self._camera_loggers[name]
-        if camera is None and info is not None:
+        if camera is None and info is not None and extrinsics is None and self.settings.rig_topic:
+            # At start-up camera_info usually comes before the latched rig: not yet a problem
+            # (the camera's diagnostics say what it lacks; _check_cameras warns if it lasts).
+            logger.info(f"camera {name}: waiting for its extrinsics on {self.settings.rig_topic}", once=True)
+        elif camera is None and info is not None:
             logger.warning(f"camera {name}: bad calibration, camera excluded: {problem}",
                            throttle_duration_sec=_THROTTLE_S)
         elif camera is not None and not was_ok:
@@ -525,6 +530,12 @@ class TriangulationNode(Node):
     def _check_cameras(self) -> None:
         now = time.monotonic()
         self._monitor.update(now)
+        if now - self._start_time > _RIG_GRACE_S:
+            lacking = [n for n in self.settings.cameras if n in self._infos and n not in self._extrinsics]
+            if lacking:
+                self.get_logger().warning(f"cameras {lacking} excluded: no extrinsics for them (not in rig_file, "
+                                          f"nothing on {self.settings.rig_topic or 'rig_topic (disabled)'} "
+                                          f"after {_RIG_GRACE_S:g} s)", throttle_duration_sec=_THROTTLE_S)
         live = self._monitor.live_cameras(now)
         current = self._generation.names if self._generation is not None else ()
         if live != current and not (live and self._starting(live, now)):
