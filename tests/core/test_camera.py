@@ -414,6 +414,28 @@ def test_remap_to_undistorted_equals_undistortion_maps(rng):
     cam.remap_to(cam.undistorted().with_unit("m"))
 
 
+@pytest.mark.parametrize("model", ["none", "plumb_bob", "equidistant"])
+def test_derived_cameras_equal_validated_ones_and_stay_read_only(rng, model):
+    """cropped / resized / undistorted skip re-validation: they must give exactly the camera the
+    validating constructor gives, with read-only arrays and no cached values of the original."""
+    cam = random_camera(rng, model)
+    _ = cam.projection_matrix, cam.center  # fill the original's caches
+    for derived, fields in (
+        (cam.cropped(10, -20, 300, 250), None),
+        (cam.resized(321, 123), None),
+        (cam.resized(200, 150, convention="published"), None),
+        (cam.undistorted(), dict(dist=np.zeros(0), distortion_model="none")),
+    ):
+        validated = Camera(**{**{f: getattr(derived, f) for f in ("name", "K", "R", "t", "dist", "distortion_model",
+                                                                     "width", "height", "unit")}, **(fields or {})})
+        assert derived == validated
+        for arr in (derived.K, derived.R, derived.t, derived.dist):
+            assert not arr.flags.writeable
+        np.testing.assert_allclose(derived.projection_matrix, validated.projection_matrix)
+    # The crop's own projection, not the original's cached one.
+    assert not np.allclose(cam.cropped(10, 20, 300, 250).projection_matrix, cam.projection_matrix)
+
+
 @pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "equidistant"])
 def test_remap_to_on_a_coarse_grid_matches_the_exact_maps(rng, model):
     cam = random_camera(rng, model)

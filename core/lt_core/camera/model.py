@@ -214,6 +214,16 @@ class Camera:
         """A copy with some fields changed (validated like a new camera)."""
         return dataclasses.replace(self, **fields)
 
+    def _derived(self, **fields) -> "Camera":
+        """A copy with fields that this class's own methods derived from valid ones (a crop or a
+        resize of K, no distortion): valid by construction, so not validated again. The live
+        pipeline derives a few cameras per view and frame; re-validating each cost milliseconds.
+        Arrays must be given read-only; cached maps are not carried over."""
+        new = object.__new__(Camera)
+        for f in dataclasses.fields(self):
+            object.__setattr__(new, f.name, fields[f.name] if f.name in fields else getattr(self, f.name))
+        return new
+
     # --- properties ------------------------------------------------------------------------
     @property
     def fx(self) -> float:
@@ -397,7 +407,7 @@ class Camera:
         K = self.K.copy()
         K[0, 2] -= left
         K[1, 2] -= top
-        return self.replace(K=K, width=right - left, height=bottom - top)
+        return self._derived(K=_readonly(K), width=right - left, height=bottom - top)
 
     def resized(self, width: int, height: int, convention: str = "exact") -> "Camera":
         """The camera of this image resized to ``width`` x ``height``.
@@ -407,11 +417,11 @@ class Camera:
         """
         width, height = _as_int(width, "width"), _as_int(height, "height")
         S = pixel_rescale_matrix(width / self.width, height / self.height, convention).numpy()
-        return self.replace(K=S @ self.K, width=width, height=height)
+        return self._derived(K=_readonly(S @ self.K), width=width, height=height)
 
     def undistorted(self) -> "Camera":
         """The ideal pinhole camera with the same K, R, t and size."""
-        return self.replace(dist=np.zeros(0), distortion_model="none")
+        return self._derived(dist=_readonly(np.zeros(0)), distortion_model="none")
 
     def with_unit(self, unit: str) -> "Camera":
         """The same camera with ``t`` (and the world it expects) in ``unit``."""
