@@ -1,17 +1,17 @@
 # Stage 2b of the shipped weights: the algebraic model with learned confidences, from the
-# stage-1 2D backbone (non-strict init: the confidence head starts from scratch); same steps and
+# stage-1b 2D backbone (non-strict init: the confidence head starts from scratch); same steps and
 # losses as stage 2a (live_alg_noconf.yaml).
 #   lt-train --config config/models/live_alg.yaml
 name: live_alg
 model: live_alg
-init_weights: runs/live_backbone_2d/weights.pth
+init_weights: runs/live_backbone_2d_aug/weights.pth
 out_dir: runs/live_alg
 seed: 0
 device: auto
 amp: bf16
 batch_size: 8
 epochs: 100           # bounded by max_steps
-max_steps: 800
+max_steps: 600
 lr: 5.0e-5            # fine-tuning the stage-1 backbone with the triangulation loss (3e-4 diverged)
 lr_schedule: cosine
 warmup_steps: 50
@@ -23,7 +23,7 @@ checkpoint_every: 200
 val_every: 300
 val_max_samples: 150
 data:
-  root: data/synth/train
+  root: data/synth/train_aug
   val_root: data/synth/test   # the held-out motion 01_03, never mixed with training
   every_nth_val: 1
   num_workers: 1

@@ -10,7 +10,7 @@ device: auto
 amp: bf16
 batch_size: 4
 epochs: 100           # bounded by max_steps
-max_steps: 400
+max_steps: 1000
 lr: 1.0e-4            # backbone
 lr_volume: 1.0e-3     # 1x1 feature conv and V2V, as in the paper
 lr_schedule: cosine
@@ -21,11 +21,11 @@ volumetric_beta: 0.01
 pelvis_source: gt
 pelvis_jitter_mm: 100.0
 log_every: 20
-checkpoint_every: 200
-val_every: 200
+checkpoint_every: 100
+val_every: 500
 val_max_samples: 150
 data:
-  root: data/synth/train
+  root: data/synth/train_aug
   val_root: data/synth/test   # the held-out motion 01_03, never mixed with training
   every_nth_val: 1
   num_workers: 1

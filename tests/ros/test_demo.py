@@ -36,7 +36,7 @@ def test_demo_with_the_shipped_weights(tmp_path, ros_test_env):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["skeletons"] >= 1 and summary["lost_outputs"] == 0
     assert summary["sets_received"] >= summary["sets_processed"] >= summary["skeletons"]
-    # Shipped weights: ~125 mm on the whole held-out set (README), random ones: no valid joint or metres off.
+    # Shipped weights: ~86 mm on the whole held-out set (README), random ones: no valid joint or metres off.
     assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 300.0, summary
     assert (run_dir / "demo.png").stat().st_size > 10_000 and (run_dir / "demo.gif").stat().st_size > 10_000
     assert "MPJPE" in result.stdout and (run_dir / "report.md").is_file()
@@ -47,16 +47,19 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     # A preset without shipped weights runs with a random initialisation: the pipeline, the
     # processes and the report work; accuracy is the other test's business.
     out = tmp_path / "demo"
-    result = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures")
+    result = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures",
+                       "--transport", "raw")
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = next((out / "runs").iterdir())
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["skeletons"] >= 1 and summary["lost_outputs"] == 0, summary
+    assert "image_transport: raw" in (run_dir / "node_params.yaml").read_text()
     assert summary["sets_received"] >= summary["sets_processed"] >= 1
     assert "RANDOMLY INITIALISED" in (run_dir / "node.log").read_text()
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"
     # A second run reuses the rendered clip, writes a JPEG bag for the compressed transport (the
-    # node decodes CompressedImage) and a new run folder; the node used the threads asked for.
+    # default; the node decodes CompressedImage) and a new run folder; the node used the threads
+    # asked for.
     again = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures",
                       "--transport", "compressed", "--threads", "2")
     assert again.returncode == 0 and "rendering" not in again.stdout, again.stdout + again.stderr
