@@ -216,9 +216,10 @@ class PosePipeline:
                 if b is not None and rgb[i] is not None:
                     # Square, as the networks were trained: a detector's tall box would otherwise
                     # be squeezed into the square crop.
-                    box = np.asarray(b, dtype=float)
-                    if box.shape == (4,) and np.isfinite(box).all() and box[2] > box[0] and box[3] > box[1]:
-                        view_boxes[i] = square_box(box)  # else NaN: the view reports no_person
+                    try:
+                        view_boxes[i] = square_box(b)
+                    except (TypeError, ValueError):  # not 4 finite numbers, or empty: no_person
+                        pass
         elif self._trusted(self._previous):
             box_source = "tracking"
             prev = self._previous
