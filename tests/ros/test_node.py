@@ -333,9 +333,11 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
 
     # Diagnostics: per camera, pipeline (random weights -> WARN), synchronisation.
     for name in ("cam0", "cam1", "cam2"):
-        st = h.wait_status(f"camera {name}", lambda st: st.level == DiagnosticStatus.OK)
+        # Diagnostics go out on their own timer: the one latest received may predate the first set.
+        st = h.wait_status(f"camera {name}", lambda st: st.level == DiagnosticStatus.OK
+                           and int(values(st)["images_in_sets"]) > 0)
         v = values(st)
-        assert v["state"] == "ok" and float(v["input_rate_hz"]) > 0.0 and int(v["images_in_sets"]) > 0
+        assert v["state"] == "ok" and float(v["input_rate_hz"]) > 0.0
         assert st.hardware_id == name
     pipe = h.wait_status("pipeline", lambda st: int(values(st)["sets_processed"]) >= 3)
     v = values(pipe)
@@ -345,9 +347,10 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     assert float(v["output_rate_hz"]) > 0.0
     assert float(v["latency_mean_ms"]) >= 0.0 and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
     assert int(v["sets_dropped"]) >= 0 and int(v["frame_errors"]) == 0
-    sync = h.wait_status("synchronization", lambda st: st.level == DiagnosticStatus.OK)
+    sync = h.wait_status("synchronization", lambda st: st.level == DiagnosticStatus.OK
+                         and int(values(st)["sets_received"]) >= 3)
     sv = values(sync)
-    assert sv["live_cameras"] == "cam0,cam1,cam2" and int(sv["sets_received"]) >= 3
+    assert sv["live_cameras"] == "cam0,cam1,cam2"
     # The worker keeps one set at most: whatever arrives while it is busy replaces it (dropped).
     assert int(sv["sets_received"]) >= int(v["sets_processed"]) + int(v["sets_dropped"]) - 1
     assert_alive(proc)
