@@ -31,6 +31,7 @@ bench: setup
 	@$(ENV) python -m lt_core.benchmarks.run
 
 bench-ros: setup
+	@$(ENV) python -m learnable_triangulation.bench_decode --out out/demo
 	@$(ENV) python -m learnable_triangulation.demo --out out/demo --duration 300
 
 clean:

@@ -21,6 +21,7 @@
     device: cpu
     precision: fp32               # fp32 | bf16
     num_threads: 0                # torch threads, 0 = one per core; fewer leave cores to drivers
+    decode_threads: 1             # threads decoding a set's images; 1 = in the worker thread
     method: ""                    # '' = the preset's; ransac | algebraic | volumetric
     min_views: 2
     # Synchronisation: stamps of one set within sync_slop (keep below half the frame period).

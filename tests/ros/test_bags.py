@@ -113,6 +113,29 @@ def test_compressed_and_synthetic_defaults(dataset, tmp_path):
     assert bytes(msgs[topic][0][1].data) == stored and msgs[topic][0][1].format == "jpeg"
 
 
+def test_bench_decode_times_the_sets_of_a_bag(dataset, bag, tmp_path, capsys):
+    from learnable_triangulation import bench_decode
+
+    root, labels = dataset
+    out = tmp_path / "jpeg"
+    assert bag_tools.main(["from-synthetic", "--root", str(root), "--compressed", "--out", str(out), "--no-progress"]) == 0
+    sets = bench_decode.read_image_sets(out, max_sets=10)
+    n_cams = len(labels["camera_names"])
+    assert len(sets) == 3 and all(len(s) == n_cams for s in sets)  # 3 frames, every camera
+    stamps = [{(m.header.stamp.sec, m.header.stamp.nanosec) for m in s} for s in sets]
+    assert all(len(s) == 1 for s in stamps)  # one stamp per set
+    assert bench_decode.main(["--bag", str(out), "--threads", "1", "2", "--sets", "2", "--repeats", "1"]) == 0
+    text = capsys.readouterr().out
+    assert f"2 sets of {n_cams} images (jpeg CompressedImage)" in text
+    rows = [line for line in text.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
+    assert len(rows) == 2 and all(float(r.split("|")[2]) > 0.0 for r in rows)
+    # The raw bag works too; a folder that is no bag is a clear error.
+    assert bench_decode.main(["--bag", str(bag), "--threads", "1", "--sets", "1", "--repeats", "1"]) == 0
+    assert "rgb8 Image" in capsys.readouterr().out
+    assert bench_decode.main(["--bag", str(tmp_path), "--threads", "1"]) == 1
+    assert "not a rosbag2 bag" in capsys.readouterr().err
+
+
 def test_errors(dataset, tmp_path, capsys):
     root, labels = dataset
     base = ["from-h36m", "--root", str(root), "--out", str(tmp_path / "x"), "--no-progress"]

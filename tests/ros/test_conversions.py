@@ -24,6 +24,7 @@ from learnable_triangulation.conversions import (
     camera_to_camera_info,
     cameras_to_rig,
     compressed_image_to_numpy,
+    decode_images,
     image_to_numpy,
     ns_to_duration,
     ns_to_stamp,
@@ -239,6 +240,33 @@ def test_sixteen_bit_png_is_scaled_to_eight_bit_and_compressed_depth_is_rejected
 def test_corrupt_compressed_raises(data):
     with pytest.raises(ImageConversionError, match="compressed image"):
         compressed_image_to_numpy(CompressedImage(format="jpeg", data=data))
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_decode_images_keeps_order_and_puts_errors_in_place(threads):
+    import concurrent.futures
+
+    bgr = smooth_image()
+    msgs = [numpy_to_compressed(bgr, format="png"),
+            CompressedImage(format="jpeg", data=b"not an image at all"),
+            numpy_to_image(bgr[..., ::-1].copy(), "rgb8"),
+            Image(encoding="32FC1", width=2, height=2, step=8, data=bytes(16)),
+            numpy_to_compressed(bgr[..., 0].copy(), format="png")]
+    pool = concurrent.futures.ThreadPoolExecutor(threads) if threads > 1 else None
+    try:
+        out = decode_images(msgs, pool)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    assert len(out) == len(msgs)
+    (png, o0), bad_jpeg, (rgb, o2), bad_encoding, (grey, o4) = out
+    assert (o0, o2, o4) == ("bgr", "rgb", "mono")
+    np.testing.assert_array_equal(png, bgr)
+    np.testing.assert_array_equal(rgb, bgr[..., ::-1])
+    np.testing.assert_array_equal(grey, bgr[..., 0])
+    assert isinstance(bad_jpeg, ImageConversionError) and "could not be decoded" in str(bad_jpeg)
+    assert isinstance(bad_encoding, ImageConversionError) and "32fc1" in str(bad_encoding).lower()
+    assert decode_images([], pool=None) == []
 
 
 def test_truncated_jpeg_is_rejected_or_decoded_not_crashing():

@@ -344,6 +344,7 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     assert pipe.level == DiagnosticStatus.WARN and "random weights" in pipe.message
     assert v["model"] == "tiny_vol_softmax" and v["device"] == "cpu" and v["method"] == "volumetric"
     assert v["threads"] == "1"  # num_threads reached torch
+    assert v["decode_threads"] == "1"  # decoding in the worker (the default)
     assert float(v["output_rate_hz"]) > 0.0
     assert float(v["latency_mean_ms"]) >= 0.0 and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
     assert int(v["sets_dropped"]) >= 0 and int(v["frame_errors"]) == 0
@@ -516,8 +517,9 @@ def test_compressed_images_rig_topic_and_corrupt_data(tmp_path, spawn_ros_proces
     rig_pub = ros_node.create_publisher(CameraRig, "/test_rig", qos)
     rig_pub.publish(cameras_to_rig(cams[:3], Header(frame_id="world")))
     # rectified: intrinsics from P (here P = [K | 0] and R = I, so the same cameras).
+    # decode_threads: the views are decoded side by side, the corrupt one among them.
     params = base_params(tmp_path, cams, image_transport="compressed", rig_file="", rig_topic="/test_rig",
-                         rectified=True)
+                         rectified=True, decode_threads=3)
     proc = start_node(spawn_ros_process, tmp_path, params)
     h = harness_factory(cams, transport="compressed")
     rng = np.random.default_rng(0)
@@ -533,6 +535,7 @@ def test_compressed_images_rig_topic_and_corrupt_data(tmp_path, spawn_ros_proces
     assert all([c.used for c in s.cameras] == [True, True, False, False] for s in skeletons)
     st = h.wait_status("camera corrupt", lambda st: values(st)["state"] == "bad_image")
     assert "decode" in st.message
+    assert values(h.status("pipeline"))["decode_threads"] == "3"
     st = h.wait_status("camera unrigged", lambda st: values(st)["state"] == "bad_calibration")
     assert "no extrinsics" in st.message
     out = proc.read_output()

@@ -57,12 +57,12 @@ def test_every_problem_is_reported_at_once(tmp_path):
     with pytest.raises(ns.ConfigError) as err:
         _settings(tmp_path, cameras=["a", "a"], image_transport="theora", precision="fp8", min_views=0,
                   camera_timeout=0.0, weights=str(tmp_path / "missing.pt"), world_frame="/world",
-                  image_topic="/cam/image", sync_slop=-1.0, num_threads=-2)
+                  image_topic="/cam/image", sync_slop=-1.0, num_threads=-2, decode_threads=0)
     text = str(err.value)
     for needle in ("distinct", "image_transport", "precision", "min_views", "camera_timeout", "weights file not found",
-                   "world_frame", "'{camera}' placeholder", "sync_slop", "num_threads"):
+                   "world_frame", "'{camera}' placeholder", "sync_slop", "num_threads", "decode_threads"):
         assert needle in text, needle
-    assert len(err.value.problems) >= 10
+    assert len(err.value.problems) >= 11
 
 
 @pytest.mark.parametrize("values, needle", [

@@ -196,6 +196,23 @@ def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
     raise ImageConversionError(f"compressed image (format {msg.format!r}) decoded to {img.shape[2]} channels")
 
 
+def decode_images(msgs: Sequence[Image | CompressedImage], pool=None) -> list[tuple[np.ndarray, str] | ImageConversionError]:
+    """Decode a set's images, side by side on ``pool`` (a ``concurrent.futures`` executor) if given.
+
+    Returns, per message in order, ``(image, channel order)`` as ``image_to_numpy`` /
+    ``compressed_image_to_numpy`` give it, or the ``ImageConversionError`` that says why there is
+    none: one bad camera does not cost the others their images.
+    """
+    return list(pool.map(_decode_or_error, msgs)) if pool is not None else [_decode_or_error(m) for m in msgs]
+
+
+def _decode_or_error(msg: Image | CompressedImage) -> tuple[np.ndarray, str] | ImageConversionError:
+    try:
+        return compressed_image_to_numpy(msg) if isinstance(msg, CompressedImage) else image_to_numpy(msg)
+    except ImageConversionError as exc:
+        return exc
+
+
 def _header(header: Header | None) -> Header:
     return Header() if header is None else header
 

@@ -44,6 +44,7 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 DEFAULT_DOMAIN_ID = 73  # not 0: the demo must not talk to a robot's cameras on the default domain
 DEFAULT_TRANSPORT = "compressed"  # JPEG: 10x fewer bytes through DDS; the node decodes only the sets it processes
 DEFAULT_THREADS = 1  # the node's torch threads in the demo: the player and DDS need the other core
+DEFAULT_DECODE_THREADS = 1  # decoding in the worker thread (see the README benchmarks)
 
 
 # --- files the demo needs (repository checkout or installed package) -----------------------
@@ -195,11 +196,11 @@ def ros_env(run_dir: Path, domain_id: int) -> dict:
 
 
 def write_node_params(path: Path, cameras: list[str], model: str, precision: str, weights: str,
-                      num_threads: int = 0, transport: str = "raw") -> Path:
+                      num_threads: int = 0, transport: str = "raw", decode_threads: int = 1) -> Path:
     import yaml
 
     params = {"cameras": cameras, "model": model, "precision": precision, "weights": weights,
-              "num_threads": num_threads, "image_transport": transport,
+              "num_threads": num_threads, "decode_threads": decode_threads, "image_transport": transport,
               "rig_topic": bag_tools.RIG_TOPIC, "rig_file": ""}
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
     return path
@@ -207,12 +208,12 @@ def write_node_params(path: Path, cameras: list[str], model: str, precision: str
 
 def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, precision: str, weights: str,
                 domain_id: int, duration: float | None, rate: float = 1.0, num_threads: int = 0,
-                transport: str = "raw") -> Session:
+                transport: str = "raw", decode_threads: int = 1) -> Session:
     """Node + recorder + player as separate processes; every process is stopped on the way out."""
     env = ros_env(run_dir, domain_id)
     py = sys.executable
     params = write_node_params(run_dir / "node_params.yaml", cameras, model, precision, weights, num_threads,
-                               transport)
+                               transport, decode_threads)
     session = Session(run_dir=run_dir, recorded=run_dir / "recorded", duration=duration)
     procs: dict[str, ManagedProcess] = {}
 
@@ -424,6 +425,8 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default="", help="node weights ('' = the preset's shipped weights)")
     ap.add_argument("--threads", type=int, default=DEFAULT_THREADS,
                     help=f"the node's torch threads (num_threads; default {DEFAULT_THREADS}: the player shares the cores)")
+    ap.add_argument("--decode-threads", type=int, default=DEFAULT_DECODE_THREADS,
+                    help=f"the node's image decoding threads (decode_threads; default {DEFAULT_DECODE_THREADS})")
     ap.add_argument("--transport", choices=("raw", "compressed"), default=DEFAULT_TRANSPORT,
                     help=f"images in the bag: raw rgb8 Image or JPEG CompressedImage (default {DEFAULT_TRANSPORT})")
     ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
@@ -438,6 +441,8 @@ def main(argv=None) -> int:
         ap.error("--frames must be at least 10")
     if args.threads < 0:
         ap.error("--threads must be 0 (torch's default) or positive")
+    if args.decode_threads < 1:
+        ap.error("--decode-threads must be positive")
     if not 0 <= args.domain_id <= 232:
         ap.error("--domain-id must be 0..232")
     try:
@@ -449,11 +454,12 @@ def main(argv=None) -> int:
             run_dir = run_dir.with_name(run_dir.name + "-1")
         run_dir.mkdir(parents=True)
         settings = {"model": args.model, "precision": args.precision, "weights": args.weights or "(shipped)",
-                    "num_threads": args.threads, "transport": args.transport, "cameras": len(cameras), "bag": str(bag), "rate": args.rate,
+                    "num_threads": args.threads, "decode_threads": args.decode_threads, "transport": args.transport, "cameras": len(cameras), "bag": str(bag), "rate": args.rate,
                     "duration_s": args.duration}
         session = run_session(bag, cameras, run_dir, model=args.model, precision=args.precision, weights=args.weights,
                               domain_id=args.domain_id, duration=args.duration, rate=args.rate,
-                              num_threads=args.threads, transport=args.transport)
+                              num_threads=args.threads, transport=args.transport,
+                              decode_threads=args.decode_threads)
         recording = read_recording(session.recorded)
         warmup = args.warmup if args.warmup is not None else (30.0 if args.duration else 1.0)
         summary = summarize(recording, session, warmup_s=warmup)

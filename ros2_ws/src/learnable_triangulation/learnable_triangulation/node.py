@@ -52,6 +52,7 @@ listing every problem and exits with status 2 before it subscribes to anything.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import math
@@ -80,9 +81,8 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from learnable_triangulation import node_state as ns
-from learnable_triangulation.conversions import (ImageConversionError, camera_from_camera_info,
-                                                 compressed_image_to_numpy, image_to_numpy, ns_to_stamp,
-                                                 pose_result_to_markers, pose_result_to_pose_array,
+from learnable_triangulation.conversions import (ImageConversionError, camera_from_camera_info, decode_images,
+                                                 ns_to_stamp, pose_result_to_markers, pose_result_to_pose_array,
                                                  pose_result_to_skeleton, rig_to_cameras, stamp_to_ns)
 from learnable_triangulation.one_euro import OneEuroFilter
 from learnable_triangulation.time_sync import message_filters_module
@@ -150,6 +150,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("num_threads", 0, "Torch intra-op threads of the model; 0 = torch's default (one per core). "
                   "Where camera drivers or a bag player share the cores, fewer threads leave them room.",
                   integer_range=_int_range(0, 1024)),
+    ParameterSpec("decode_threads", 1, "Threads decoding a set's images (OpenCV releases the GIL); 1 = in the worker "
+                  "thread. More cut a set's decoding time where a core has room.", integer_range=_int_range(1, 64)),
     ParameterSpec("method", "", "'' = the preset's method; ransac | algebraic | volumetric pick the preset of the "
                   "model's family (<family>_ransac, <family>_alg, <family>_vol_softmax) unless the model already "
                   "uses that method."),
@@ -308,6 +310,10 @@ class TriangulationNode(Node):
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        # Decoding the views one after the other costs ~6 ms a 1000x1000 JPEG; a pool runs them side by side.
+        self._n_decoders = min(settings.decode_threads, len(settings.cameras))
+        self._decoders = (concurrent.futures.ThreadPoolExecutor(self._n_decoders, thread_name_prefix="decode")
+                          if self._n_decoders > 1 else None)
         self._worker = threading.Thread(target=self._work, name="triangulation_worker", daemon=True)
         self._worker.start()
 
@@ -608,11 +614,6 @@ class TriangulationNode(Node):
                 self.get_logger().error(f"frame {item.stamp_ns} failed: {self._last_error}",
                                         throttle_duration_sec=_THROTTLE_S)
 
-    def _decode(self, msg):
-        if isinstance(msg, CompressedImage):
-            return compressed_image_to_numpy(msg)
-        return image_to_numpy(msg)
-
     def _process(self, item: _SyncedSet) -> None:
         now = time.monotonic()
         names = self.settings.cameras
@@ -623,7 +624,7 @@ class TriangulationNode(Node):
             self._pipeline.reset()
             self._filter.reset()
         statuses = [ns.MISSING] * len(names)
-        images, orders, cameras, used = [], [], [], []
+        present = []  # (index, name, message, camera) of the views worth decoding
         for i, name in enumerate(names):
             msg = item.msgs.get(name)
             if msg is None:
@@ -634,14 +635,17 @@ class TriangulationNode(Node):
             if camera is None:
                 statuses[i] = ns.BAD_CALIBRATION
                 continue
-            try:
-                image, order = self._decode(msg)
-            except ImageConversionError as exc:
+            present.append((i, name, msg, camera))
+        decoded = decode_images([msg for _, _, msg, _ in present], self._decoders)
+        images, orders, cameras, used = [], [], [], []
+        for (i, name, _, camera), out in zip(present, decoded):
+            if isinstance(out, ImageConversionError):
                 statuses[i] = ns.BAD_IMAGE
-                self._monitor.report_frame(name, ns.BAD_IMAGE, str(exc), now)
-                self._camera_loggers[name].warning(f"camera {name}: bad image, skipped: {exc}",
+                self._monitor.report_frame(name, ns.BAD_IMAGE, str(out), now)
+                self._camera_loggers[name].warning(f"camera {name}: bad image, skipped: {out}",
                                                    throttle_duration_sec=_THROTTLE_S)
                 continue
+            image, order = out
             if image.shape[:2] != (camera.height, camera.width):
                 statuses[i] = ns.BAD_CALIBRATION
                 problem = (f"image is {image.shape[1]}x{image.shape[0]} but camera_info says "
@@ -719,6 +723,7 @@ class TriangulationNode(Node):
         snapshot = ns.PipelineSnapshot(
             model=self._preset, method=self._method, device=self.settings.device,
             precision=self.settings.precision, weights=self.settings.weights, threads=self._threads,
+            decode_threads=self._n_decoders,
             output_rate_hz=self._out_rate.rate(now), latency_mean_s=self._latency.mean(),
             latency_p95_s=self._latency.p95(), sets_received=self._sets_received, sets_dropped=self._slot.dropped,
             sets_processed=self._processed, valid_outputs=self._valid_outputs, frame_errors=self._frame_errors,
@@ -755,6 +760,8 @@ class TriangulationNode(Node):
         worker = getattr(self, "_worker", None)
         if worker is not None and worker.is_alive():
             worker.join(timeout=3.0)  # a frame in the model finishes; the thread is a daemon
+        if getattr(self, "_decoders", None) is not None:
+            self._decoders.shutdown(wait=False, cancel_futures=True)
 
 
 def main(args=None) -> int:

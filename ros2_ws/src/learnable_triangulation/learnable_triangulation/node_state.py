@@ -119,6 +119,7 @@ class NodeSettings:
     device: str = "cpu"
     precision: str = "fp32"
     num_threads: int = 0
+    decode_threads: int = 1
     method: str = ""
     min_views: int = 2
     sync_slop: float = 0.02
@@ -218,6 +219,8 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
         problems.append(f"precision must be one of {PRECISIONS}, got {settings.precision!r}")
     if isinstance(settings.num_threads, bool) or not isinstance(settings.num_threads, int) or settings.num_threads < 0:
         problems.append(f"num_threads must be 0 (torch's default) or a positive integer, got {settings.num_threads!r}")
+    if isinstance(settings.decode_threads, bool) or not isinstance(settings.decode_threads, int) or settings.decode_threads < 1:
+        problems.append(f"decode_threads must be a positive integer, got {settings.decode_threads!r}")
     if not settings.device:
         problems.append("device must not be empty (cpu, cuda, cuda:1, ...)")
 
@@ -593,6 +596,7 @@ class PipelineSnapshot:
     seconds_since_set: float  # inf when none yet
     cameras_arriving: int
     threads: int = 0  # torch intra-op threads the model runs with
+    decode_threads: int = 1  # threads decoding a set's images (1: the worker itself)
 
 
 def pipeline_diagnostics(prefix: str, s: PipelineSnapshot, timeout: float) -> list[DiagnosticEntry]:
@@ -603,6 +607,7 @@ def pipeline_diagnostics(prefix: str, s: PipelineSnapshot, timeout: float) -> li
         ("device", s.device),
         ("precision", s.precision),
         ("threads", _fmt(s.threads)),
+        ("decode_threads", _fmt(s.decode_threads)),
         ("weights", s.weights or "(random initialisation)"),
         ("output_rate_hz", _fmt(s.output_rate_hz)),
         ("latency_mean_ms", _fmt(s.latency_mean_s * 1000.0)),
