@@ -16,7 +16,7 @@
     world_frame: world
     # Model: lt_core preset (live_* run on CPUs); weights: a file, '' = the preset's shipped weights
     # (live_alg, live_alg_noconf, live_vol_softmax), random = seeded random init (timing/tests only).
-    model: live_alg               # the most accurate shipped weights (README: Default weights)
+    model: live_alg               # real time on 2 cores; live_vol_softmax is more accurate, ~3x slower
     weights: ""
     device: cpu
     precision: fp32               # fp32 | bf16

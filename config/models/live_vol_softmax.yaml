@@ -10,7 +10,7 @@ device: auto
 amp: bf16
 batch_size: 4
 epochs: 100           # bounded by max_steps
-max_steps: 1000
+max_steps: 2000
 lr: 1.0e-4            # backbone
 lr_volume: 1.0e-3     # 1x1 feature conv and V2V, as in the paper
 lr_schedule: cosine

@@ -419,7 +419,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=150, help="frames of the clip, at 25 Hz (default 150: 6 s)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--model", default="live_alg",
-                    help="node model preset (default live_alg, the node's default: the most accurate shipped weights)")
+                    help="node model preset (default live_alg, the node's default: real time on 2 cores; "
+                         "live_vol_softmax is more accurate and about 3x slower)")
     ap.add_argument("--precision", default=default_precision(), choices=("fp32", "bf16"),
                     help="node precision (default: bf16 where the CPU has bf16 units, else fp32)")
     ap.add_argument("--weights", default="", help="node weights ('' = the preset's shipped weights)")
