@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import Executor
 
 import cv2
 import numpy as np
@@ -196,7 +197,8 @@ def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
     raise ImageConversionError(f"compressed image (format {msg.format!r}) decoded to {img.shape[2]} channels")
 
 
-def decode_images(msgs: Sequence[Image | CompressedImage], pool=None) -> list[tuple[np.ndarray, str] | ImageConversionError]:
+def decode_images(msgs: Sequence[Image | CompressedImage],
+                  pool: Executor | None = None) -> list[tuple[np.ndarray, str] | ImageConversionError]:
     """Decode a set's images, side by side on ``pool`` (a ``concurrent.futures`` executor) if given.
 
     Returns, per message in order, ``(image, channel order)`` as ``image_to_numpy`` /

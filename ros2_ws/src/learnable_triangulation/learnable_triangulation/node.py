@@ -310,7 +310,7 @@ class TriangulationNode(Node):
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        # Decoding the views one after the other costs ~6 ms a 1000x1000 JPEG; a pool runs them side by side.
+        # The views decode one after the other (7-10 ms a 1000x1000 JPEG here) unless a pool runs them side by side.
         self._n_decoders = min(settings.decode_threads, len(settings.cameras))
         self._decoders = (concurrent.futures.ThreadPoolExecutor(self._n_decoders, thread_name_prefix="decode")
                           if self._n_decoders > 1 else None)
