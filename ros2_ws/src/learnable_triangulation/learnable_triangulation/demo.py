@@ -455,8 +455,8 @@ def main(argv=None) -> int:
             run_dir = run_dir.with_name(run_dir.name + "-1")
         run_dir.mkdir(parents=True)
         settings = {"model": args.model, "precision": args.precision, "weights": args.weights or "(shipped)",
-                    "num_threads": args.threads, "decode_threads": args.decode_threads, "transport": args.transport, "cameras": len(cameras), "bag": str(bag), "rate": args.rate,
-                    "duration_s": args.duration}
+                    "num_threads": args.threads, "decode_threads": args.decode_threads, "transport": args.transport,
+                    "cameras": len(cameras), "bag": str(bag), "rate": args.rate, "duration_s": args.duration}
         session = run_session(bag, cameras, run_dir, model=args.model, precision=args.precision, weights=args.weights,
                               domain_id=args.domain_id, duration=args.duration, rate=args.rate,
                               num_threads=args.threads, transport=args.transport,

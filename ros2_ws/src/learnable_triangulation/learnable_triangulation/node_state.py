@@ -217,10 +217,6 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
         problems.append(f"pipeline_config {settings.pipeline_config!r} does not exist")
     if settings.precision not in PRECISIONS:
         problems.append(f"precision must be one of {PRECISIONS}, got {settings.precision!r}")
-    if isinstance(settings.num_threads, bool) or not isinstance(settings.num_threads, int) or settings.num_threads < 0:
-        problems.append(f"num_threads must be 0 (torch's default) or a positive integer, got {settings.num_threads!r}")
-    if isinstance(settings.decode_threads, bool) or not isinstance(settings.decode_threads, int) or settings.decode_threads < 1:
-        problems.append(f"decode_threads must be a positive integer, got {settings.decode_threads!r}")
     if not settings.device:
         problems.append("device must not be empty (cpu, cuda, cuda:1, ...)")
 
@@ -234,6 +230,8 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
             problems.append(f"{name} must be {bound}" + (f" and <= {high}" if high != math.inf else "") + f", got {value!r}")
 
     number("min_views", 1, integer=True)
+    number("num_threads", 0, integer=True)  # 0: torch's default
+    number("decode_threads", 1, integer=True)
     number("sync_slop", 0.0)
     number("sync_queue_size", 1, integer=True)
     number("max_rate", 0.0)
