@@ -3,11 +3,12 @@ SHELL := /bin/bash
 .DEFAULT_GOAL := help
 ENV := source tools/env.sh &&
 
-.PHONY: help setup demo demo-core test test-core bench bench-ros clean
+.PHONY: help setup demo demo-core test test-core lint bench bench-ros clean
 
 help:
 	@echo "make demo       set up (first time: a few minutes) and run the ROS demo on built-in data"
 	@echo "make test       set up and run all tests"
+	@echo "make lint       ruff lint and format check (CI runs it before the tests)"
 	@echo "make demo-core  the core library's demo (no ROS): triangulation baselines, pipeline timing"
 	@echo "make bench      speed benchmarks (prints Markdown tables)"
 	@echo "make bench-ros  the node's 5-minute performance run: 4 cameras, 1000x1000, 25 Hz"
@@ -26,6 +27,9 @@ test: setup
 
 test-core: setup
 	@$(ENV) python -m pytest -n 2 -q tests/core
+
+lint: setup
+	@$(ENV) ruff check . && ruff format --check .
 
 bench: setup
 	@$(ENV) python -m lt_core.benchmarks.run

@@ -19,12 +19,13 @@
     model: live_alg               # real time on 2 cores; live_vol_softmax is more accurate, ~3x slower
     weights: ""
     device: cpu
-    precision: fp32               # fp32 | bf16
+    precision: auto               # auto (bf16 where the CPU/GPU has native bf16, else fp32) | fp32 | bf16
     num_threads: 0                # torch threads, 0 = one per core; fewer leave cores to drivers
     decode_threads: 1             # threads decoding a set's images; 1 = in the worker thread
     method: ""                    # '' = the preset's; ransac | algebraic | volumetric
     min_views: 2
-    # Synchronisation: stamps of one set within sync_slop (keep below half the frame period).
+    # Synchronisation: a set's stamp spread is strictly below sync_slop (> 0, as message_filters;
+    # keep it below half the frame period).
     sync_slop: 0.02
     sync_queue_size: 10
     max_rate: 0.0                 # output cap in Hz, 0 = none

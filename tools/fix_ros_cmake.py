@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy
 
 BUILDER_PY_INCLUDE = re.compile(r"/opt/python/cp\d+-cp\d+/include/python\d+\.\d+")
-BUILDER_NUMPY_INCLUDE = re.compile(r"/opt/python/cp\d+-cp\d+/lib/python\d+\.\d+/site-packages/numpy/(?:_)?core/include")
+BUILDER_NUMPY_INCLUDE = re.compile(
+    r"/opt/python/cp\d+-cp\d+/lib/python\d+\.\d+/site-packages/numpy/(?:_)?core/include"
+)
 
 
 def main(venv: str) -> int:

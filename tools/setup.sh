@@ -41,8 +41,9 @@ fi
 
 # --- ROS workspace -----------------------------------------------------------------------------
 if [ "${LT_USE_SYSTEM_ROS:-0}" != 1 ]; then
-  # Fix 1 of shared/ros/PIP_ROS.md: the message wheels' CMake exports name the wheel builder's
-  # Python and numpy include dirs. Fix 2: the venv is an ament prefix, nothing else says so.
+  # ROS from pip needs two fixes. 1: the message wheels' CMake exports name the wheel builder's
+  # Python and numpy include dirs; fix_ros_cmake.py points them at this venv's. 2: the venv is an
+  # ament prefix (where colcon and ament look for packages), and nothing else says so.
   "$VENV/bin/python" tools/fix_ros_cmake.py "$VENV"
   export AMENT_PREFIX_PATH=$VENV
 fi
@@ -60,4 +61,8 @@ if [ "$(cat ros2_ws/install/.lt_ws_stamp 2>/dev/null)" != "$ws_stamp" ]; then
 else
   say "ros2_ws build up to date"
 fi
+# --- BlazePose GHUM models (lt_core's real-image 2D stage) ---------------------------------------
+# Two .tflite files extracted from the pinned mediapipe wheel (never installed), sha256-checked;
+# skipped when they are present with the right checksums (tools/fetch_blazepose.py).
+"$VENV/bin/python" tools/fetch_blazepose.py
 say "done: source tools/env.sh to use the workspace"

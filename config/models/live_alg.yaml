@@ -8,7 +8,7 @@ init_weights: runs/live_backbone_2d_aug/weights.pth
 out_dir: runs/live_alg
 seed: 0
 device: auto
-amp: bf16
+amp: auto             # bf16 where native (AMX / CUDA), else none
 batch_size: 8
 epochs: 100           # bounded by max_steps
 max_steps: 600

@@ -9,7 +9,7 @@ init_weights: runs/live_backbone_2d_aug/weights.pth
 out_dir: runs/live_alg_noconf
 seed: 0
 device: auto
-amp: bf16             # AMX on this CPU: 1.5-2x faster steps than fp32
+amp: auto             # bf16 where native (AMX: 1.5-2x faster steps than fp32), else none
 batch_size: 8
 epochs: 100           # bounded by max_steps
 max_steps: 600

@@ -9,7 +9,7 @@ model: live_alg_noconf
 out_dir: runs/live_backbone_2d
 seed: 0
 device: auto
-amp: bf16             # AMX on this CPU: 1.5-2x faster steps than fp32
+amp: auto             # bf16 where native (AMX: 1.5-2x faster steps than fp32), else none
 batch_size: 8
 epochs: 100           # bounded by max_steps
 max_steps: 1800

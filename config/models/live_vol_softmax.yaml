@@ -7,7 +7,7 @@ init_weights: runs/live_alg/weights.pth
 out_dir: runs/live_vol_softmax
 seed: 0
 device: auto
-amp: bf16
+amp: auto             # bf16 where native (AMX / CUDA), else none
 batch_size: 4
 epochs: 100           # bounded by max_steps
 max_steps: 2000

@@ -4,7 +4,7 @@ model: live_vol_softmax        # preset name, see lt_core.models.list_presets()
 model_overrides: {}            # preset fields to change, e.g. {volume_size: 24}
 weights: null                  # path to a weights file; null = random init (timing only)
 device: cpu                    # or cuda, cuda:1
-precision: fp32                # bf16 = autocast (CPUs with AMX/AVX-512 bf16, or CUDA)
+precision: auto                # bf16 autocast where native (AMX/AVX512-BF16 CPUs, CUDA), else fp32
 min_views: 2
 box_margin: 1.25               # person box = 1.25 x the extent of the reprojected joints
 min_box_size: 32.0             # pixels

@@ -5,7 +5,7 @@ model: paper_h36m_vol_softmax
 model_overrides: {}
 weights: null
 device: cpu
-precision: fp32
+precision: auto                # bf16 where native (about 3x faster on AMX CPUs), else fp32
 min_views: 2
 box_margin: 1.25
 min_box_size: 32.0

@@ -47,8 +47,10 @@ def _validity(valid: Tensor | None, batch_joints: tuple[int, int], like: Tensor)
     if valid.ndim == 3 and valid.shape[-1] == 1:
         valid = valid.squeeze(-1)
     if tuple(valid.shape) != tuple(batch_joints):
-        raise ValueError(f"valid must have shape {tuple(batch_joints)} or {tuple(batch_joints) + (1,)}, "
-                         f"got {tuple(valid.shape)}")
+        raise ValueError(
+            f"valid must have shape {tuple(batch_joints)} or {tuple(batch_joints) + (1,)}, "
+            f"got {tuple(valid.shape)}"
+        )
     return valid.to(like.dtype)
 
 
@@ -97,7 +99,9 @@ def relative_where(
         mask = torch.ones(batch, dtype=torch.bool, device=pred.device)
     elif isinstance(relative, Tensor):
         if relative.shape != (batch,):
-            raise ValueError(f"relative must be a bool or a ({batch},) tensor, got shape {tuple(relative.shape)}")
+            raise ValueError(
+                f"relative must be a bool or a ({batch},) tensor, got shape {tuple(relative.shape)}"
+            )
         mask = relative.to(device=pred.device, dtype=torch.bool)
     else:
         raise ValueError(f"relative must be a bool or a (B,) bool tensor, got {type(relative).__name__}")
@@ -239,8 +243,10 @@ def volumetric_loss(
         raise ValueError(f"beta must be a non-negative finite number, got {beta!r}")
     _check_poses(pred, target)
     if not isinstance(probabilities_at_gt, Tensor) or probabilities_at_gt.shape != pred.shape[:2]:
-        raise ValueError(f"probabilities_at_gt must have shape {tuple(pred.shape[:2])}, "
-                         f"got {tuple(getattr(probabilities_at_gt, 'shape', ()))}")
+        raise ValueError(
+            f"probabilities_at_gt must have shape {tuple(pred.shape[:2])}, "
+            f"got {tuple(getattr(probabilities_at_gt, 'shape', ()))}"
+        )
     l1 = l1_loss(pred, target, valid, scale=scale, relative=relative, pelvis_index=pelvis_index)
     if beta == 0:
         return l1
@@ -265,9 +271,14 @@ def keypoints_2d_loss(pred: Tensor, target: Tensor, weights: Tensor, *, scale: f
     if not isinstance(pred, Tensor) or pred.ndim != 4 or pred.shape[-1] != 2:
         raise ValueError(f"pred must have shape (B, V, J, 2), got {tuple(getattr(pred, 'shape', ()))}")
     if not isinstance(target, Tensor) or target.shape != pred.shape:
-        raise ValueError(f"target must have the shape of pred {tuple(pred.shape)}, got {tuple(getattr(target, 'shape', ()))}")
+        raise ValueError(
+            f"target must have the shape of pred {tuple(pred.shape)}, "
+            f"got {tuple(getattr(target, 'shape', ()))}"
+        )
     if not isinstance(weights, Tensor) or weights.shape != pred.shape[:3]:
-        raise ValueError(f"weights must have shape {tuple(pred.shape[:3])}, got {tuple(getattr(weights, 'shape', ()))}")
+        raise ValueError(
+            f"weights must have shape {tuple(pred.shape[:3])}, got {tuple(getattr(weights, 'shape', ()))}"
+        )
     weights = weights.to(pred.dtype)
     zero = torch.zeros((), dtype=pred.dtype, device=pred.device)
     diff = torch.where((weights != 0)[..., None], (pred - target.to(pred.dtype)) * scale, zero)
@@ -310,15 +321,23 @@ def heatmap_mse_loss(heatmaps: Tensor, coords: Tensor, weights: Tensor, *, sigma
         scalar tensor (0 with zero gradient when nothing counts).
     """
     if not isinstance(heatmaps, Tensor) or heatmaps.ndim != 5:
-        raise ValueError(f"heatmaps must have shape (B, V, J, h, w), got {tuple(getattr(heatmaps, 'shape', ()))}")
+        raise ValueError(
+            f"heatmaps must have shape (B, V, J, h, w), got {tuple(getattr(heatmaps, 'shape', ()))}"
+        )
     if not isinstance(coords, Tensor) or coords.shape != heatmaps.shape[:3] + (2,):
-        raise ValueError(f"coords must have shape {tuple(heatmaps.shape[:3]) + (2,)}, "
-                         f"got {tuple(getattr(coords, 'shape', ()))}")
+        raise ValueError(
+            f"coords must have shape {tuple(heatmaps.shape[:3]) + (2,)}, "
+            f"got {tuple(getattr(coords, 'shape', ()))}"
+        )
     if not isinstance(weights, Tensor) or weights.shape != heatmaps.shape[:3]:
-        raise ValueError(f"weights must have shape {tuple(heatmaps.shape[:3])}, got {tuple(getattr(weights, 'shape', ()))}")
+        raise ValueError(
+            f"weights must have shape {tuple(heatmaps.shape[:3])}, got {tuple(getattr(weights, 'shape', ()))}"
+        )
     weights = weights.to(heatmaps.dtype)
     counted = weights != 0
-    safe = torch.where(counted[..., None], coords.to(heatmaps.dtype), torch.zeros_like(coords, dtype=heatmaps.dtype))
+    safe = torch.where(
+        counted[..., None], coords.to(heatmaps.dtype), torch.zeros_like(coords, dtype=heatmaps.dtype)
+    )
     target = gaussian_heatmaps(safe, heatmaps.shape[-2:], sigma)
     per_map = ((heatmaps - target) ** 2).sum(dim=(-2, -1))
     per_map = torch.where(counted, per_map, torch.zeros_like(per_map))

@@ -21,7 +21,7 @@ Which joints count (the same policy in every function):
 from __future__ import annotations
 
 import re
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -58,7 +58,9 @@ def _prepare(pred, gt, valid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if v.ndim == 3 and v.shape[-1] == 1:
             v = v[..., 0]
         if v.shape != pred.shape[:2]:
-            raise ValueError(f"valid must have shape {pred.shape[:2]} or {pred.shape[:2] + (1,)}, got {v.shape}")
+            raise ValueError(
+                f"valid must have shape {pred.shape[:2]} or {pred.shape[:2] + (1,)}, got {v.shape}"
+            )
         # NaN validity would compare as True with != 0; treat it as not valid.
         mask &= np.nan_to_num(v, nan=0.0) != 0
     return pred, gt, mask
@@ -166,7 +168,9 @@ def procrustes_align(pred, gt, mask) -> tuple[np.ndarray, np.ndarray]:
     gt = _as_array(gt, "gt")
     mask = np.asarray(mask, dtype=bool)
     if pred.ndim != 3 or pred.shape[-1] != 3 or gt.shape != pred.shape or mask.shape != pred.shape[:2]:
-        raise ValueError(f"expected pred, gt (N, J, 3) and mask (N, J), got {pred.shape}, {gt.shape}, {mask.shape}")
+        raise ValueError(
+            f"expected pred, gt (N, J, 3) and mask (N, J), got {pred.shape}, {gt.shape}, {mask.shape}"
+        )
     w = mask.astype(np.float64)[..., None]  # (N, J, 1)
     p = np.where(w > 0, pred, 0.0)
     g = np.where(w > 0, gt, 0.0)
@@ -208,7 +212,9 @@ def pa_mpjpe(pred, gt, valid=None) -> float:
     return float(_masked_mean(err, evaluated))
 
 
-def pck_3d(pred, gt, threshold: float = 150.0, valid=None, *, relative: bool = False, root: int = PELVIS) -> float:
+def pck_3d(
+    pred, gt, threshold: float = 150.0, valid=None, *, relative: bool = False, root: int = PELVIS
+) -> float:
     """Fraction of evaluated joints whose error is at most ``threshold`` (same unit as the poses;
     150 mm is the usual 3DPCK). Failed (non-finite) predictions count as misses.
 
@@ -278,7 +284,9 @@ def per_action_mpjpe(errors_per_frame, action_names, *, return_counts: bool = Fa
 
 def _joint_names(num_joints: int, joint_names: Sequence[str] | None) -> tuple[str, ...]:
     if joint_names is None:
-        joint_names = JOINT_NAMES if num_joints == len(JOINT_NAMES) else [f"joint_{i}" for i in range(num_joints)]
+        joint_names = (
+            JOINT_NAMES if num_joints == len(JOINT_NAMES) else [f"joint_{i}" for i in range(num_joints)]
+        )
     if len(joint_names) != num_joints:
         raise ValueError(f"joint_names has {len(joint_names)} names for {num_joints} joints")
     return tuple(joint_names)
@@ -326,7 +334,9 @@ def evaluate_poses(
         "pck_3d_relative": pck_3d(pred, gt, pck_threshold, mask, relative=True, root=root),
         "pck_threshold": float(pck_threshold),
         "per_joint": dict(zip(names, per_joint_mpjpe(pred, gt, mask).tolist())),
-        "per_joint_relative": dict(zip(names, per_joint_mpjpe(pred, gt, mask, relative=True, root=root).tolist())),
+        "per_joint_relative": dict(
+            zip(names, per_joint_mpjpe(pred, gt, mask, relative=True, root=root).tolist())
+        ),
         "counts": count_failures(pred, gt, mask),
         "counts_relative": count_failures(pred, gt, mask, relative=True, root=root),
         "pa_failed_frames": int((mask.any(axis=1) & ~pa_ok).sum()),
@@ -334,8 +344,70 @@ def evaluate_poses(
     if actions is not None:
         frame_abs = per_frame_errors(pred, gt, mask)
         frame_rel = per_frame_errors(pred, gt, mask, relative=True, root=root)
-        result["per_action"], result["per_action_counts"] = per_action_mpjpe(frame_abs, actions, return_counts=True)
+        result["per_action"], result["per_action_counts"] = per_action_mpjpe(
+            frame_abs, actions, return_counts=True
+        )
         result["per_action_relative"], result["per_action_counts_relative"] = per_action_mpjpe(
             frame_rel, actions, return_counts=True
         )
+    return result
+
+
+# --- against a reference skeleton (e.g. triangulated 2D detections of real footage) -----------
+
+# The 10 limb joints (knees, ankles, shoulders, elbows, wrists): the joints every 2D detector and
+# skeleton convention place alike. Hips, pelvis, spine, thorax, head top and nose differ between
+# conventions (a mocap hip joint centre is not a detector's "hip"), so a comparison against a
+# reference from another convention is fair on these only.
+LIMB_JOINT_NAMES: tuple[str, ...] = (
+    "right_knee",
+    "left_knee",
+    "right_ankle",
+    "left_ankle",
+    "right_shoulder",
+    "left_shoulder",
+    "right_elbow",
+    "left_elbow",
+    "right_wrist",
+    "left_wrist",
+)
+LIMB_JOINTS: tuple[int, ...] = tuple(JOINT_NAMES.index(n) for n in LIMB_JOINT_NAMES)
+
+
+def evaluate_against_reference(pred, ref, joints: Sequence[int] = LIMB_JOINTS, valid=None) -> dict:
+    """Joint position errors of predictions against a reference, on a subset of joints.
+
+    Args:
+        pred, ref: (F, 17, 3) (any J with ``joints`` indexing it), one unit; NaN in ``ref`` is
+            "no reference" (excluded), NaN in ``pred`` where the reference exists is a failure
+            (excluded from the statistics, counted), as in the rest of this module.
+        joints: joint indices evaluated (default the 10 limb joints).
+        valid: optional (F, J) mask of reference joints to use.
+
+    Returns:
+        ``{"median", "mean", "count", "failures", "frames", "per_joint": {name: {"median",
+        "mean", "count", "failures"}}}`` in the unit of the inputs; NaN statistics where nothing
+        was evaluated.
+    """
+    pred, ref, mask = _prepare(pred, ref, valid)
+    joints = [int(j) for j in joints]
+    if not joints or min(joints) < 0 or max(joints) >= pred.shape[1]:
+        raise ValueError(f"joints must index the {pred.shape[1]} joints, got {joints}")
+    names = _joint_names(pred.shape[1], None)
+    pred, ref, mask = pred[:, joints], ref[:, joints], mask[:, joints]
+    ok = mask & np.isfinite(pred).all(-1)
+    err = np.where(ok, np.linalg.norm(np.where(ok[..., None], pred - ref, 0.0), axis=-1), np.nan)
+
+    def stats(e, m, o):
+        vals = e[o]
+        return {
+            "median": float(np.median(vals)) if vals.size else float("nan"),
+            "mean": float(vals.mean()) if vals.size else float("nan"),
+            "count": int(o.sum()),
+            "failures": int((m & ~o).sum()),
+        }
+
+    result = stats(err, mask, ok)
+    result["frames"] = int(ok.any(axis=1).sum())
+    result["per_joint"] = {names[j]: stats(err[:, k], mask[:, k], ok[:, k]) for k, j in enumerate(joints)}
     return result

@@ -26,8 +26,22 @@ PELVIS = JOINT_NAMES.index("pelvis")
 
 # Parent-child pairs for drawing; every joint is reached from the pelvis.
 BONES: tuple[tuple[int, int], ...] = (
-    (0, 1), (1, 2), (2, 6), (5, 4), (4, 3), (3, 6), (6, 7), (7, 8),
-    (8, 16), (9, 16), (8, 12), (11, 12), (10, 11), (8, 13), (13, 14), (14, 15),
+    (0, 1),
+    (1, 2),
+    (2, 6),
+    (5, 4),
+    (4, 3),
+    (3, 6),
+    (6, 7),
+    (7, 8),
+    (8, 16),
+    (9, 16),
+    (8, 12),
+    (11, 12),
+    (10, 11),
+    (8, 13),
+    (13, 14),
+    (14, 15),
 )
 
 # Left/right mirror of each joint index (for flips and for side-aware colouring).

@@ -1,8 +1,9 @@
 """Approximate-time synchronisation of N streams (stdlib only: a ROS node imports it).
 
 Items arrive from named streams (one per camera), each with a timestamp, possibly out of order.
-The policy emits *complete sets*, one item per stream, whose stamps all lie within ``slop`` of
-each other (max - min <= slop).
+The policy emits *complete sets*, one item per stream, whose stamp spread is strictly below
+``slop`` (max - min < slop), as in ROS ``message_filters``' ApproximateTimeSynchronizer (Jazzy):
+so a slop of 0 matches nothing there and here, and exact matching is a slop of 1 ns.
 
 Timestamps
     Integer **nanoseconds** (what a ROS header's ``sec * 10**9 + nanosec`` gives exactly, see
@@ -16,8 +17,8 @@ Policy (live use: emit as soon as a set exists, never wait, never fall behind)
     and only sets containing it are searched, whatever the arrival order was. Among those, the
     policy picks the set whose oldest stamp is the newest possible and, within that window, the
     newest item of every stream. Finding it costs O(N log q) per arrival: a window start w (at
-    most the pivot's stamp, at least pivot - slop) is lowered to the newest queued stamp at or
-    before w + slop of each stream until every stream has an item in [w, w + slop]; typically one
+    most the pivot's stamp, above pivot - slop) is lowered to the newest queued stamp before
+    w + slop of each stream until every stream has an item in [w, w + slop); typically one
     pass plus one confirming pass. After emitting, every stream drops its items at or before its
     emitted stamp (the older ones as ``unmatched``) and remembers that stamp: later arrivals at or
     before it are ``too_old`` (their time has been served). Thus an arrival yields at most one
@@ -48,8 +49,9 @@ from __future__ import annotations
 import math
 import numbers
 from bisect import bisect_right
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 NS_PER_S = 1_000_000_000
 DROP_REASONS = ("queue_full", "too_old", "unmatched", "bad_stamp", "time_jump", "reset")
@@ -87,7 +89,7 @@ def _stamp_to_ns(stamp) -> int | None:
 
 @dataclass(frozen=True)
 class MatchedSet:
-    """One item per stream, all stamps within slop.
+    """One item per stream, stamp spread below slop.
 
     ``stamp`` is the mean of the member stamps (int ns, rounded down): the best estimate of the
     common capture instant, at most slop/2 from every member. ``spread`` = newest - oldest (ns).
@@ -161,7 +163,8 @@ class ApproximateTimePolicy:
 
     Args:
         stream_names: distinct stream names (at least one).
-        slop: largest allowed spread of a set's stamps, seconds (>= 0; 0 = exact match).
+        slop: a set's stamp spread must be strictly below it, seconds (>= 0; 0 matches nothing,
+            as in message_filters; 1e-9, i.e. 1 ns, matches identical stamps only).
         queue_size: most unmatched items kept per stream (>= 1).
         jump_threshold: seconds a stamp may go back on its stream before it is taken as a time
             jump (> 0), or None to disable the detection.
@@ -190,7 +193,9 @@ class ApproximateTimePolicy:
         self._slop_ns = _seconds_to_ns("slop", slop, allow_zero=True)
         self._queue_size = int(queue_size)
         self._jump_ns = (
-            None if jump_threshold is None else _seconds_to_ns("jump_threshold", jump_threshold, allow_zero=False)
+            None
+            if jump_threshold is None
+            else _seconds_to_ns("jump_threshold", jump_threshold, allow_zero=False)
         )
         self._queues = {n: _StreamQueue() for n in names}
         # The other streams of each pivot, precomputed so an arrival does no set building.
@@ -268,19 +273,22 @@ class ApproximateTimePolicy:
 
     # -- internals -----------------------------------------------------------------------------
     def _find(self, pivot: str, t: int):
-        """Newest set containing the pivot stamp t: (window start, [index per other stream]) or
-        None. Each pass lowers w to the newest stamp <= w + slop of any stream that has nothing in
-        [w, w + slop]; w only decreases and stays a feasible upper bound, so the first pass that
-        changes nothing has found the largest feasible window start."""
-        slop = self._slop_ns
-        lowest = t - slop  # the window [w, w + slop] must still contain t
+        """Newest set containing the pivot stamp t: [index per other stream] or None. With
+        reach = slop - 1 ns (the largest spread below slop), each pass lowers w to the newest stamp
+        <= w + reach of any stream that has nothing in [w, w + reach]; w only decreases and stays a
+        feasible upper bound, so the first pass that changes nothing has found the largest
+        feasible window start."""
+        reach = self._slop_ns - 1  # integer stamps: spread < slop <=> spread <= slop - 1 ns
+        if reach < 0:
+            return None  # slop 0: no spread is below it
+        lowest = t - reach  # the window [w, w + reach] must still contain t
         others = self._others[pivot]
         chosen = [0] * len(others)
         w = t
         while True:
             changed = False
             for k, (_, q) in enumerate(others):
-                i = bisect_right(q.stamps, w + slop) - 1
+                i = bisect_right(q.stamps, w + reach) - 1
                 if i < 0:
                     return None
                 s = q.stamps[i]

@@ -49,11 +49,14 @@ def test_view_subsets_are_sorted_distinct_and_cover_all_counts():
     assert max(len(random_view_subset(2, r, 1, 10)) for _ in range(50)) == 2
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(num_views=3, min_views=4), "exceeds"),
-    (dict(num_views=0), "num_views"),
-    (dict(num_views=4, min_views=3, max_views=2), "max_views"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(num_views=3, min_views=4), "exceeds"),
+        (dict(num_views=0), "num_views"),
+        (dict(num_views=4, min_views=3, max_views=2), "max_views"),
+    ],
+)
 def test_view_subset_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         random_view_subset(rng=rng(), **kwargs)
@@ -101,15 +104,19 @@ def test_augmentation_bundle():
     assert d.cube_rotation == 0.0
     np.testing.assert_array_equal(off.box(box, cam, False, False, rng()), box)
 
-    aug = Augmentation(random_views=True, min_views=2, max_views=3, p_jitter=0.5, p_whole_frame=0.25,
-                       cube_rotation=True)
+    aug = Augmentation(
+        random_views=True, min_views=2, max_views=3, p_jitter=0.5, p_whole_frame=0.25, cube_rotation=True
+    )
     draws = [aug.draw(4, rng(k)) for k in range(400)]
     assert {len(d.views) for d in draws} == {2, 3}
     whole = np.concatenate([d.whole_frame for d in draws])
     jitter = np.concatenate([d.jitter for d in draws])
     assert not (whole & jitter).any()  # whole frame takes precedence
     assert 0.2 < whole.mean() < 0.3 and 0.32 < jitter.mean() < 0.43  # 0.5 x (1 - 0.25)
-    assert all(0 <= d.cube_rotation < 2 * math.pi for d in draws) and len({d.cube_rotation for d in draws}) == 400
+    assert (
+        all(0 <= d.cube_rotation < 2 * math.pi for d in draws)
+        and len({d.cube_rotation for d in draws}) == 400
+    )
     a, b = aug.draw(4, rng(11)), aug.draw(4, rng(11))
     np.testing.assert_array_equal(a.views, b.views)
     assert a.cube_rotation == b.cube_rotation
@@ -117,6 +124,11 @@ def test_augmentation_bundle():
     assert not np.array_equal(aug.box(box, cam, False, True, rng(1)), box)
     # Too few views for the subset: all are kept.
     assert aug.draw(1, rng()).views.tolist() == [0]
-    for bad in (dict(p_jitter=1.5), dict(min_views=0), dict(min_views=3, max_views=2), dict(scale_range=(0, 1))):
+    for bad in (
+        dict(p_jitter=1.5),
+        dict(min_views=0),
+        dict(min_views=3, max_views=2),
+        dict(scale_range=(0, 1)),
+    ):
         with pytest.raises(ValueError, match="Augmentation"):
             Augmentation(**bad)

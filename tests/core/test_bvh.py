@@ -133,9 +133,13 @@ def test_cmu_capture_is_rigid():
     positions = forward_kinematics(m, frames)
     child = np.arange(m.num_joints)[m.parents >= 0]
     lengths = np.linalg.norm(positions[:, child] - positions[:, m.parents[child]], axis=-1)
-    np.testing.assert_allclose(lengths, np.broadcast_to(np.linalg.norm(m.offsets[child], axis=-1), lengths.shape), atol=1e-9)
+    np.testing.assert_allclose(
+        lengths, np.broadcast_to(np.linalg.norm(m.offsets[child], axis=-1), lengths.shape), atol=1e-9
+    )
     rot = local_rotations(m, frames)
-    np.testing.assert_allclose(rot @ np.swapaxes(rot, -1, -2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        rot @ np.swapaxes(rot, -1, -2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-12
+    )
     # The root channels are the root position, so forward kinematics must reproduce them.
     np.testing.assert_allclose(positions[:, 0], m.motion[frames, :3])
 
@@ -170,7 +174,9 @@ def test_truncated_hierarchy(tmp_path):
 def test_channel_count_mismatch(tmp_path):
     path = write(tmp_path, replace_motion(ARM, "0 0 0 0 0 0  90 0 0  0 0 0", "0 0 0 0 0 0  90 0 0  0 0"))
     line = ARM_MOTION_LINE + 4
-    with pytest.raises(BvhError, match=rf"arm\.bvh: line {line}: channel count mismatch: 11 values, .* 12 channels"):
+    with pytest.raises(
+        BvhError, match=rf"arm\.bvh: line {line}: channel count mismatch: 11 values, .* 12 channels"
+    ):
         load_bvh(path)
 
 
@@ -178,7 +184,9 @@ def test_channel_count_mismatch(tmp_path):
 def test_bad_numbers(tmp_path, token):
     path = write(tmp_path, replace_motion(ARM, "30 10 20", f"30 {token} 20"))
     line = ARM_MOTION_LINE + 5
-    with pytest.raises(BvhError, match=rf"arm\.bvh: line {line}: value 2 is not a finite number: '{re.escape(token)}'"):
+    with pytest.raises(
+        BvhError, match=rf"arm\.bvh: line {line}: value 2 is not a finite number: '{re.escape(token)}'"
+    ):
         load_bvh(path)
 
 
@@ -190,15 +198,23 @@ def test_bad_offset(tmp_path):
 
 def test_bad_channels(tmp_path):
     with pytest.raises(BvhError, match=r"arm\.bvh: line \d+: joint 'Elbow' has unknown channel 'Wrotation'"):
-        load_bvh(write(tmp_path, ARM.replace("3 Xrotation Yrotation Zrotation", "3 Xrotation Wrotation Zrotation")))
+        load_bvh(
+            write(tmp_path, ARM.replace("3 Xrotation Yrotation Zrotation", "3 Xrotation Wrotation Zrotation"))
+        )
     with pytest.raises(BvhError, match=r"joint 'Elbow' lists a channel twice"):
-        load_bvh(write(tmp_path, ARM.replace("3 Xrotation Yrotation Zrotation", "3 Xrotation Xrotation Zrotation")))
+        load_bvh(
+            write(tmp_path, ARM.replace("3 Xrotation Yrotation Zrotation", "3 Xrotation Xrotation Zrotation"))
+        )
 
 
 def test_bad_header(tmp_path):
-    with pytest.raises(BvhError, match=r"arm\.bvh: line \d+: Frame Time must be a positive number, found '0'"):
+    with pytest.raises(
+        BvhError, match=r"arm\.bvh: line \d+: Frame Time must be a positive number, found '0'"
+    ):
         load_bvh(write(tmp_path, ARM.replace("Frame Time: 0.04", "Frame Time: 0")))
-    with pytest.raises(BvhError, match=r"arm\.bvh: line \d+: Frames must be a non-negative integer, found 'four'"):
+    with pytest.raises(
+        BvhError, match=r"arm\.bvh: line \d+: Frames must be a non-negative integer, found 'four'"
+    ):
         load_bvh(write(tmp_path, ARM.replace("Frames: 4", "Frames: four")))
     with pytest.raises(BvhError, match=r"arm\.bvh: line \d+: 1 frame lines beyond the 3 frames"):
         load_bvh(write(tmp_path, ARM.replace("Frames: 4", "Frames: 3")))

@@ -33,16 +33,38 @@ SIZES = [(640, 480), (800, 600), (1000, 1000), (960, 720)]
 
 def random_coefficients(rng, model):
     if model == "plumb_bob":  # Human3.6M-like lenses
-        return np.array([rng.uniform(-0.25, 0.05), rng.uniform(-0.05, 0.25), rng.uniform(-2e-3, 2e-3),
-                         rng.uniform(-2e-3, 2e-3), rng.uniform(-0.02, 0.02)])
+        return np.array(
+            [
+                rng.uniform(-0.25, 0.05),
+                rng.uniform(-0.05, 0.25),
+                rng.uniform(-2e-3, 2e-3),
+                rng.uniform(-2e-3, 2e-3),
+                rng.uniform(-0.02, 0.02),
+            ]
+        )
     if model == "rational_polynomial":  # typical 8-coefficient OpenCV calibration of a wide lens
         k1 = rng.uniform(0.1, 0.5)
-        return np.array([k1, rng.uniform(-0.05, 0.05), rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3),
-                         rng.uniform(-5e-3, 5e-3), k1 + rng.uniform(0.05, 0.2), rng.uniform(-0.05, 0.05),
-                         rng.uniform(-5e-3, 5e-3)])
+        return np.array(
+            [
+                k1,
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-1e-3, 1e-3),
+                rng.uniform(-1e-3, 1e-3),
+                rng.uniform(-5e-3, 5e-3),
+                k1 + rng.uniform(0.05, 0.2),
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-5e-3, 5e-3),
+            ]
+        )
     if model == "equidistant":
-        return np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.02, 0.02), rng.uniform(-5e-3, 5e-3),
-                         rng.uniform(-1e-3, 1e-3)])
+        return np.array(
+            [
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-0.02, 0.02),
+                rng.uniform(-5e-3, 5e-3),
+                rng.uniform(-1e-3, 1e-3),
+            ]
+        )
     return np.zeros(0)
 
 
@@ -76,19 +98,25 @@ def look_at(center, target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0)):
 def random_camera(rng, model="plumb_bob", name="cam", unit="mm"):
     width, height = SIZES[rng.integers(len(SIZES))]
     fx = rng.uniform(500, 1500)
-    K = np.array([[fx, 0, width / 2 + rng.uniform(-20, 20)],
-                  [0, fx * rng.uniform(0.98, 1.02), height / 2 + rng.uniform(-20, 20)],
-                  [0, 0, 1]])
+    K = np.array(
+        [
+            [fx, 0, width / 2 + rng.uniform(-20, 20)],
+            [0, fx * rng.uniform(0.98, 1.02), height / 2 + rng.uniform(-20, 20)],
+            [0, 0, 1],
+        ]
+    )
     dist = random_coefficients(rng, model)
     while not images_whole_sensor(K, width, height, dist, model):
         dist = random_coefficients(rng, model)
     azimuth, elevation = rng.uniform(0, 2 * np.pi), rng.uniform(-0.1, 0.5)
     distance = rng.uniform(3000, 6000)
-    center = distance * np.array([np.cos(azimuth) * np.cos(elevation), np.sin(azimuth) * np.cos(elevation),
-                                  np.sin(elevation)])
+    center = distance * np.array(
+        [np.cos(azimuth) * np.cos(elevation), np.sin(azimuth) * np.cos(elevation), np.sin(elevation)]
+    )
     R, t = look_at(center)
-    cam = Camera(name=name, K=K, R=R, t=t, dist=dist, distortion_model=model,
-                 width=width, height=height, unit="mm")
+    cam = Camera(
+        name=name, K=K, R=R, t=t, dist=dist, distortion_model=model, width=width, height=height, unit="mm"
+    )
     return cam if unit == "mm" else cam.with_unit(unit)
 
 
@@ -97,8 +125,10 @@ def world_points(rng, n=200):
 
 
 def image_pixels(cam, rng, n=300, margin=0.0):
-    return np.stack([rng.uniform(-margin, cam.width - 1 + margin, n), rng.uniform(-margin, cam.height - 1 + margin, n)],
-                    axis=-1)
+    return np.stack(
+        [rng.uniform(-margin, cam.width - 1 + margin, n), rng.uniform(-margin, cam.height - 1 + margin, n)],
+        axis=-1,
+    )
 
 
 def point_at_pixel(cam, u, v, depth=4000.0):
@@ -109,7 +139,7 @@ def point_at_pixel(cam, u, v, depth=4000.0):
 
 def blob(width, height, u0, v0, sigma=3.0):
     u, v = np.meshgrid(np.arange(width), np.arange(height))
-    return np.exp(-((u - u0) ** 2 + (v - v0) ** 2) / (2 * sigma ** 2)).astype(np.float32)
+    return np.exp(-((u - u0) ** 2 + (v - v0) ** 2) / (2 * sigma**2)).astype(np.float32)
 
 
 def centroid(img, threshold=0.05):
@@ -127,6 +157,7 @@ FISHEYE_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15)
 
 # --- distortion functions ------------------------------------------------------------------
 
+
 def test_distortion_models_constant():
     assert DISTORTION_MODELS == ("none", "plumb_bob", "rational_polynomial", "equidistant")
 
@@ -139,7 +170,9 @@ def test_project_matches_opencv(rng, model):
         if model == "equidistant":
             ref = cv2.fisheye.projectPoints(X[:, None], rvec(cam.R), cam.t, cam.K, cam.dist)[0][:, 0]
         else:
-            ref = cv2.projectPoints(X, rvec(cam.R), cam.t, cam.K, cam.dist if cam.dist.size else None)[0][:, 0]
+            ref = cv2.projectPoints(X, rvec(cam.R), cam.t, cam.K, cam.dist if cam.dist.size else None)[0][
+                :, 0
+            ]
         np.testing.assert_allclose(cam.project(X), ref, atol=1e-7)
         pinhole = cv2.projectPoints(X, rvec(cam.R), cam.t, cam.K, None)[0][:, 0]
         np.testing.assert_allclose(cam.project(X, distort=False), pinhole, atol=1e-7)
@@ -172,12 +205,15 @@ def test_float32_distort_and_undistort(rng):
 def test_short_plumb_bob_is_zero_padded(rng):
     xy = torch.from_numpy(rng.uniform(-0.5, 0.5, size=(50, 2)))
     c4 = [-0.2, 0.1, 1e-3, -1e-3]
-    np.testing.assert_array_equal(distort(xy, c4, "plumb_bob").numpy(), distort(xy, c4 + [0.0], "plumb_bob").numpy())
+    np.testing.assert_array_equal(
+        distort(xy, c4, "plumb_bob").numpy(), distort(xy, c4 + [0.0], "plumb_bob").numpy()
+    )
     pts = np.concatenate([xy.numpy(), np.ones((50, 1))], axis=1)
     ref = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), np.eye(3), np.array(c4))[0][:, 0]
     np.testing.assert_allclose(distort(xy, c4, "plumb_bob").numpy(), ref, atol=1e-12)
-    np.testing.assert_array_equal(distort(xy, [0.3], "rational_polynomial").numpy(),
-                                  distort(xy, [0.3, 0, 0, 0, 0], "plumb_bob").numpy())
+    np.testing.assert_array_equal(
+        distort(xy, [0.3], "rational_polynomial").numpy(), distort(xy, [0.3, 0, 0, 0, 0], "plumb_bob").numpy()
+    )
 
 
 @pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "equidistant"])
@@ -186,11 +222,17 @@ def test_undistort_points_matches_opencv(rng, model):
         cam = random_camera(rng, model)
         uv = image_pixels(cam, rng)
         if model == "equidistant":
-            ref = cv2.fisheye.undistortPoints(uv[:, None], cam.K, cam.dist, R=np.eye(3), P=cam.K,
-                                              criteria=FISHEYE_CRITERIA)[:, 0]
+            ref = cv2.fisheye.undistortPoints(
+                uv[:, None], cam.K, cam.dist, R=np.eye(3), P=cam.K, criteria=FISHEYE_CRITERIA
+            )[:, 0]
         else:
-            ref = cv2.undistortPoints(uv[:, None], cam.K, cam.dist, P=cam.K,
-                                      criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15))[:, 0]
+            ref = cv2.undistortPoints(
+                uv[:, None],
+                cam.K,
+                cam.dist,
+                P=cam.K,
+                criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15),
+            )[:, 0]
         np.testing.assert_allclose(cam.undistort_points(uv), ref, atol=1e-6)
 
 
@@ -208,8 +250,15 @@ def test_distort_undistort_round_trip(rng, model):
 
 
 @settings(max_examples=60, deadline=None)
-@given(k1=st.floats(-0.3, 0.1), k2=st.floats(-0.05, 0.3), p1=st.floats(-3e-3, 3e-3), p2=st.floats(-3e-3, 3e-3),
-       k3=st.floats(-0.02, 0.02), x=st.floats(-0.42, 0.42), y=st.floats(-0.42, 0.42))
+@given(
+    k1=st.floats(-0.3, 0.1),
+    k2=st.floats(-0.05, 0.3),
+    p1=st.floats(-3e-3, 3e-3),
+    p2=st.floats(-3e-3, 3e-3),
+    k3=st.floats(-0.02, 0.02),
+    x=st.floats(-0.42, 0.42),
+    y=st.floats(-0.42, 0.42),
+)
 def test_undistort_inverts_plumb_bob_property(k1, k2, p1, p2, k3, x, y):
     xy = torch.tensor([[x, y]], dtype=torch.float64)
     c = [k1, k2, p1, p2, k3]
@@ -225,8 +274,12 @@ def test_undistort_outside_range_is_nan():
     assert valid.tolist() == [True, False, False]
     assert torch.isfinite(out[0]).all() and torch.isnan(out[1:]).all()
     # Equidistant with zero coefficients: theta_d = theta, so theta_d >= pi / 2 is behind the camera.
-    out, valid = undistort(torch.tensor([[1.0, 0.0], [1.6, 0.0]], dtype=torch.float64), [0, 0, 0, 0],
-                           "equidistant", return_valid=True)
+    out, valid = undistort(
+        torch.tensor([[1.0, 0.0], [1.6, 0.0]], dtype=torch.float64),
+        [0, 0, 0, 0],
+        "equidistant",
+        return_valid=True,
+    )
     assert valid.tolist() == [True, False]
     assert out[0, 0].item() == pytest.approx(math.tan(1.0), abs=1e-12) and torch.isnan(out[1]).all()
 
@@ -273,25 +326,29 @@ def test_pixel_helpers_and_camera_frame_projection(rng):
     assert depth.tolist() == [2000.0, -10.0, 0.0]
 
 
-@pytest.mark.parametrize("call, error, match", [
-    (lambda xy: distort(xy, [0.1], "fisheye"), DistortionError, "model must be one of"),
-    (lambda xy: distort(xy, [0.1] * 6, "plumb_bob"), DistortionError, "at most 5"),
-    (lambda xy: distort(xy, [0.1] * 9, "rational_polynomial"), DistortionError, "at most 8"),
-    (lambda xy: distort(xy, [0.1] * 5, "equidistant"), DistortionError, "at most 4"),
-    (lambda xy: distort(xy, [0.1], "none"), DistortionError, "takes no coefficients"),
-    (lambda xy: distort(xy, 0.1, "plumb_bob"), DistortionError, "scalar"),
-    (lambda xy: undistort(xy, [0.1], "bogus"), DistortionError, "model must be one of"),
-    (lambda xy: distort(xy[:, :1], [0.1], "plumb_bob"), ValueError, r"xy must have shape \(\.\.\., 2\)"),
-    (lambda xy: distort(xy.long(), [0.1], "plumb_bob"), ValueError, "floating point"),
-    (lambda xy: distort(xy.numpy(), [0.1], "plumb_bob"), TypeError, "torch.Tensor"),
-    (lambda xy: undistort(xy, [0.1], "plumb_bob", iterations=0), ValueError, "iterations"),
-])
+@pytest.mark.parametrize(
+    "call, error, match",
+    [
+        (lambda xy: distort(xy, [0.1], "fisheye"), DistortionError, "model must be one of"),
+        (lambda xy: distort(xy, [0.1] * 6, "plumb_bob"), DistortionError, "at most 5"),
+        (lambda xy: distort(xy, [0.1] * 9, "rational_polynomial"), DistortionError, "at most 8"),
+        (lambda xy: distort(xy, [0.1] * 5, "equidistant"), DistortionError, "at most 4"),
+        (lambda xy: distort(xy, [0.1], "none"), DistortionError, "takes no coefficients"),
+        (lambda xy: distort(xy, 0.1, "plumb_bob"), DistortionError, "scalar"),
+        (lambda xy: undistort(xy, [0.1], "bogus"), DistortionError, "model must be one of"),
+        (lambda xy: distort(xy[:, :1], [0.1], "plumb_bob"), ValueError, r"xy must have shape \(\.\.\., 2\)"),
+        (lambda xy: distort(xy.long(), [0.1], "plumb_bob"), ValueError, "floating point"),
+        (lambda xy: distort(xy.numpy(), [0.1], "plumb_bob"), TypeError, "torch.Tensor"),
+        (lambda xy: undistort(xy, [0.1], "plumb_bob", iterations=0), ValueError, "iterations"),
+    ],
+)
 def test_distortion_bad_input(call, error, match):
     with pytest.raises(error, match=match):
         call(torch.zeros(3, 2, dtype=torch.float64))
 
 
 # --- Camera --------------------------------------------------------------------------------
+
 
 def test_projection_matrix_center_and_depth(rng):
     cam = random_camera(rng)
@@ -325,8 +382,9 @@ def test_undistortion_maps_match_opencv(rng, model):
     cam = random_camera(rng, model)
     map_x, map_y = cam.undistortion_maps()
     if model == "equidistant":
-        ref_x, ref_y = cv2.fisheye.initUndistortRectifyMap(cam.K, cam.dist, np.eye(3), cam.K, cam.image_size,
-                                                           cv2.CV_32FC1)
+        ref_x, ref_y = cv2.fisheye.initUndistortRectifyMap(
+            cam.K, cam.dist, np.eye(3), cam.K, cam.image_size, cv2.CV_32FC1
+        )
     else:
         ref_x, ref_y = cv2.initUndistortRectifyMap(cam.K, cam.dist, None, cam.K, cam.image_size, cv2.CV_32FC1)
     assert map_x.shape == (cam.height, cam.width) and map_x.dtype == np.float32
@@ -426,8 +484,15 @@ def test_derived_cameras_equal_validated_ones_and_stay_read_only(rng, model):
         (cam.resized(200, 150, convention="published"), None),
         (cam.undistorted(), dict(dist=np.zeros(0), distortion_model="none")),
     ):
-        validated = Camera(**{**{f: getattr(derived, f) for f in ("name", "K", "R", "t", "dist", "distortion_model",
-                                                                     "width", "height", "unit")}, **(fields or {})})
+        validated = Camera(
+            **{
+                **{
+                    f: getattr(derived, f)
+                    for f in ("name", "K", "R", "t", "dist", "distortion_model", "width", "height", "unit")
+                },
+                **(fields or {}),
+            }
+        )
         assert derived == validated
         for arr in (derived.K, derived.R, derived.t, derived.dist):
             assert not arr.flags.writeable
@@ -439,7 +504,10 @@ def test_derived_cameras_equal_validated_ones_and_stay_read_only(rng, model):
 @pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "equidistant"])
 def test_remap_to_on_a_coarse_grid_matches_the_exact_maps(rng, model):
     cam = random_camera(rng, model)
-    for box in [(0, 0, cam.width, cam.height), (cam.width // 3, cam.height // 4, cam.width // 2, cam.height // 2)]:
+    for box in [
+        (0, 0, cam.width, cam.height),
+        (cam.width // 3, cam.height // 4, cam.width // 2, cam.height // 2),
+    ]:
         target = cam.undistorted().cropped(*box).resized(128, 128)
         exact, coarse = cam.remap_to(target), cam.remap_to(target, step=4)
         assert coarse[0].shape == (128, 128) and coarse[0].dtype == np.float32
@@ -496,8 +564,17 @@ def test_camera_is_immutable_comparable_picklable(rng):
     for arr in (cam.K, cam.R, cam.t, cam.dist, cam.projection_matrix, cam.center):
         assert not arr.flags.writeable
     K = np.array(cam.K)
-    copy = Camera(name=cam.name, K=K, R=cam.R, t=cam.t, dist=cam.dist, distortion_model=cam.distortion_model,
-                  width=cam.width, height=cam.height, unit=cam.unit)
+    copy = Camera(
+        name=cam.name,
+        K=K,
+        R=cam.R,
+        t=cam.t,
+        dist=cam.dist,
+        distortion_model=cam.distortion_model,
+        width=cam.width,
+        height=cam.height,
+        unit=cam.unit,
+    )
     K[0, 0] = 1.0  # the camera holds its own copy
     assert copy == cam and hash(copy) == hash(cam)
     assert cam != cam.replace(name="other")
@@ -513,7 +590,10 @@ def test_distortion_model_inference_and_padding():
     assert Camera(K=K, width=640, height=480).distortion_model == "none"
     cam = Camera(K=K, dist=[0.1, 0.01, 0, 0], width=640, height=480)
     assert cam.distortion_model == "plumb_bob" and cam.dist.tolist() == [0.1, 0.01, 0, 0, 0]
-    assert Camera(K=K, dist=np.ones((8, 1)) * 0.01, width=640, height=480).distortion_model == "rational_polynomial"
+    assert (
+        Camera(K=K, dist=np.ones((8, 1)) * 0.01, width=640, height=480).distortion_model
+        == "rational_polynomial"
+    )
     cam = Camera(K=K, dist=[0.1], distortion_model="equidistant", width=640, height=480)
     assert cam.dist.tolist() == [0.1, 0, 0, 0]
     assert Camera(K=K, dist=[0, 0, 0, 0, 0], distortion_model="none", width=640, height=480).dist.size == 0
@@ -523,35 +603,38 @@ K_OK = [[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]]
 REFLECTION = np.diag([1.0, 1.0, -1.0])
 
 
-@pytest.mark.parametrize("fields, match", [
-    ({"K": np.eye(4)}, r"K must have shape \(3, 3\)"),
-    ({"K": [[np.nan, 0, 320], [0, 800, 240], [0, 0, 1]]}, "K contains non-finite"),
-    ({"K": [[0.0, 0, 320], [0, 800, 240], [0, 0, 1]]}, "K is singular"),
-    ({"K": [[800.0, 0, 320], [0, 0.0, 240], [0, 0, 1]]}, "K is singular"),
-    ({"K": [[-800.0, 0, 320], [0, 800, 240], [0, 0, 1]]}, "positive focal"),
-    ({"K": [[800.0, 0, 320], [5, 800, 240], [0, 0, 1]]}, "upper triangular"),
-    ({"K": [[800.0, 0, 320], [0, 800, 240], [0, 0, 2]]}, "upper triangular"),
-    ({"K": "K"}, "K must be a numeric"),
-    ({"R": np.eye(3)[:2]}, r"R must have shape \(3, 3\)"),
-    ({"R": [[1.0, 0.1, 0], [0, 1, 0], [0, 0, 1]]}, "R is not a rotation"),
-    ({"R": REFLECTION}, "det"),
-    ({"R": np.full((3, 3), np.inf)}, "R contains non-finite"),
-    ({"t": [1.0, 2.0]}, "t must have 3 elements"),
-    ({"t": np.zeros((3, 3))}, "t must be a vector"),
-    ({"t": [0.0, np.nan, 0.0]}, "t contains non-finite"),
-    ({"dist": [0.1] * 6, "distortion_model": "plumb_bob"}, "at most 5"),
-    ({"dist": [0.1] * 5, "distortion_model": "equidistant"}, "at most 4"),
-    ({"dist": [0.1] * 6}, "cannot infer"),
-    ({"dist": [0.1], "distortion_model": "fisheye"}, "distortion_model must be one of"),
-    ({"dist": [0.1], "distortion_model": "none"}, "takes no coefficients"),
-    ({"dist": [np.nan]}, "dist contains non-finite"),
-    ({"width": 0}, "width must be positive"),
-    ({"height": -480}, "height must be positive"),
-    ({"width": 640.0}, "width must be an integer"),
-    ({"height": True}, "height must be an integer"),
-    ({"unit": "cm"}, "unit must be one of"),
-    ({"name": 3}, "name must be a string"),
-])
+@pytest.mark.parametrize(
+    "fields, match",
+    [
+        ({"K": np.eye(4)}, r"K must have shape \(3, 3\)"),
+        ({"K": [[np.nan, 0, 320], [0, 800, 240], [0, 0, 1]]}, "K contains non-finite"),
+        ({"K": [[0.0, 0, 320], [0, 800, 240], [0, 0, 1]]}, "K is singular"),
+        ({"K": [[800.0, 0, 320], [0, 0.0, 240], [0, 0, 1]]}, "K is singular"),
+        ({"K": [[-800.0, 0, 320], [0, 800, 240], [0, 0, 1]]}, "positive focal"),
+        ({"K": [[800.0, 0, 320], [5, 800, 240], [0, 0, 1]]}, "upper triangular"),
+        ({"K": [[800.0, 0, 320], [0, 800, 240], [0, 0, 2]]}, "upper triangular"),
+        ({"K": "K"}, "K must be a numeric"),
+        ({"R": np.eye(3)[:2]}, r"R must have shape \(3, 3\)"),
+        ({"R": [[1.0, 0.1, 0], [0, 1, 0], [0, 0, 1]]}, "R is not a rotation"),
+        ({"R": REFLECTION}, "det"),
+        ({"R": np.full((3, 3), np.inf)}, "R contains non-finite"),
+        ({"t": [1.0, 2.0]}, "t must have 3 elements"),
+        ({"t": np.zeros((3, 3))}, "t must be a vector"),
+        ({"t": [0.0, np.nan, 0.0]}, "t contains non-finite"),
+        ({"dist": [0.1] * 6, "distortion_model": "plumb_bob"}, "at most 5"),
+        ({"dist": [0.1] * 5, "distortion_model": "equidistant"}, "at most 4"),
+        ({"dist": [0.1] * 6}, "cannot infer"),
+        ({"dist": [0.1], "distortion_model": "fisheye"}, "distortion_model must be one of"),
+        ({"dist": [0.1], "distortion_model": "none"}, "takes no coefficients"),
+        ({"dist": [np.nan]}, "dist contains non-finite"),
+        ({"width": 0}, "width must be positive"),
+        ({"height": -480}, "height must be positive"),
+        ({"width": 640.0}, "width must be an integer"),
+        ({"height": True}, "height must be an integer"),
+        ({"unit": "cm"}, "unit must be one of"),
+        ({"name": 3}, "name must be a string"),
+    ],
+)
 def test_camera_validation(fields, match):
     kwargs = {"K": K_OK, "width": 640, "height": 480, **fields}
     with pytest.raises(CameraError, match=match):
@@ -592,11 +675,23 @@ def test_stack_projection_matrices(rng):
 
 # --- ROS CameraInfo ------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "equidistant", "none"])
 def test_camera_info_round_trip(rng, model):
     cam = random_camera(rng, model, name="left", unit="m")
     info = cam.to_camera_info()
-    assert set(info) == {"width", "height", "distortion_model", "d", "k", "r", "p", "binning_x", "binning_y", "roi"}
+    assert set(info) == {
+        "width",
+        "height",
+        "distortion_model",
+        "d",
+        "k",
+        "r",
+        "p",
+        "binning_x",
+        "binning_y",
+        "roi",
+    }
     assert len(info["k"]) == 9 and len(info["r"]) == 9 and len(info["p"]) == 12
     assert set(info["roi"]) == {"x_offset", "y_offset", "height", "width", "do_rectify"}
     if model == "none":
@@ -604,12 +699,21 @@ def test_camera_info_round_trip(rng, model):
     back = Camera.from_camera_info(info, R=cam.R, t=cam.t, name="left", unit="m")
     assert back == cam
     # Rectified view of an un-rotated rectification: the pinhole camera with the same K.
-    assert Camera.from_camera_info(info, R=cam.R, t=cam.t, name="left", use_rectified=True) == cam.undistorted()
+    assert (
+        Camera.from_camera_info(info, R=cam.R, t=cam.t, name="left", use_rectified=True) == cam.undistorted()
+    )
 
 
 def test_camera_info_ros1_keys_and_defaults():
-    info = {"width": 640, "height": 480, "distortion_model": "plumb_bob", "D": [0.1, 0, 0, 0, 0],
-            "K": sum(K_OK, []), "R": [0.0] * 9, "P": [0.0] * 12}
+    info = {
+        "width": 640,
+        "height": 480,
+        "distortion_model": "plumb_bob",
+        "D": [0.1, 0, 0, 0, 0],
+        "K": sum(K_OK, []),
+        "R": [0.0] * 9,
+        "P": [0.0] * 12,
+    }
     cam = Camera.from_camera_info(info)
     assert cam.unit == "m" and np.array_equal(cam.R, np.eye(3)) and not np.any(cam.t)
     assert cam.distortion_model == "plumb_bob" and cam.dist[0] == 0.1
@@ -620,8 +724,15 @@ def test_camera_info_ros1_keys_and_defaults():
     fish = Camera.from_camera_info({**info, "distortion_model": "equidistant", "D": [0.0] * 4})
     assert fish.distortion_model == "equidistant"
     # rclpy hands fixed-size arrays as numpy and sequences as array.array.
-    ros2 = {"width": 640, "height": 480, "distortion_model": "plumb_bob", "d": array.array("d", [0.1, 0, 0, 0, 0]),
-            "k": np.array(sum(K_OK, [])), "r": np.eye(3).reshape(-1), "p": np.zeros(12)}
+    ros2 = {
+        "width": 640,
+        "height": 480,
+        "distortion_model": "plumb_bob",
+        "d": array.array("d", [0.1, 0, 0, 0, 0]),
+        "k": np.array(sum(K_OK, [])),
+        "r": np.eye(3).reshape(-1),
+        "p": np.zeros(12),
+    }
     assert Camera.from_camera_info(ros2) == cam
 
 
@@ -667,41 +778,56 @@ def test_camera_info_rectified_agrees_with_opencv(rng):
     assert raw == cam
     assert rect.distortion_model == "none" and np.array_equal(rect.K, K_rect)
     X = world_points(rng, 50) / 1000.0
-    ref = cv2.undistortPoints(raw.project(X)[:, None], cam.K, cam.dist, R=r, P=K_rect,
-                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-15))[:, 0]
+    ref = cv2.undistortPoints(
+        raw.project(X)[:, None],
+        cam.K,
+        cam.dist,
+        R=r,
+        P=K_rect,
+        criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-15),
+    )[:, 0]
     np.testing.assert_allclose(rect.project(X), ref, atol=1e-6)
     # The stereo column of P is ignored: R, t are this camera's own pose.
     info0 = {**info, "p": np.hstack([K_rect, np.zeros((3, 1))]).reshape(-1).tolist()}
     assert Camera.from_camera_info(info0, R=cam.R, t=cam.t, name="cam", use_rectified=True) == rect
 
 
-INFO_OK = {"width": 640, "height": 480, "distortion_model": "plumb_bob", "d": [0.1, 0.0, 0.0, 0.0, 0.0],
-           "k": sum(K_OK, []), "r": np.eye(3).reshape(-1).tolist(),
-           "p": np.hstack([K_OK, np.zeros((3, 1))]).reshape(-1).tolist()}
+INFO_OK = {
+    "width": 640,
+    "height": 480,
+    "distortion_model": "plumb_bob",
+    "d": [0.1, 0.0, 0.0, 0.0, 0.0],
+    "k": sum(K_OK, []),
+    "r": np.eye(3).reshape(-1).tolist(),
+    "p": np.hstack([K_OK, np.zeros((3, 1))]).reshape(-1).tolist(),
+}
 
 
-@pytest.mark.parametrize("change, kwargs, match", [
-    ({"k": [np.nan] + INFO_OK["k"][1:]}, {}, r"info\['k'\] contains NaN"),
-    ({"k": [0.0] + INFO_OK["k"][1:]}, {}, "zero focal length"),
-    ({"k": [0.0] * 9}, {}, "zero focal length"),
-    ({"k": INFO_OK["k"][:8]}, {}, r"info\['k'\] must have 9 elements"),
-    ({"p": [1.0] * 11}, {}, r"info\['p'\] must have 12 elements"),
-    ({"r": [1.0] * 8}, {}, r"info\['r'\] must have 9 elements"),
-    ({"d": [0.1, np.inf]}, {}, r"info\['d'\] contains NaN or inf"),
-    ({"d": [0.1] * 6}, {}, "takes at most 5"),
-    ({"distortion_model": "fisheye"}, {}, "'fisheye' is not supported"),
-    ({"distortion_model": ""}, {}, "distortion_model'] is empty"),
-    ({"distortion_model": 3}, {}, "must be a string"),
-    ({"width": 0}, {}, r"info\['width'\] must be positive"),
-    ({"height": 480.5}, {}, r"info\['height'\] must be an integer"),
-    ({"binning_x": -1}, {}, "binning_x"),
-    ({"p": [0.0] * 12}, {"use_rectified": True}, "no rectified projection"),
-    ({"r": [2.0, 0, 0, 0, 1, 0, 0, 0, 1]}, {"use_rectified": True}, r"info\['r'\] is not a rotation"),
-    ({"roi": {"x_offset": 10, "y_offset": 0, "width": 0, "height": 0}}, {"use_rectified": True}, "roi"),
-    ({"roi": {"x_offset": 700, "y_offset": 0, "width": 0, "height": 0}}, {}, "outside the image"),
-    ({}, {"unit": "km"}, "unit must be one of"),
-    ({}, {"R": REFLECTION}, "det"),
-])
+@pytest.mark.parametrize(
+    "change, kwargs, match",
+    [
+        ({"k": [np.nan] + INFO_OK["k"][1:]}, {}, r"info\['k'\] contains NaN"),
+        ({"k": [0.0] + INFO_OK["k"][1:]}, {}, "zero focal length"),
+        ({"k": [0.0] * 9}, {}, "zero focal length"),
+        ({"k": INFO_OK["k"][:8]}, {}, r"info\['k'\] must have 9 elements"),
+        ({"p": [1.0] * 11}, {}, r"info\['p'\] must have 12 elements"),
+        ({"r": [1.0] * 8}, {}, r"info\['r'\] must have 9 elements"),
+        ({"d": [0.1, np.inf]}, {}, r"info\['d'\] contains NaN or inf"),
+        ({"d": [0.1] * 6}, {}, "takes at most 5"),
+        ({"distortion_model": "fisheye"}, {}, "'fisheye' is not supported"),
+        ({"distortion_model": ""}, {}, "distortion_model'] is empty"),
+        ({"distortion_model": 3}, {}, "must be a string"),
+        ({"width": 0}, {}, r"info\['width'\] must be positive"),
+        ({"height": 480.5}, {}, r"info\['height'\] must be an integer"),
+        ({"binning_x": -1}, {}, "binning_x"),
+        ({"p": [0.0] * 12}, {"use_rectified": True}, "no rectified projection"),
+        ({"r": [2.0, 0, 0, 0, 1, 0, 0, 0, 1]}, {"use_rectified": True}, r"info\['r'\] is not a rotation"),
+        ({"roi": {"x_offset": 10, "y_offset": 0, "width": 0, "height": 0}}, {"use_rectified": True}, "roi"),
+        ({"roi": {"x_offset": 700, "y_offset": 0, "width": 0, "height": 0}}, {}, "outside the image"),
+        ({}, {"unit": "km"}, "unit must be one of"),
+        ({}, {"R": REFLECTION}, "det"),
+    ],
+)
 def test_camera_info_errors(change, kwargs, match):
     with pytest.raises(CameraError, match=match):
         Camera.from_camera_info({**INFO_OK, **change}, **kwargs)
@@ -715,6 +841,7 @@ def test_camera_info_missing_field():
 
 
 # --- units ---------------------------------------------------------------------------------
+
 
 def test_units():
     assert units.UNITS == ("mm", "m") and units.MM_PER_M == 1000.0

@@ -36,7 +36,9 @@ def project_cv(X, rvec, tvec, K, dist, fisheye=False):
     X = np.asarray(X, float)
     rvec, tvec = np.asarray(rvec, float).reshape(3, 1), np.asarray(tvec, float).reshape(3, 1)
     if fisheye:
-        return cv2.fisheye.projectPoints(X[:, None], rvec, tvec, np.asarray(K, float), np.asarray(dist, float))[0][:, 0]
+        return cv2.fisheye.projectPoints(
+            X[:, None], rvec, tvec, np.asarray(K, float), np.asarray(dist, float)
+        )[0][:, 0]
     return cv2.projectPoints(X, rvec, tvec, np.asarray(K, float), np.asarray(dist, float))[0][:, 0]
 
 
@@ -47,6 +49,7 @@ def write(tmp_path, name, text):
 
 
 # --- Human3.6M -----------------------------------------------------------------------------
+
 
 def test_h36m_all_subjects_and_cameras(h36m):
     assert list(h36m) == SUBJECTS
@@ -86,7 +89,9 @@ def test_h36m_known_camera_matches_file_and_opencv(h36m):
 
 
 def test_h36m_explicit_path_and_errors(tmp_path, h36m):
-    with importlib.resources.as_file(importlib.resources.files("lt_core").joinpath("data", "human36m_cameras.json")) as p:
+    with importlib.resources.as_file(
+        importlib.resources.files("lt_core").joinpath("data", "human36m_cameras.json")
+    ) as p:
         assert load_h36m_camera_parameters(p) == h36m
         data = json.loads(Path(p).read_text())
     with pytest.raises(CalibrationFileError, match="file not found"):
@@ -101,7 +106,9 @@ def test_h36m_explicit_path_and_errors(tmp_path, h36m):
         load_h36m_camera_parameters(write(tmp_path, "nodist.json", json.dumps(broken)))
     broken = json.loads(json.dumps(data))
     broken["extrinsics"]["S5"]["54138969"]["R"][0][0] = 5.0
-    with pytest.raises(CalibrationFileError, match=r"badR.json: extrinsics\['S5'\]\['54138969'\]: R is not a rotation"):
+    with pytest.raises(
+        CalibrationFileError, match=r"badR.json: extrinsics\['S5'\]\['54138969'\]: R is not a rotation"
+    ):
         load_h36m_camera_parameters(write(tmp_path, "badR.json", json.dumps(broken)))
     broken = json.loads(json.dumps(data))
     broken["extrinsics"]["S5"]["54138969"]["t"] = [1.0, 2.0]
@@ -116,8 +123,12 @@ def make_labels(h36m, dtype=np.float32):
         for j, name in enumerate(H36M_CAMERA_NAMES):
             cam = h36m[subject][name]
             table[i, j] = (cam.R, cam.t[:, None], cam.K, cam.dist)
-    return {"subject_names": list(LABEL_SUBJECTS), "camera_names": list(H36M_CAMERA_NAMES),
-            "action_names": ["Directions-1"], "cameras": table}
+    return {
+        "subject_names": list(LABEL_SUBJECTS),
+        "camera_names": list(H36M_CAMERA_NAMES),
+        "action_names": ["Directions-1"],
+        "cameras": table,
+    }
 
 
 def test_cameras_from_h36m_labels(tmp_path, h36m):
@@ -152,7 +163,9 @@ def test_cameras_from_h36m_labels_errors(tmp_path, h36m):
         cameras_from_h36m_labels({**labels, "cameras": no_dist})
     bad = labels["cameras"].copy()
     bad[1, 2]["R"] = -bad[1, 2]["R"]  # det -1
-    with pytest.raises(CalibrationFileError, match=r"cameras\[1, 2\] \(S5, 58860488\): R is not a rotation.*det"):
+    with pytest.raises(
+        CalibrationFileError, match=r"cameras\[1, 2\] \(S5, 58860488\): R is not a rotation.*det"
+    ):
         cameras_from_h36m_labels({**labels, "cameras": bad})
     bad = labels["cameras"].copy()
     bad[0, 0]["K"][0, 0] = np.nan
@@ -253,7 +266,13 @@ projection_matrix:
 
 def test_load_opencv_filestorage_yaml(tmp_path):
     cam = load_opencv_yaml(write(tmp_path, "front.yaml", OPENCV_YAML))
-    assert (cam.name, cam.width, cam.height, cam.unit, cam.distortion_model) == ("front", 1280, 720, "mm", "plumb_bob")
+    assert (cam.name, cam.width, cam.height, cam.unit, cam.distortion_model) == (
+        "front",
+        1280,
+        720,
+        "mm",
+        "plumb_bob",
+    )
     X = np.array([[0.0, 0.0, 0.0], [200.0, 100.0, -300.0], [-400.0, 50.0, 250.0]])
     K = [[910.5, 0, 641.2], [0, 908.7, 359.4], [0, 0, 1]]
     ref = project_cv(X, [0.3, -1.2, 0.1], [150.0, -80.0, 3500.0], K, [-0.12, 0.08, 1e-3, -5e-4, -0.01])
@@ -268,7 +287,9 @@ def test_load_opencv_fisheye_with_R_T_and_unit(tmp_path):
     assert cam.distortion_model == "equidistant" and cam.unit == "m"
     np.testing.assert_array_equal(cam.R, [[0, -1, 0], [1, 0, 0], [0, 0, 1]])
     X = np.array([[0.3, -0.2, 1.0], [-1.0, 0.5, 0.5]])
-    ref = project_cv(X, cv2.Rodrigues(cam.R)[0], [0.1, 0.2, 2.0], cam.K, [0.05, -0.01, 0.002, -0.0003], fisheye=True)
+    ref = project_cv(
+        X, cv2.Rodrigues(cam.R)[0], [0.1, 0.2, 2.0], cam.K, [0.05, -0.01, 0.002, -0.0003], fisheye=True
+    )
     np.testing.assert_allclose(cam.project(X), ref, atol=1e-8)
     mm = load_opencv_yaml(path, unit="mm")  # the file says m: converted
     assert mm.unit == "mm"
@@ -294,10 +315,25 @@ def some_cameras():
     t = np.array([120.5, -33.25, 4100.0])
     return [
         Camera(name="plumb", K=K, R=R, t=t, dist=[-0.2, 0.1, 1e-3, -2e-3, 0.01], width=640, height=480),
-        Camera(name="rational", K=K, R=R.T, t=-t, dist=[0.3, -0.01, 0, 1e-4, 0.002, 0.45, 0.02, 0.001],
-               width=640, height=480),
-        Camera(name='fish "eye" \u00e9', K=K, R=R, t=t, dist=[0.05, -0.01, 0.002, -3e-4],
-               distortion_model="equidistant", width=800, height=600),
+        Camera(
+            name="rational",
+            K=K,
+            R=R.T,
+            t=-t,
+            dist=[0.3, -0.01, 0, 1e-4, 0.002, 0.45, 0.02, 0.001],
+            width=640,
+            height=480,
+        ),
+        Camera(
+            name='fish "eye" \u00e9',
+            K=K,
+            R=R,
+            t=t,
+            dist=[0.05, -0.01, 0.002, -3e-4],
+            distortion_model="equidistant",
+            width=800,
+            height=600,
+        ),
         Camera(name="pinhole", K=K, R=np.eye(3), t=t, width=1000, height=1000),
     ]
 
@@ -351,33 +387,47 @@ def ros_with(**changes):
     return "\n".join(out) + "\n"
 
 
-@pytest.mark.parametrize("text, match", [
-    ("image_width: [640\n", "bad YAML syntax"),
-    ("- 1\n- 2\n", "expected a YAML mapping"),
-    (ros_with(image_width=None), "missing field 'image_width'"),
-    (ros_with(camera_matrix=None), "missing field 'camera_matrix'"),
-    (ros_with(image_width=640.5), "image_width must be a positive integer"),
-    (ros_with(image_height=0), "image_height must be a positive integer"),
-    (ros_with(camera_matrix="{rows: 2, cols: 2, data: [1, 0, 0, 1]}"), r"camera_matrix must have shape \(3, 3\)"),
-    (ros_with(camera_matrix="{rows: 3, cols: 3, data: [1, 0, 0, 1]}"), "rows=3, cols=3 but 4 values"),
-    (ros_with(camera_matrix="{rows: 3, cols: 3}"), "camera_matrix is missing 'data'"),
-    (ros_with(camera_matrix="[[.nan, 0, 320], [0, 800, 240], [0, 0, 1]]"), "camera_matrix contains NaN"),
-    (ros_with(camera_matrix="[[800, 0, 320], [0, 800, 240], [0, 0, 2]]"), "upper triangular"),
-    (ros_with(camera_matrix="[[0, 0, 320], [0, 800, 240], [0, 0, 1]]"), "zero focal length"),
-    (ros_with(distortion_model="fisheye"), "distortion_model 'fisheye' is not supported"),
-    (ros_with(distortion_model="equidistant"), "takes at most 4"),
-    (ros_with(distortion_model=None, distortion_coefficients="[0.1, 0, 0, 0, 0, 0.1]"), "6 distortion coefficients"),
-    (ros_with(projection_matrix="{rows: 3, cols: 3, data: [1, 0, 0, 0, 1, 0, 0, 0, 1]}"),
-     r"projection_matrix must have shape \(3, 4\)"),
-    (ROS_YAML + "unit: cm\n", "unit must be one of"),
-    (ros_with(distortion_model="none"), "'none' with non-zero distortion_coefficients"),
-    (ROS_YAML + "R: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\nrvec: [0, 0, 0]\n", "both R and rvec"),
-    (ROS_YAML + "R: [[2, 0, 0], [0, 1, 0], [0, 0, 1]]\n", "R is not a rotation"),
-    (ROS_YAML + "R: [1, 2]\n", "3x3 matrix or a Rodrigues vector"),
-    (ROS_YAML + "T: [1, 2]\n", r"T must have shape \(3,\)"),
-    ("%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: !!opencv-matrix\n  rows: 3\n  cols: [\n", "bad OpenCV YAML syntax"),
-    (OPENCV_YAML.replace("image_height: 720\n", ""), "missing field 'image_height'"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("image_width: [640\n", "bad YAML syntax"),
+        ("- 1\n- 2\n", "expected a YAML mapping"),
+        (ros_with(image_width=None), "missing field 'image_width'"),
+        (ros_with(camera_matrix=None), "missing field 'camera_matrix'"),
+        (ros_with(image_width=640.5), "image_width must be a positive integer"),
+        (ros_with(image_height=0), "image_height must be a positive integer"),
+        (
+            ros_with(camera_matrix="{rows: 2, cols: 2, data: [1, 0, 0, 1]}"),
+            r"camera_matrix must have shape \(3, 3\)",
+        ),
+        (ros_with(camera_matrix="{rows: 3, cols: 3, data: [1, 0, 0, 1]}"), "rows=3, cols=3 but 4 values"),
+        (ros_with(camera_matrix="{rows: 3, cols: 3}"), "camera_matrix is missing 'data'"),
+        (ros_with(camera_matrix="[[.nan, 0, 320], [0, 800, 240], [0, 0, 1]]"), "camera_matrix contains NaN"),
+        (ros_with(camera_matrix="[[800, 0, 320], [0, 800, 240], [0, 0, 2]]"), "upper triangular"),
+        (ros_with(camera_matrix="[[0, 0, 320], [0, 800, 240], [0, 0, 1]]"), "zero focal length"),
+        (ros_with(distortion_model="fisheye"), "distortion_model 'fisheye' is not supported"),
+        (ros_with(distortion_model="equidistant"), "takes at most 4"),
+        (
+            ros_with(distortion_model=None, distortion_coefficients="[0.1, 0, 0, 0, 0, 0.1]"),
+            "6 distortion coefficients",
+        ),
+        (
+            ros_with(projection_matrix="{rows: 3, cols: 3, data: [1, 0, 0, 0, 1, 0, 0, 0, 1]}"),
+            r"projection_matrix must have shape \(3, 4\)",
+        ),
+        (ROS_YAML + "unit: cm\n", "unit must be one of"),
+        (ros_with(distortion_model="none"), "'none' with non-zero distortion_coefficients"),
+        (ROS_YAML + "R: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\nrvec: [0, 0, 0]\n", "both R and rvec"),
+        (ROS_YAML + "R: [[2, 0, 0], [0, 1, 0], [0, 0, 1]]\n", "R is not a rotation"),
+        (ROS_YAML + "R: [1, 2]\n", "3x3 matrix or a Rodrigues vector"),
+        (ROS_YAML + "T: [1, 2]\n", r"T must have shape \(3,\)"),
+        (
+            "%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: !!opencv-matrix\n  rows: 3\n  cols: [\n",
+            "bad OpenCV YAML syntax",
+        ),
+        (OPENCV_YAML.replace("image_height: 720\n", ""), "missing field 'image_height'"),
+    ],
+)
 def test_yaml_errors(tmp_path, text, match):
     path = write(tmp_path, "calib.yaml", text)
     with pytest.raises(CalibrationFileError, match=match) as info:
@@ -442,11 +492,18 @@ error = 0.0
 def test_load_anipose_toml(tmp_path):
     cams = load_toml_rig(write(tmp_path, "calibration.toml", ANIPOSE_TOML))
     assert [c.name for c in cams] == ["A", "B"]
-    assert all(c.unit == "mm" and (c.width, c.height) == (1280, 1024) and c.distortion_model == "plumb_bob"
-               for c in cams)
+    assert all(
+        c.unit == "mm" and (c.width, c.height) == (1280, 1024) and c.distortion_model == "plumb_bob"
+        for c in cams
+    )
     X = np.array([[0.0, 0.0, 0.0], [100.0, 200.0, 300.0], [-250.0, 50.0, -100.0]])
-    ref = project_cv(X, [1.4, -0.5, 0.3], [120.5, -30.2, 2400.0],
-                     [[1500.2, 0, 640.1], [0, 1502.3, 511.8], [0, 0, 1]], [-0.21, 0.12, 0.0011, -0.0004, 0.0])
+    ref = project_cv(
+        X,
+        [1.4, -0.5, 0.3],
+        [120.5, -30.2, 2400.0],
+        [[1500.2, 0, 640.1], [0, 1502.3, 511.8], [0, 0, 1]],
+        [-0.21, 0.12, 0.0011, -0.0004, 0.0],
+    )
     np.testing.assert_allclose(cams[0].project(X), ref, atol=1e-8)
     assert load_rig(tmp_path / "calibration.toml") == cams
 
@@ -455,10 +512,18 @@ def test_load_pose2sim_toml(tmp_path):
     cams = load_toml_rig(write(tmp_path, "Calib.toml", POSE2SIM_TOML), unit="m")
     assert [c.name for c in cams] == ["int_cam01_img", "int_cam02_img"]
     assert (cams[0].width, cams[0].height) == (1088, 1920) and cams[0].unit == "m"
-    assert cams[0].distortion_model == "plumb_bob" and cams[0].dist.tolist() == [-0.047, 0.02, 0.0002, -0.0006, 0.0]
+    assert cams[0].distortion_model == "plumb_bob" and cams[0].dist.tolist() == [
+        -0.047,
+        0.02,
+        0.0002,
+        -0.0006,
+        0.0,
+    ]
     assert cams[1].distortion_model == "equidistant"
     X = np.array([[0.0, 0.0, 0.0], [0.2, -0.3, 0.5]])
-    ref = project_cv(X, [0.1, 0.2, 0.3], [-1.0, 0.5, 3.5], cams[1].K, [0.01, -0.002, 0.0003, 0.0], fisheye=True)
+    ref = project_cv(
+        X, [0.1, 0.2, 0.3], [-1.0, 0.5, 3.5], cams[1].K, [0.01, -0.002, 0.0003, 0.0], fisheye=True
+    )
     np.testing.assert_allclose(cams[1].project(X), ref, atol=1e-8)
 
 
@@ -496,27 +561,39 @@ def toml_with(**changes):
     return "\n".join(out) + "\n"
 
 
-@pytest.mark.parametrize("text, match", [
-    ("[cam_0\nname = 1\n", "bad TOML syntax"),
-    (toml_with(translation=None), r"\[cam_0\] missing field 'translation'"),
-    (toml_with(matrix=None), r"\[cam_0\] missing field 'matrix'"),
-    (toml_with(matrix="[[1.0, 0.0], [0.0, 1.0]]"), r"matrix must have shape \(3, 3\)"),
-    (toml_with(matrix="[[1500.0, 0.0, 640.0], [0.0, 0.0, 512.0], [0.0, 0.0, 1.0]]"), r"\[cam_0\]: K is singular"),
-    (toml_with(matrix="[[1500.0, 0.0, 640.0], [0.0, 1500.0, 512.0], [0.0, 0.0, nan]]"), "matrix contains NaN"),
-    (toml_with(size="[1280]"), r"size must be \[width, height\]"),
-    (toml_with(size="[1280.5, 1024]"), "width.*must be a positive integer"),
-    (toml_with(distortions="[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]"), "4, 5 or 8 numbers"),
-    (toml_with(distortions='"none"'), "distortions must be numeric"),
-    (toml_with(rotation="[0.1, 0.2]"), r"rotation must have shape \(3,\)"),
-    (toml_with(rotation="[0.1, nan, 0.2]"), r"\[cam_0\] rotation contains NaN"),
-    (toml_with(translation="[1.0, 2.0, inf]"), r"\[cam_0\] translation contains NaN or inf"),
-    (toml_with(matrix="[[1500.0, 0.0, 640.0], [0.0, 1500.0, 512.0], [0.0, 0.0, 3.0]]"), r"\[cam_0\]: K must be upper"),
-    (toml_with(distortions="[0.0, 0.0, 0.0]"), "4, 5 or 8 numbers"),
-    (ANIPOSE_TOML.replace("[cam_0]\n", "[cam_0]\nfisheye = 1\n"), "fisheye must be true or false"),
-    (ANIPOSE_TOML.replace("error = 0.42", 'unit = "inch"'), "unit must be one of"),
-    ("[metadata]\nerror = 0.1\n", "no camera tables"),
-    ('metadata = "x"\n', "metadata must be a table"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[cam_0\nname = 1\n", "bad TOML syntax"),
+        (toml_with(translation=None), r"\[cam_0\] missing field 'translation'"),
+        (toml_with(matrix=None), r"\[cam_0\] missing field 'matrix'"),
+        (toml_with(matrix="[[1.0, 0.0], [0.0, 1.0]]"), r"matrix must have shape \(3, 3\)"),
+        (
+            toml_with(matrix="[[1500.0, 0.0, 640.0], [0.0, 0.0, 512.0], [0.0, 0.0, 1.0]]"),
+            r"\[cam_0\]: K is singular",
+        ),
+        (
+            toml_with(matrix="[[1500.0, 0.0, 640.0], [0.0, 1500.0, 512.0], [0.0, 0.0, nan]]"),
+            "matrix contains NaN",
+        ),
+        (toml_with(size="[1280]"), r"size must be \[width, height\]"),
+        (toml_with(size="[1280.5, 1024]"), "width.*must be a positive integer"),
+        (toml_with(distortions="[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]"), "4, 5 or 8 numbers"),
+        (toml_with(distortions='"none"'), "distortions must be numeric"),
+        (toml_with(rotation="[0.1, 0.2]"), r"rotation must have shape \(3,\)"),
+        (toml_with(rotation="[0.1, nan, 0.2]"), r"\[cam_0\] rotation contains NaN"),
+        (toml_with(translation="[1.0, 2.0, inf]"), r"\[cam_0\] translation contains NaN or inf"),
+        (
+            toml_with(matrix="[[1500.0, 0.0, 640.0], [0.0, 1500.0, 512.0], [0.0, 0.0, 3.0]]"),
+            r"\[cam_0\]: K must be upper",
+        ),
+        (toml_with(distortions="[0.0, 0.0, 0.0]"), "4, 5 or 8 numbers"),
+        (ANIPOSE_TOML.replace("[cam_0]\n", "[cam_0]\nfisheye = 1\n"), "fisheye must be true or false"),
+        (ANIPOSE_TOML.replace("error = 0.42", 'unit = "inch"'), "unit must be one of"),
+        ("[metadata]\nerror = 0.1\n", "no camera tables"),
+        ('metadata = "x"\n', "metadata must be a table"),
+    ],
+)
 def test_toml_errors(tmp_path, text, match):
     path = write(tmp_path, "rig.toml", text)
     with pytest.raises(CalibrationFileError, match=match) as info:

@@ -8,7 +8,9 @@ from lt_core.training.curves import _run_name, main, read_log
 
 
 def _write_log(path, steps=30):
-    lines = [json.dumps({"step": s, "loss": 100.0 / s, "train_mpjpe_mm": 500.0 / s}) for s in range(1, steps + 1)]
+    lines = [
+        json.dumps({"step": s, "loss": 100.0 / s, "train_mpjpe_mm": 500.0 / s}) for s in range(1, steps + 1)
+    ]
     lines.insert(10, json.dumps({"step": 10, "val": {"mpjpe_mm": 80.0, "samples": 5}}))
     lines.append(json.dumps({"step": steps, "final_val": {"mpjpe_mm": 40.0, "samples": 5}}))
     path.write_text("\n".join(lines) + "\n")

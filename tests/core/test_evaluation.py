@@ -32,8 +32,9 @@ J = 17
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth")
-    generate_dataset(root, motion="01_01", frames=3, rig="h36m", num_rigs=1, seed=0, image_size=(160, 160),
-                     progress=False)
+    generate_dataset(
+        root, motion="01_01", frames=3, rig="h36m", num_rigs=1, seed=0, image_size=(160, 160), progress=False
+    )
     return root
 
 
@@ -47,6 +48,7 @@ def _poses(n, seed=0):
 
 
 # ------------------------------------------------------------------------------------ the table
+
 
 def test_table_merges_trials_frame_weighted_and_excludes_damaged():
     gt = _poses(6)
@@ -98,6 +100,7 @@ def test_table_validity_and_errors():
 
 # ------------------------------------------------------------------------------ predict + oracles
 
+
 class Oracle(torch.nn.Module):
     """Returns the known keypoints of the samples in dataset order, plus an offset."""
 
@@ -108,7 +111,10 @@ class Oracle(torch.nn.Module):
         self.cursor = 0
         self.calls = []
 
-    def forward(self, images, proj_matrices, view_mask=None):
+    def forward(
+        self, images, proj_matrices, *, pelvis=None, view_mask=None, cube_rotation=None, generator=None
+    ):
+        # The nets' common signature; like the algebraic net, this oracle ignores the pelvis.
         B = images.shape[0]
         self.calls.append((tuple(images.shape), view_mask.clone()))
         out = self.keypoints[self.cursor : self.cursor + B] + self.offset
@@ -119,8 +125,10 @@ class Oracle(torch.nn.Module):
 class VolumetricOracle(Oracle):
     """Cube-centred: the pose is placed relative to the pelvis it is given (its own if None)."""
 
-    def forward(self, images, proj_matrices, pelvis=None, view_mask=None):
-        out = super().forward(images, proj_matrices, view_mask).keypoints_3d
+    def forward(
+        self, images, proj_matrices, *, pelvis=None, view_mask=None, cube_rotation=None, generator=None
+    ):
+        out = super().forward(images, proj_matrices, view_mask=view_mask).keypoints_3d
         self.pelvis_args = getattr(self, "pelvis_args", []) + [pelvis]
         if pelvis is not None:
             out = out - out[:, PELVIS : PELVIS + 1] + pelvis[:, None]
@@ -167,7 +175,9 @@ def test_predict_volumetric_pelvis_source_and_view_subset(dataset):
 
 def test_evaluate_methods_tables_per_method(dataset):
     gt = _gt(dataset)
-    res = evaluate_methods({"exact": Oracle(gt), "off": Oracle(gt, offset=(0.0, 0.0, 2.0))}, dataset, batch_size=2)
+    res = evaluate_methods(
+        {"exact": Oracle(gt), "off": Oracle(gt, offset=(0.0, 0.0, 2.0))}, dataset, batch_size=2
+    )
     assert list(res["methods"]) == ["exact", "off"]
     assert res["methods"]["exact"]["mpjpe"] == pytest.approx(0.0, abs=1e-3)
     assert res["methods"]["off"]["mpjpe"] == pytest.approx(2.0, abs=1e-3)
@@ -181,7 +191,9 @@ def test_camera_sweep_counts_and_subsets(dataset):
     gt = _gt(dataset)
     V = len(dataset.camera_names)
     assert V == 4
-    sweep = camera_sweep(Oracle(np.concatenate([gt] * 40)), dataset, subsets_per_count=3, seed=1, batch_size=4)
+    sweep = camera_sweep(
+        Oracle(np.concatenate([gt] * 40)), dataset, subsets_per_count=3, seed=1, batch_size=4
+    )
     assert sorted(sweep) == list(range(1, V + 1))
     for k, r in sweep.items():
         assert len(r["subsets"]) == min(3, comb(V, k))
@@ -196,8 +208,10 @@ def test_camera_sweep_counts_and_subsets(dataset):
 class TwoViewOracle(Oracle):
     """Like a DLT: NaN for samples with fewer than two views."""
 
-    def forward(self, images, proj_matrices, view_mask=None):
-        out = super().forward(images, proj_matrices, view_mask).keypoints_3d.clone()
+    def forward(
+        self, images, proj_matrices, *, pelvis=None, view_mask=None, cube_rotation=None, generator=None
+    ):
+        out = super().forward(images, proj_matrices, view_mask=view_mask).keypoints_3d.clone()
         out[view_mask.sum(dim=1) < 2] = float("nan")
         return SimpleNamespace(keypoints_3d=out)
 
@@ -213,19 +227,36 @@ def test_camera_sweep_reports_failures_as_nan_and_counts(dataset):
 
 # -------------------------------------------------------------------------------- writers, CLI
 
+
 def _results():
     gt = _poses(3)
     t = evaluation_table(gt + 1.0, gt, None, ["A-1", "B-1", "B-2"])
-    return {"methods": {"m": t},
-            "camera_sweep": {"m": {1: {"mpjpe_mean": 1.0, "mpjpe_std": 0.0, "mpjpe_relative_mean": 0.5,
-                                       "mpjpe_relative_std": 0.1, "subsets": [[0]], "mpjpe": [1.0],
-                                       "mpjpe_relative": [0.5]}}}}
+    return {
+        "methods": {"m": t},
+        "camera_sweep": {
+            "m": {
+                1: {
+                    "mpjpe_mean": 1.0,
+                    "mpjpe_std": 0.0,
+                    "mpjpe_relative_mean": 0.5,
+                    "mpjpe_relative_std": 0.1,
+                    "subsets": [[0]],
+                    "mpjpe": [1.0],
+                    "mpjpe_relative": [0.5],
+                }
+            }
+        },
+    }
 
 
 def test_writers_and_overwrite_refusal(tmp_path):
     res = _results()
-    for writer, name in ((write_markdown, "r.md"), (write_json, "r.json"), (plot_per_joint, "j.png"),
-                         (plot_camera_sweep, "s.png")):
+    for writer, name in (
+        (write_markdown, "r.md"),
+        (write_json, "r.json"),
+        (plot_per_joint, "j.png"),
+        (plot_camera_sweep, "s.png"),
+    ):
         path = writer(res, tmp_path / name)
         assert path.stat().st_size > 0
         with pytest.raises(FileExistsError, match="overwrite"):
@@ -240,7 +271,11 @@ def test_writers_and_overwrite_refusal(tmp_path):
 
 
 def test_parse_method():
-    assert parse_method("ransac=live_ransac:runs/a/weights.pth") == ("ransac", "live_ransac", "runs/a/weights.pth")
+    assert parse_method("ransac=live_ransac:runs/a/weights.pth") == (
+        "ransac",
+        "live_ransac",
+        "runs/a/weights.pth",
+    )
     assert parse_method("a=tiny_alg") == ("a", "tiny_alg", None)
     with pytest.raises(ValueError):
         parse_method("tiny_alg")
@@ -248,8 +283,23 @@ def test_parse_method():
 
 def test_cli_end_to_end(root, tmp_path):
     out = tmp_path / "eval"
-    argv = ["--data", str(root), "--method", "alg=tiny_alg", "--method", "vol=tiny_vol_softmax",
-            "--every-nth", "1", "--sweep", "--subsets-per-count", "1", "--out", str(out), "--device", "cpu"]
+    argv = [
+        "--data",
+        str(root),
+        "--method",
+        "alg=tiny_alg",
+        "--method",
+        "vol=tiny_vol_softmax",
+        "--every-nth",
+        "1",
+        "--sweep",
+        "--subsets-per-count",
+        "1",
+        "--out",
+        str(out),
+        "--device",
+        "cpu",
+    ]
     assert main(argv) == 0
     for f in ("results.md", "results.json", "camera_sweep.png", "per_joint.png"):
         assert (out / f).is_file()

@@ -31,7 +31,12 @@ MISSING_FILE = ("S1", "Greeting-2", "c2", 1)
 
 # Full-resolution chroma: 4:2:0 subsampling alone moves a small coloured dot's centroid by up
 # to about half a pixel, more than the geometry under test.
-JPEG_PARAMS = [cv2.IMWRITE_JPEG_QUALITY, 98, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+JPEG_PARAMS = [
+    cv2.IMWRITE_JPEG_QUALITY,
+    98,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+]
 
 
 def _look_at(eye, target=(0.0, 0.0, 900.0)):
@@ -54,14 +59,18 @@ def _cameras():
             angle = np.pi / 2 * c_i + 0.3 * s_i
             R, t = _look_at([2400 * np.cos(angle), 2400 * np.sin(angle), 1200.0])
             K = np.array([[105.0 + 5 * c_i, 0, 63.0 + c_i], [0, 104.0 + 5 * c_i, 64.5 - c_i], [0, 0, 1]])
-            cams[subject][name] = Camera(name=name, K=K, R=R, t=t, dist=DIST, width=SIZE, height=SIZE, unit="mm")
+            cams[subject][name] = Camera(
+                name=name, K=K, R=R, t=t, dist=DIST, width=SIZE, height=SIZE, unit="mm"
+            )
     return cams
 
 
 def _pose(rng):
     """17 joints spread like a standing person around a random floor position (mm, z up)."""
     centre = np.array([*rng.uniform(-300, 300, 2), 0.0])
-    offsets = np.column_stack([rng.uniform(-350, 350, 17), rng.uniform(-250, 250, 17), rng.uniform(80, 1750, 17)])
+    offsets = np.column_stack(
+        [rng.uniform(-350, 350, 17), rng.uniform(-250, 250, 17), rng.uniform(80, 1750, 17)]
+    )
     # The two dotted joints far apart vertically, so that their dots never overlap in an image.
     offsets[GREEN_JOINT, 2] = rng.uniform(60, 150)
     offsets[RED_JOINT, 2] = rng.uniform(1000, 1400)
@@ -138,6 +147,7 @@ def _in_crop(uv, margin=4):
 
 # --- format ------------------------------------------------------------------------------
 
+
 def test_format_roundtrip_and_fields(fixture, tmp_path):
     _, labels_path, cams = fixture
     labels = fmt.load_labels(labels_path)
@@ -165,16 +175,25 @@ def test_image_path_numbering(tmp_path):
     assert fmt.is_damaged("S9", "Waiting-1") and not fmt.is_damaged("S11", "Waiting-1")
 
 
-@pytest.mark.parametrize("breakage, message", [
-    (lambda d: d.pop("table"), "missing key"),
-    (lambda d: d.update(camera_names=d["camera_names"][:3]), "cameras must have shape"),
-    (lambda d: d["table"].__setitem__("action_idx", 5), "action_idx = 5 is out of range"),
-    (lambda d: d["table"].__setitem__("frame_idx", -3), "negative"),
-    (lambda d: d.update(table=d["table"][["subject_idx", "action_idx", "keypoints"]]), "missing field"),
-    (lambda d: d["table"]["bbox_by_camera_tlbr"].__setitem__((0, 0), [50, 10, 40, 20]), "bottom > top"),
-    (lambda d: d.update(cameras=d["cameras"].astype([("R", "f4", (3, 3)), ("t", "f4", (3,)), ("K", "f4", (3, 3)),
-                                                      ("dist", "f4", (5,))])), "shape \\(3, 1\\)"),
-])
+@pytest.mark.parametrize(
+    "breakage, message",
+    [
+        (lambda d: d.pop("table"), "missing key"),
+        (lambda d: d.update(camera_names=d["camera_names"][:3]), "cameras must have shape"),
+        (lambda d: d["table"].__setitem__("action_idx", 5), "action_idx = 5 is out of range"),
+        (lambda d: d["table"].__setitem__("frame_idx", -3), "negative"),
+        (lambda d: d.update(table=d["table"][["subject_idx", "action_idx", "keypoints"]]), "missing field"),
+        (lambda d: d["table"]["bbox_by_camera_tlbr"].__setitem__((0, 0), [50, 10, 40, 20]), "bottom > top"),
+        (
+            lambda d: d.update(
+                cameras=d["cameras"].astype(
+                    [("R", "f4", (3, 3)), ("t", "f4", (3,)), ("K", "f4", (3, 3)), ("dist", "f4", (5,))]
+                )
+            ),
+            "shape \\(3, 1\\)",
+        ),
+    ],
+)
 def test_bad_labels_name_the_file(fixture, tmp_path, breakage, message):
     labels = fmt.load_labels(fixture[1])
     labels = {k: (v.copy() if isinstance(v, np.ndarray) else list(v)) for k, v in labels.items()}
@@ -202,8 +221,9 @@ def test_unreadable_and_missing_labels_files(tmp_path):
 
 
 def test_build_labels_rejects_values_that_do_not_fit():
-    table = np.zeros(1, dtype=fmt.TABLE_DTYPE).astype([(n, "i8" if n == "frame_idx" else fmt.TABLE_DTYPE[n])
-                                                       for n in fmt.TABLE_DTYPE.names])
+    table = np.zeros(1, dtype=fmt.TABLE_DTYPE).astype(
+        [(n, "i8" if n == "frame_idx" else fmt.TABLE_DTYPE[n]) for n in fmt.TABLE_DTYPE.names]
+    )
     table["frame_idx"] = 40000
     with pytest.raises(ValueError, match="frame_idx"):
         fmt.build_labels(SUBJECTS[:1], CAMERAS, ACTIONS, np.zeros((1, 4), fmt.CAMERA_DTYPE), table)
@@ -214,11 +234,13 @@ def test_build_labels_rejects_values_that_do_not_fit():
 
 # --- dataset -----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("undistorted", [True, False])
 def test_keypoints_project_onto_the_dots(fixture, undistorted):
     root, labels_path, _ = fixture
-    ds = Human36MMultiView(root, labels_path, image_size=CROP, pixel_convention="exact", undistorted=undistorted,
-                           scale_bbox=1.2)
+    ds = Human36MMultiView(
+        root, labels_path, image_size=CROP, pixel_convention="exact", undistorted=undistorted, scale_bbox=1.2
+    )
     assert len(ds) == len(SUBJECTS) * len(ACTIONS) * len(FRAMES)
     spec = ds.spec
     assert spec.channel_order == "BGR"  # the paper preset by default
@@ -247,23 +269,33 @@ def test_keypoints_project_onto_the_dots(fixture, undistorted):
 
 def test_rgb_preset_swaps_channels_and_normalises(fixture):
     root, labels_path, _ = fixture
-    config = ModelConfig(name="t", backbone_depth=18, image_size=(64, 64), input_channel_order="RGB",
-                         input_mean=(0.5, 0.25, 0.0), input_std=(0.5, 0.25, 1.0), pixel_convention="exact")
+    config = ModelConfig(
+        name="t",
+        backbone_depth=18,
+        image_size=(64, 64),
+        input_channel_order="RGB",
+        input_mean=(0.5, 0.25, 0.0),
+        input_std=(0.5, 0.25, 1.0),
+        pixel_convention="exact",
+    )
     bgr = Human36MMultiView(root, labels_path, image_size=CROP, pixel_convention="exact")[0]
     rgb = Human36MMultiView(root, labels_path, config=config)[0]
     assert InputSpec.from_config(config).image_size == CROP
-    back_bgr = (bgr["images"] * torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1)
-                + torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1))
-    back_rgb = (rgb["images"] * torch.tensor([0.5, 0.25, 1.0]).view(3, 1, 1)
-                + torch.tensor([0.5, 0.25, 0.0]).view(3, 1, 1))
+    back_bgr = bgr["images"] * torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1) + torch.tensor(
+        [0.485, 0.456, 0.406]
+    ).view(3, 1, 1)
+    back_rgb = rgb["images"] * torch.tensor([0.5, 0.25, 1.0]).view(3, 1, 1) + torch.tensor(
+        [0.5, 0.25, 0.0]
+    ).view(3, 1, 1)
     torch.testing.assert_close(back_rgb, back_bgr.flip(1), atol=1e-5, rtol=0)
     assert back_rgb[:, 0].max() > 0.5  # the red dot is in channel 0 of RGB input
 
 
 def test_published_convention_crop_camera(fixture):
     root, labels_path, cams = fixture
-    ds = Human36MMultiView(root, labels_path, subjects=["S9"], image_size=CROP, return_cameras=True,
-                           proj_dtype=torch.float64)
+    ds = Human36MMultiView(
+        root, labels_path, subjects=["S9"], image_size=CROP, return_cameras=True, proj_dtype=torch.float64
+    )
     sample = ds[0]
     row = ds.labels["table"][ds._rows[0]]
     top, left, bottom, right = row["bbox_by_camera_tlbr"][0].astype(float)
@@ -289,7 +321,8 @@ def test_every_nth_and_damaged_and_grouping(fixture):
     assert sorted(set(ds.frame_indices.tolist())) == [0, 2] and len(ds) == 8
     full = Human36MMultiView(root, labels_path, image_size=CROP)
     assert full.damaged.sum() == 3 and all(
-        a == "Greeting-2" and s == "S9" for a, s, d in zip(full.actions, full.subjects, full.damaged) if d)
+        a == "Greeting-2" and s == "S9" for a, s, d in zip(full.actions, full.subjects, full.damaged) if d
+    )
     clean = Human36MMultiView(root, labels_path, image_size=CROP, exclude_damaged=True)
     assert len(clean) == 9 and ("S9", "Greeting-2") not in set(zip(clean.subjects, clean.actions))
     test = Human36MMultiView(root, labels_path, subjects=["S9"], actions=["Posing-1"], image_size=CROP)
@@ -313,12 +346,15 @@ def test_missing_views_are_masked(fixture):
     with pytest.raises(MissingImageError, match="c2/img_000002.jpg: image file not found"):
         strict[strict.actions.index("Greeting-2") + 1]
     # A frame whose only view is the one with the missing file has nothing left to show.
-    single = Human36MMultiView(root, labels_path, subjects=["S1"], actions=["Greeting-2"], views=["c2"],
-                               image_size=CROP)
+    single = Human36MMultiView(
+        root, labels_path, subjects=["S1"], actions=["Greeting-2"], views=["c2"], image_size=CROP
+    )
     with pytest.raises(MissingImageError, match="no view left"):
         single[1]
     # Rows without any box among the chosen views are left out up front and counted.
-    only_c1 = Human36MMultiView(root, labels_path, subjects=["S1"], actions=["Posing-1"], views=["c1"], image_size=CROP)
+    only_c1 = Human36MMultiView(
+        root, labels_path, subjects=["S1"], actions=["Posing-1"], views=["c1"], image_size=CROP
+    )
     assert len(only_c1) == 2 and only_c1.num_skipped_few_views == 1
 
 
@@ -337,8 +373,9 @@ def test_view_subset_and_augmented_collate(fixture):
     root, labels_path, _ = fixture
     ds = Human36MMultiView(root, labels_path, image_size=CROP, views=["c3", "c0"])
     assert ds.camera_names == ["c3", "c0"] and ds[0]["camera_names"] == ["c3", "c0"]
-    aug = Augmentation(random_views=True, min_views=1, max_views=3, p_jitter=0.5, p_whole_frame=0.3,
-                       cube_rotation=True)
+    aug = Augmentation(
+        random_views=True, min_views=1, max_views=3, p_jitter=0.5, p_whole_frame=0.3, cube_rotation=True
+    )
     train = Human36MMultiView(root, labels_path, subjects=["S9"], image_size=CROP, augment=aug, seed=7)
     a, b = train[4], train[4]
     torch.testing.assert_close(a["images"], b["images"])
@@ -347,8 +384,11 @@ def test_view_subset_and_augmented_collate(fixture):
     counts = [len(s["camera_names"]) for s in samples]
     assert min(counts) >= 1 and max(counts) <= 3 and len(set(counts)) > 1
     train.set_epoch(1)
-    assert any(len(train[i]["camera_names"]) != counts[i] or not torch.equal(train[i]["images"], samples[i]["images"])
-               for i in range(len(train)))
+    assert any(
+        len(train[i]["camera_names"]) != counts[i]
+        or not torch.equal(train[i]["images"], samples[i]["images"])
+        for i in range(len(train))
+    )
     batch = collate_multiview(samples[:4])
     V = max(counts[:4])
     assert batch["images"].shape == (4, V, 3) + CROP and batch["proj_matrices"].shape == (4, V, 3, 4)

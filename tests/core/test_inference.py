@@ -41,8 +41,7 @@ def test_fused_network_gives_the_same_outputs(preset, overrides):
     proj, pelvis = synthetic_rig(1, 3, size, dtype=torch.float64)
     images = torch.randn(1, 3, 3, *size, dtype=torch.float64)
     with torch.inference_mode():
-        args = (images, proj, pelvis) if model.config.method == "volumetric" else (images, proj)
-        a, b = model(*args), fused(*args)
+        a, b = model(images, proj, pelvis=pelvis), fused(images, proj, pelvis=pelvis)
     scale = a.heatmaps.abs().max()
     torch.testing.assert_close(b.heatmaps / scale, a.heatmaps / scale, rtol=0, atol=1e-9)
     torch.testing.assert_close(b.keypoints_3d, a.keypoints_3d, rtol=0, atol=1e-6)

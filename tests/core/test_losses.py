@@ -147,7 +147,9 @@ def test_volumetric_loss_is_l1_plus_beta_ce():
     valid = torch.rand(2, NUM_JOINTS) > 0.2
     expected = l1_loss(pred, target, valid) + 0.01 * volumetric_ce_loss(p, valid)
     assert volumetric_loss(pred, target, valid, p).item() == pytest.approx(expected.item())
-    assert volumetric_loss(pred, target, valid, p, beta=0).item() == pytest.approx(l1_loss(pred, target, valid).item())
+    assert volumetric_loss(pred, target, valid, p, beta=0).item() == pytest.approx(
+        l1_loss(pred, target, valid).item()
+    )
     p.requires_grad_(True)
     volumetric_loss(pred, target, valid, p).backward()
     assert (p.grad[~valid] == 0).all() and (p.grad[valid] < 0).all()
@@ -165,7 +167,9 @@ def test_relative_flag_ignores_global_translation():
     pred, target = poses(2), poses(2)
     shifted = pred + torch.tensor([500.0, -200.0, 80.0], dtype=pred.dtype)
     for loss in (soft_mse_loss, l1_loss):
-        assert loss(shifted, target, relative=True).item() == pytest.approx(loss(pred, target, relative=True).item())
+        assert loss(shifted, target, relative=True).item() == pytest.approx(
+            loss(pred, target, relative=True).item()
+        )
         assert loss(shifted, target).item() != pytest.approx(loss(pred, target).item())
 
 
@@ -227,8 +231,10 @@ def test_bad_input_raises():
 
 def test_keypoints_2d_loss_value_mask_and_nan_safety():
     pred = torch.zeros(1, 2, 3, 2, dtype=torch.float64, requires_grad=True)
-    target = torch.tensor([[[[3.0, 4.0], [1.0, -1.0], [float("nan"), 0.0]],
-                            [[10.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]], dtype=torch.float64)
+    target = torch.tensor(
+        [[[[3.0, 4.0], [1.0, -1.0], [float("nan"), 0.0]], [[10.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]],
+        dtype=torch.float64,
+    )
     weights = torch.tensor([[[True, True, False], [False, True, True]]])
     loss = keypoints_2d_loss(pred, target, weights)
     # |3|+|4| + |1|+|-1| + 0 + 0 over 2 x 4 counted pairs; the NaN target and the 10 px miss are not counted
@@ -247,7 +253,9 @@ def test_gaussian_heatmaps_peak_where_asked():
     maps = gaussian_heatmaps(coords, (8, 6), sigma=1.0)
     assert maps.shape == (2, 8, 6)
     assert maps[0, 5, 3] == 1.0 and maps[0].argmax() == 5 * 6 + 3  # (x=3, y=5): row 5, column 3
-    assert maps[1, 0, 0] == pytest.approx(math.exp(-0.125)) and maps[1, 0, 1] == pytest.approx(math.exp(-0.125))
+    assert maps[1, 0, 0] == pytest.approx(math.exp(-0.125)) and maps[1, 0, 1] == pytest.approx(
+        math.exp(-0.125)
+    )
 
 
 def test_heatmap_mse_loss_zero_at_target_and_masked():

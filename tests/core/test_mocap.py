@@ -99,7 +99,9 @@ def test_unit_is_the_cmu_factor(bvhs):
     bvh = bvhs["01_01"]
     thigh_units = np.linalg.norm(bvh.offsets[bvh.joint_index("LeftLeg")])
     pose = cmu_to_h36m(bvh, frames=slice(0, 1), unit="mm")[0]
-    assert np.linalg.norm(pose[J("left_knee")] - pose[J("left_hip")]) == pytest.approx(thigh_units * CMU_UNIT_M * 1000)
+    assert np.linalg.norm(pose[J("left_knee")] - pose[J("left_hip")]) == pytest.approx(
+        thigh_units * CMU_UNIT_M * 1000
+    )
     assert CMU_UNIT_M == pytest.approx(0.0564, abs=1e-4)
 
 
@@ -125,7 +127,9 @@ def test_ground_and_centre(clips, clips_120, bvhs, name):
     np.testing.assert_allclose(shift, np.broadcast_to(shift[0, 0], shift.shape), atol=1e-9)
     # The lowest foot point (a toe end) over the clip is on the floor.
     feet = [bvh.joint_index(n) for n in ("LeftToeBase_End", "RightToeBase_End", "LeftFoot", "RightFoot")]
-    lowest = (forward_kinematics(bvh, slice(1, None))[:, feet] @ BVH_TO_WORLD.T)[..., 2].min() * CMU_UNIT_M * 1000
+    lowest = (
+        (forward_kinematics(bvh, slice(1, None))[:, feet] @ BVH_TO_WORLD.T)[..., 2].min() * CMU_UNIT_M * 1000
+    )
     assert lowest + shift[0, 0, 2] == pytest.approx(0.0, abs=1e-6)
     ankles = clip.joints[:, [J("left_ankle"), J("right_ankle")], 2]
     assert 0.0 < ankles.min() < 150.0
@@ -155,7 +159,9 @@ def test_left_is_on_the_subjects_left(bvhs, name):
 def test_resampling(clips_120):
     full = clips_120["01_01"]
     nearest = load_cmu_motion("01_01", resample="nearest")
-    np.testing.assert_allclose(nearest.joints, full.joints[np.rint(nearest.source_frames - 1).astype(int)], atol=1e-9)
+    np.testing.assert_allclose(
+        nearest.joints, full.joints[np.rint(nearest.source_frames - 1).astype(int)], atol=1e-9
+    )
     linear = load_cmu_motion("01_01", rate_hz=50.0)
     # Output frame 1 is 2.4 source frames in: 40 % of the way from kept frame 2 to kept frame 3.
     np.testing.assert_allclose(linear.joints[1], 0.6 * full.joints[2] + 0.4 * full.joints[3], atol=1e-9)
@@ -171,14 +177,19 @@ def test_first_frame_can_be_kept(clips_120, bvhs):
     kept = load_cmu_motion("01_01", rate_hz=None, drop_first_frame=False)
     assert kept.num_frames == KEPT["01_01"] + 1 and kept.source_frames[0] == 0.0
     t_pose = cmu_to_h36m(bvhs["01_01"], frames=slice(0, 1))[0]
-    np.testing.assert_allclose(kept.joints[0] - kept.joints[0, sk.PELVIS], t_pose - t_pose[sk.PELVIS], atol=1e-9)
+    np.testing.assert_allclose(
+        kept.joints[0] - kept.joints[0, sk.PELVIS], t_pose - t_pose[sk.PELVIS], atol=1e-9
+    )
 
 
 def test_load_from_path(clips, tmp_path):
     clip = load_cmu_motion(CMU_DIR / "01_01.bvh.gz")
     assert clip.name == "01_01"
     np.testing.assert_array_equal(clip.joints, clips["01_01"].joints)
-    with pytest.raises(BvhFileNotFoundError, match=r"02_01: not a vendored CMU capture \(\['01_01', '01_03'\]\) and no such BVH file"):
+    with pytest.raises(
+        BvhFileNotFoundError,
+        match=r"02_01: not a vendored CMU capture \(\['01_01', '01_03'\]\) and no such BVH file",
+    ):
         load_cmu_motion("02_01")
     other = tmp_path / "arm.bvh"
     other.write_text(
@@ -223,13 +234,18 @@ def test_place_motion(clips):
     assert (placed.rate_hz, placed.unit, placed.name) == (clip.rate_hz, clip.unit, clip.name)
     assert placed.joints is not clip.joints and clip.joints[0, sk.PELVIS, 0] == pytest.approx(0.0, abs=1e-9)
     for a, b in sk.BONES:
-        np.testing.assert_allclose(bone_lengths(placed.joints, sk.JOINT_NAMES[a], sk.JOINT_NAMES[b]),
-                                   bone_lengths(clip.joints, sk.JOINT_NAMES[a], sk.JOINT_NAMES[b]), atol=1e-9)
+        np.testing.assert_allclose(
+            bone_lengths(placed.joints, sk.JOINT_NAMES[a], sk.JOINT_NAMES[b]),
+            bone_lengths(clip.joints, sk.JOINT_NAMES[a], sk.JOINT_NAMES[b]),
+            atol=1e-9,
+        )
+
     # A proper rotation keeps which side is left: the hip-shoulder-up triple keeps its orientation.
     def handedness(j):
         hips = j[:, J("left_hip")] - j[:, J("right_hip")]
         up = j[:, J("thorax")] - j[:, sk.PELVIS]
         return np.sign(np.einsum("fd,fd->f", np.cross(hips, up), j[:, J("nose")] - j[:, J("thorax")]))
+
     placed_any = place_motion(clip, (3.0, 4.0), 2.0)
     np.testing.assert_array_equal(handedness(placed_any.joints), handedness(clip.joints))
     np.testing.assert_allclose(place_motion(clip, (0.0, 0.0), 0.0).joints, clip.joints)

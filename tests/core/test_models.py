@@ -6,6 +6,7 @@ Forward passes use the ``tiny_*`` presets or stand-in backbones; the paper prese
 
 from __future__ import annotations
 
+import inspect
 import math
 from pathlib import Path
 
@@ -17,6 +18,8 @@ from lt_core.benchmarks.models import benchmark_preset, synthetic_rig
 from lt_core.geometry.projection import project_points
 from lt_core.geometry.triangulation import triangulate_dlt
 from lt_core.models import (
+    METHOD_SPECS,
+    METHODS,
     PRESETS,
     BackboneOutput,
     ModelConfig,
@@ -26,9 +29,10 @@ from lt_core.models import (
     build_model,
     get_config,
     list_presets,
+    method_spec,
     normalize_view_confidences,
+    triangulation_nets,
 )
-from lt_core.models import triangulation_nets
 
 KEYS_DIR = Path(__file__).resolve().parents[1] / "data" / "reference_keys"
 
@@ -62,7 +66,11 @@ def paper_models():
 
 @pytest.mark.parametrize(
     "preset, keys",
-    [("paper_h36m_alg", "alg_keys"), ("paper_h36m_alg_noconf", "alg_noconf_keys"), ("paper_h36m_vol_softmax", "vol_keys")],
+    [
+        ("paper_h36m_alg", "alg_keys"),
+        ("paper_h36m_alg_noconf", "alg_noconf_keys"),
+        ("paper_h36m_vol_softmax", "vol_keys"),
+    ],
 )
 def test_paper_presets_have_the_published_keys(paper_models, preset, keys):
     model = paper_models(preset)
@@ -70,7 +78,11 @@ def test_paper_presets_have_the_published_keys(paper_models, preset, keys):
     assert shapes(model) == reference
     g = torch.Generator().manual_seed(0)
     state = {
-        k: (torch.randint(0, 1000, s, generator=g) if k.endswith("num_batches_tracked") else torch.rand(s, generator=g))
+        k: (
+            torch.randint(0, 1000, s, generator=g)
+            if k.endswith("num_batches_tracked")
+            else torch.rand(s, generator=g)
+        )
         for k, s in reference.items()
     }
     model.load_state_dict(state, strict=True)
@@ -81,7 +93,9 @@ def test_paper_presets_have_the_published_keys(paper_models, preset, keys):
 def test_paper_vol_sum_conf_and_ransac_keys():
     # No published files for these: built on the meta device (layout only, no memory, no init).
     with torch.device("meta"):
-        vol_sum, vol_conf, ransac = (build_model(f"paper_h36m_{m}") for m in ("vol_sum", "vol_conf", "ransac"))
+        vol_sum, vol_conf, ransac = (
+            build_model(f"paper_h36m_{m}") for m in ("vol_sum", "vol_conf", "ransac")
+        )
     vol = read_keys("vol_keys")
     assert shapes(vol_sum) == vol
     assert shapes(ransac) == read_keys("alg_noconf_keys")
@@ -108,7 +122,9 @@ def test_resnet_layouts_match_the_standard_depths(depth, params):
     with torch.device("meta"):
         net = PoseResNet(depth, num_deconv=0)
     trunk = sum(
-        p.numel() for n, p in net.named_parameters() if n.split(".")[0] in ("conv1", "bn1", "layer1", "layer2", "layer3", "layer4")
+        p.numel()
+        for n, p in net.named_parameters()
+        if n.split(".")[0] in ("conv1", "bn1", "layer1", "layer2", "layer3", "layer4")
     )
     assert trunk == params
 
@@ -138,15 +154,28 @@ def test_paper_architecture_compute_matches_the_published_measurements():
 
 def test_presets_exist_and_are_consistent():
     required = {
-        "paper_h36m_alg", "paper_h36m_alg_noconf", "paper_h36m_vol_softmax", "paper_h36m_vol_sum",
-        "paper_h36m_vol_conf", "paper_h36m_ransac", "live_alg", "live_alg_noconf", "live_vol_softmax",
-        "live_vol_sum", "live_vol_conf", "live_ransac",
+        "paper_h36m_alg",
+        "paper_h36m_alg_noconf",
+        "paper_h36m_vol_softmax",
+        "paper_h36m_vol_sum",
+        "paper_h36m_vol_conf",
+        "paper_h36m_ransac",
+        "live_alg",
+        "live_alg_noconf",
+        "live_vol_softmax",
+        "live_vol_sum",
+        "live_vol_conf",
+        "live_ransac",
     }
     assert required <= set(list_presets())
     for name, config in PRESETS.items():
         assert config.name == name
         if name.startswith("paper_"):
-            assert (config.backbone_depth, config.image_size, config.deconv_channels) == (152, (384, 384), 256)
+            assert (config.backbone_depth, config.image_size, config.deconv_channels) == (
+                152,
+                (384, 384),
+                256,
+            )
             assert (config.volume_size, config.cube_side, config.volume_features) == (64, 2500.0, 32)
             assert config.pixel_convention == "published" and config.unit == "mm"
             assert config.input_channel_order == "BGR" and config.input_mean == (0.485, 0.456, 0.406)
@@ -155,7 +184,10 @@ def test_presets_exist_and_are_consistent():
             assert config.pixel_convention == "exact"
         if config.method == "volumetric":
             assert config.volume_size % 2 ** (len(config.v2v_channels) - 1) == 0
-    assert get_config("paper_h36m_alg").use_confidences and not get_config("paper_h36m_alg_noconf").use_confidences
+    assert (
+        get_config("paper_h36m_alg").use_confidences
+        and not get_config("paper_h36m_alg_noconf").use_confidences
+    )
 
 
 def test_get_config_overrides_and_errors():
@@ -164,7 +196,9 @@ def test_get_config_overrides_and_errors():
     assert PRESETS["tiny_alg"].image_size == (64, 64)  # presets are not modified
     with pytest.raises(ValueError, match="valid presets.*paper_h36m_alg"):
         get_config("paper_alg")
-    with pytest.raises(ValueError, match="unknown ModelConfig field.*'backbone'.*valid fields.*backbone_depth"):
+    with pytest.raises(
+        ValueError, match="unknown ModelConfig field.*'backbone'.*valid fields.*backbone_depth"
+    ):
         get_config("tiny_alg", backbone=18)
     with pytest.raises(ValueError, match="image_size"):
         get_config("tiny_alg", image_size=(100, 100))
@@ -178,7 +212,9 @@ def test_get_config_overrides_and_errors():
 def test_build_model_attaches_config_and_right_classes():
     assert isinstance(build_model("tiny_alg"), triangulation_nets.AlgebraicTriangulationNet)
     vol = build_model("tiny_vol_conf")
-    assert isinstance(vol, triangulation_nets.VolumetricTriangulationNet) and vol.config.name == "tiny_vol_conf"
+    assert (
+        isinstance(vol, triangulation_nets.VolumetricTriangulationNet) and vol.config.name == "tiny_vol_conf"
+    )
     assert vol.backbone.vol_confidences is not None and vol.backbone.alg_confidences is None
     assert isinstance(build_model(get_config("tiny_ransac")), triangulation_nets.RansacTriangulationNet)
 
@@ -187,8 +223,16 @@ def test_build_model_attaches_config_and_right_classes():
 
 
 def test_backbone_outputs_and_small_inputs():
-    net = PoseResNet(18, num_joints=5, num_deconv=2, deconv_channels=16, alg_confidence_outputs=5,
-                     vol_confidence_outputs=3, confidence_conv_channels=(16, 8), confidence_fc_channels=(8, 8)).eval()
+    net = PoseResNet(
+        18,
+        num_joints=5,
+        num_deconv=2,
+        deconv_channels=16,
+        alg_confidence_outputs=5,
+        vol_confidence_outputs=3,
+        confidence_conv_channels=(16, 8),
+        confidence_fc_channels=(8, 8),
+    ).eval()
     for size in ((64, 96), (32, 32)):  # layer4 is 2x3, then 1x1: the heads must still work
         out = net(torch.randn(2, 3, *size))
         h, w = size[0] // 8, size[1] // 8
@@ -242,7 +286,9 @@ def image_to_heatmap(uv: torch.Tensor, stride: float, convention: str) -> torch.
     return (uv + 0.5) / stride - 0.5 if convention == "exact" else uv / stride
 
 
-def gaussian_logits(centres: torch.Tensor, h: int, w: int, sigma: float, inverse_temperature: float) -> torch.Tensor:
+def gaussian_logits(
+    centres: torch.Tensor, h: int, w: int, sigma: float, inverse_temperature: float
+) -> torch.Tensor:
     """(..., 2) centres -> (..., h, w) logits whose soft-argmax is a Gaussian of std ``sigma``."""
     ys = torch.arange(h, dtype=centres.dtype)[:, None]
     xs = torch.arange(w, dtype=centres.dtype)[None, :]
@@ -255,7 +301,9 @@ class FakeBackbone(nn.Module):
 
     def __init__(self, heatmaps, features=None, alg_confidences=None, vol_confidences=None, num_joints=None):
         super().__init__()
-        self.out = BackboneOutput(heatmaps, heatmaps if features is None else features, alg_confidences, vol_confidences)
+        self.out = BackboneOutput(
+            heatmaps, heatmaps if features is None else features, alg_confidences, vol_confidences
+        )
         self.num_joints = num_joints or heatmaps.shape[1]
         self.alg_confidences = alg_confidences  # the nets check for the head's presence
         self.vol_confidences = vol_confidences
@@ -267,13 +315,19 @@ class FakeBackbone(nn.Module):
 
 
 def perfect_scene(B=2, V=4, J=5, H=192, W=256, stride=4, convention="exact", sigma=1.5, alpha=100.0):
-    proj, pelvis = synthetic_rig(B, V, (H, W), dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    proj, pelvis = synthetic_rig(
+        B, V, (H, W), dtype=torch.float64, generator=torch.Generator().manual_seed(1)
+    )
     g = torch.Generator().manual_seed(2)
     points = pelvis[:, None] + (torch.rand(B, J, 3, generator=g, dtype=torch.float64) - 0.5) * 600.0
     uv = project_points(proj[:, :, None], points[:, None])  # (B, V, J, 2)
     centres = image_to_heatmap(uv, stride, convention)
     h, w = H // stride, W // stride
-    assert (centres > 6 * sigma).all() and (centres[..., 0] < w - 6 * sigma).all() and (centres[..., 1] < h - 6 * sigma).all()
+    assert (
+        (centres > 6 * sigma).all()
+        and (centres[..., 0] < w - 6 * sigma).all()
+        and (centres[..., 1] < h - 6 * sigma).all()
+    )
     logits = gaussian_logits(centres, h, w, sigma, alpha).float()
     return proj.float(), pelvis.float(), points, uv, logits
 
@@ -356,7 +410,13 @@ def test_volumetric_net_recovers_points_from_perfect_features():
     centres = image_to_heatmap(uv, 4, "exact").float()
     blobs = torch.exp(gaussian_logits(centres, H // 4, W // 4, 1.5, 1.0))
     model = build_model(
-        "tiny_vol_sum", num_joints=J, pelvis_index=0, deconv_channels=J, volume_features=J, volume_size=D, cube_side=1000.0
+        "tiny_vol_sum",
+        num_joints=J,
+        pelvis_index=0,
+        deconv_channels=J,
+        volume_features=J,
+        volume_size=D,
+        cube_side=1000.0,
     ).eval()
     with torch.no_grad():
         model.process_features[0].weight.copy_(torch.eye(J)[:, :, None, None])
@@ -370,7 +430,7 @@ def test_volumetric_net_recovers_points_from_perfect_features():
 
     model.backbone = FakeBackbone(blobs.flatten(0, 1))
     model.volume_net = Sharpen()
-    out = model(torch.zeros(B, V, 3, H, W), proj, pelvis)
+    out = model(torch.zeros(B, V, 3, H, W), proj, pelvis=pelvis)
     assert out.volumes.shape == (B, J, D, D, D) and out.cube_coords.shape == (B, D, D, D, 3)
     assert torch.allclose(out.volumes.sum(dim=(-3, -2, -1)), torch.ones(B, J), atol=1e-4)
     assert torch.allclose(out.pelvis, pelvis)
@@ -384,7 +444,7 @@ def test_volumetric_net_with_known_pelvis_stays_in_the_cube():
     config = model.config
     proj, pelvis = synthetic_rig(B, V, config.image_size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
-        out = model(torch.randn(B, V, 3, *config.image_size), proj, pelvis)
+        out = model(torch.randn(B, V, 3, *config.image_size), proj, pelvis=pelvis)
     D, J = config.volume_size, config.num_joints
     assert out.keypoints_3d.shape == (B, J, 3) and out.volumes.shape == (B, J, D, D, D)
     assert out.keypoints_2d.shape == (B, V, J, 2) and out.heatmaps.shape == (B, V, J, 16, 16)
@@ -393,10 +453,14 @@ def test_volumetric_net_with_known_pelvis_stays_in_the_cube():
     assert (offset <= config.cube_side / 2 + 1e-3).all()
     assert torch.allclose(out.cube_coords.mean(dim=(1, 2, 3)), pelvis, atol=1e-2)
     corner = out.cube_coords[:, 0, 0, 0]
-    assert torch.allclose((out.cube_coords[:, -1, -1, -1] - corner).abs(), torch.full((B, 3), config.cube_side), atol=1e-2)
+    assert torch.allclose(
+        (out.cube_coords[:, -1, -1, -1] - corner).abs(), torch.full((B, 3), config.cube_side), atol=1e-2
+    )
 
     # A rotated cube keeps its centre; rotation is about the vertical (z) axis.
-    rotated = model(torch.randn(B, V, 3, *config.image_size), proj, pelvis, cube_rotation=torch.tensor([0.3, -1.0]))
+    rotated = model(
+        torch.randn(B, V, 3, *config.image_size), proj, pelvis=pelvis, cube_rotation=torch.tensor([0.3, -1.0])
+    )
     assert torch.allclose(rotated.cube_coords.mean(dim=(1, 2, 3)), pelvis, atol=1e-2)
     assert torch.allclose(rotated.cube_coords[..., 2], out.cube_coords[..., 2], atol=1e-3)
 
@@ -415,7 +479,10 @@ def test_volumetric_pelvis_from_the_same_pass():
 
 def test_volumetric_conventions_reach_the_geometry(monkeypatch):
     seen = {}
-    real_unproject, real_rescale = triangulation_nets.unproject_features, triangulation_nets.pixel_rescale_matrix
+    real_unproject, real_rescale = (
+        triangulation_nets.unproject_features,
+        triangulation_nets.pixel_rescale_matrix,
+    )
 
     def spy_unproject(*args, **kwargs):
         seen["sampling"] = kwargs.get("sampling")
@@ -432,7 +499,7 @@ def test_volumetric_conventions_reach_the_geometry(monkeypatch):
         model = build_model("tiny_vol_softmax", pixel_convention=convention).eval()
         proj, pelvis = synthetic_rig(1, 2, (64, 64))
         with torch.no_grad():
-            model(torch.randn(1, 2, 3, 64, 64), proj, pelvis)
+            model(torch.randn(1, 2, 3, 64, 64), proj, pelvis=pelvis)
         assert seen["sampling"] == convention and seen["rescale"] == (0.25, 0.25, convention)
         assert torch.allclose(seen["proj"], real_rescale(0.25, 0.25, convention, dtype=proj.dtype) @ proj)
 
@@ -447,11 +514,14 @@ def test_gradients_reach_the_images(preset):
     B, V = 2, 3
     proj, pelvis = synthetic_rig(B, V, config.image_size, generator=torch.Generator().manual_seed(0))
     images = torch.randn(B, V, 3, *config.image_size, requires_grad=True)
-    out = model(images, proj, pelvis) if config.method == "volumetric" else model(images, proj)
+    out = model(images, proj, pelvis=pelvis)  # the algebraic net ignores the pelvis
     assert out.valid.all()
     out.keypoints_3d.sum().backward()
     assert torch.isfinite(images.grad).all() and images.grad.abs().sum() > 0
-    assert torch.isfinite(model.backbone.conv1.weight.grad).all() and model.backbone.conv1.weight.grad.abs().sum() > 0
+    assert (
+        torch.isfinite(model.backbone.conv1.weight.grad).all()
+        and model.backbone.conv1.weight.grad.abs().sum() > 0
+    )
     if config.method == "volumetric":
         assert model.volume_net.output_layer.weight.grad.abs().sum() > 0
         assert model.backbone.vol_confidences.head[4].weight.grad.abs().sum() > 0
@@ -469,15 +539,17 @@ def test_masked_view_garbage_does_not_change_the_result(preset):
     mask = torch.tensor([[True, True, False, True], [True, True, True, True]])
     garbage, garbage_proj = images.clone(), proj.clone()
     garbage[0, 2], garbage_proj[0, 2] = float("nan"), float("nan")
-    extra = (pelvis,) if config.method == "volumetric" else ()
     with torch.no_grad():
-        masked = model(garbage, garbage_proj, *extra, view_mask=mask)
-        full = model(images, proj, *extra)
-        three = model(images[:1, [0, 1, 3]], proj[:1, [0, 1, 3]], *(e[:1] for e in extra))
+        masked = model(garbage, garbage_proj, pelvis=pelvis, view_mask=mask)
+        full = model(images, proj, pelvis=pelvis)
+        three = model(images[:1, [0, 1, 3]], proj[:1, [0, 1, 3]], pelvis=pelvis[:1])
     assert masked.valid.all()
     assert torch.allclose(masked.keypoints_3d[0], three.keypoints_3d[0], atol=1e-2)
     assert torch.allclose(masked.keypoints_3d[1], full.keypoints_3d[1], atol=1e-2)
-    assert torch.isnan(masked.keypoints_2d[0, 2]).all() and torch.isfinite(masked.keypoints_2d[0, [0, 1, 3]]).all()
+    assert (
+        torch.isnan(masked.keypoints_2d[0, 2]).all()
+        and torch.isfinite(masked.keypoints_2d[0, [0, 1, 3]]).all()
+    )
     if config.method == "algebraic":
         assert (masked.confidences[0, 2] == 0).all()
         assert torch.allclose(masked.confidences[0, [0, 1, 3]], three.confidences[0], atol=1e-6)
@@ -488,13 +560,14 @@ def test_samples_without_enough_views_are_invalid(preset):
     model = build_model(preset).eval()
     proj, pelvis = synthetic_rig(3, 2, (64, 64), generator=torch.Generator().manual_seed(0))
     mask = torch.tensor([[False, False], [True, False], [True, True]])
-    extra = (pelvis,) if model.config.method == "volumetric" else ()
     with torch.no_grad():
-        out = model(torch.randn(3, 2, 3, 64, 64), proj, *extra, view_mask=mask)
+        out = model(torch.randn(3, 2, 3, 64, 64), proj, pelvis=pelvis, view_mask=mask)
     # No view: nothing. One view: no DLT, but the volumetric net still reads its cube.
     expected = [False, model.config.method == "volumetric", True]
     assert out.valid.all(dim=1).tolist() == expected and (out.valid.any(dim=1) == out.valid.all(dim=1)).all()
-    assert torch.isnan(out.keypoints_3d[~out.valid]).all() and torch.isfinite(out.keypoints_3d[out.valid]).all()
+    assert (
+        torch.isnan(out.keypoints_3d[~out.valid]).all() and torch.isfinite(out.keypoints_3d[out.valid]).all()
+    )
 
 
 def test_bad_inputs_raise():
@@ -510,7 +583,49 @@ def test_bad_inputs_raise():
         model(torch.zeros(1, 2, 3, 64, 64), proj, view_mask=torch.ones(1, 2))
     vol = build_model("tiny_vol_sum").eval()
     with pytest.raises(ValueError, match="pelvis"):
-        vol(torch.zeros(1, 2, 3, 64, 64), proj, torch.zeros(3))
+        vol(torch.zeros(1, 2, 3, 64, 64), proj, pelvis=torch.zeros(3))
+    with pytest.raises(TypeError):  # everything after proj_matrices is keyword-only
+        vol(torch.zeros(1, 2, 3, 64, 64), proj, torch.zeros(1, 3))
+
+
+def test_every_net_has_the_same_keyword_only_signature():
+    # Callers never branch on the method: every net's forward takes the same arguments.
+    signatures = {m: inspect.signature(spec.net_class.forward) for m, spec in METHOD_SPECS.items()}
+    reference = signatures["algebraic"]
+    assert all(sig == reference for sig in signatures.values()), signatures
+    params = list(reference.parameters.values())
+    assert [p.name for p in params[:3]] == ["self", "images", "proj_matrices"]
+    assert all(p.kind is inspect.Parameter.KEYWORD_ONLY and p.default is None for p in params[3:])
+    assert {p.name for p in params[3:]} == {"pelvis", "view_mask", "cube_rotation", "generator"}
+    assert set(METHODS) == set(METHOD_SPECS)
+    for name, config in PRESETS.items():
+        assert method_spec(config.method).net_class in {s.net_class for s in METHOD_SPECS.values()}, name
+    with pytest.raises(ValueError, match="method"):
+        method_spec("dlt")
+
+
+@pytest.mark.parametrize("preset", [name for name in PRESETS if name.startswith("tiny_")])
+def test_every_preset_net_takes_the_common_keyword_call(preset):
+    model = build_model(preset).eval()
+    config = model.config
+    assert isinstance(model, method_spec(config.method).net_class)
+    assert model.uses_cube == method_spec(config.method).uses_cube == (config.method == "volumetric")
+    B, V = 2, 3
+    proj, pelvis = synthetic_rig(B, V, config.image_size, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        out = model(
+            torch.randn(B, V, 3, *config.image_size),
+            proj,
+            pelvis=pelvis,
+            view_mask=torch.ones(B, V, dtype=torch.bool),
+            cube_rotation=torch.zeros(B),
+            generator=torch.Generator().manual_seed(1),
+        )
+    assert isinstance(out, TriangulationOutput)
+    assert out.keypoints_3d.shape == (B, config.num_joints, 3)
+    assert out.valid.shape == (B, config.num_joints)
+    if model.uses_cube:
+        assert torch.allclose(out.pelvis, pelvis)  # the cube sits where it was told
 
 
 def test_bf16_autocast_keeps_geometry_in_float32():
@@ -518,9 +633,9 @@ def test_bf16_autocast_keeps_geometry_in_float32():
     proj, pelvis = synthetic_rig(1, 3, (64, 64), generator=torch.Generator().manual_seed(0))
     images = torch.randn(1, 3, 3, 64, 64)
     with torch.no_grad():
-        ref = model(images, proj, pelvis)
+        ref = model(images, proj, pelvis=pelvis)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            out = model(images, proj, pelvis)
+            out = model(images, proj, pelvis=pelvis)
     assert out.keypoints_3d.dtype == torch.float32 and out.keypoints_2d.dtype == torch.float32
     assert out.valid.all()
     # Same cube, same coordinates; the V2V's bf16 rounding moves a random net's output a little.

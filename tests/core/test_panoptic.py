@@ -33,7 +33,12 @@ SINGLE_FRAMES = [0, 1, 3]  # frame 2: two bodies, frame 4: none
 
 # Full-resolution chroma: 4:2:0 subsampling alone moves a small coloured dot's centroid by up
 # to about half a pixel, more than the geometry under test.
-JPEG_PARAMS = [cv2.IMWRITE_JPEG_QUALITY, 98, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
+JPEG_PARAMS = [
+    cv2.IMWRITE_JPEG_QUALITY,
+    98,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+]
 
 
 def _look_at(eye, target=(0.0, -90.0, 0.0)):
@@ -52,12 +57,31 @@ def _calibration():
     entries = []
     for i, name in enumerate(HD):
         R, t = _look_at([260 * np.sin(1.6 * i), -110.0, -260 * np.cos(1.6 * i)])
-        entries.append({"name": name, "type": "hd", "resolution": [W, H], "panel": 0, "node": 3 + 13 * i,
-                        "K": [[70.0 + 3 * i, 0.0, 47.0], [0.0, 71.0, 40.5], [0.0, 0.0, 1.0]],
-                        "distCoef": DIST, "R": R.tolist(), "t": t[:, None].tolist()})
+        entries.append(
+            {
+                "name": name,
+                "type": "hd",
+                "resolution": [W, H],
+                "panel": 0,
+                "node": 3 + 13 * i,
+                "K": [[70.0 + 3 * i, 0.0, 47.0], [0.0, 71.0, 40.5], [0.0, 0.0, 1.0]],
+                "distCoef": DIST,
+                "R": R.tolist(),
+                "t": t[:, None].tolist(),
+            }
+        )
     R, t = _look_at([0.0, -300.0, 250.0])
-    entries.append({"name": "01_01", "type": "vga", "resolution": [64, 48], "K": np.eye(3).tolist(),
-                    "distCoef": [0, 0, 0, 0, 0], "R": R.tolist(), "t": t[:, None].tolist()})
+    entries.append(
+        {
+            "name": "01_01",
+            "type": "vga",
+            "resolution": [64, 48],
+            "K": np.eye(3).tolist(),
+            "distCoef": [0, 0, 0, 0, 0],
+            "R": R.tolist(),
+            "t": t[:, None].tolist(),
+        }
+    )
     return {"calibDataSource": "test", "cameras": entries}
 
 
@@ -87,8 +111,12 @@ def panoptic(tmp_path_factory):
     for frame in range(5):
         n = 2 if frame == 2 else 0 if frame == 4 else 1
         bodies[frame] = [_body(rng) for _ in range(n)]
-        doc = {"version": 0.7, "univTime": 1000.0 + frame, "fpsType": "hd_29_97",
-               "bodies": [{"id": k, "joints19": b.reshape(-1).tolist()} for k, b in enumerate(bodies[frame])]}
+        doc = {
+            "version": 0.7,
+            "univTime": 1000.0 + frame,
+            "fpsType": "hd_29_97",
+            "bodies": [{"id": k, "joints19": b.reshape(-1).tolist()} for k, b in enumerate(bodies[frame])],
+        }
         (seq / "hdPose3d_stage1_coco19" / f"body3DScene_{frame:08d}.json").write_text(json.dumps(doc))
         for name in HD:
             img = np.zeros((H, W, 3), np.uint8)
@@ -158,7 +186,9 @@ def test_bad_files_name_the_file(tmp_path):
 @pytest.mark.parametrize("unit", ["cm", "mm"])
 def test_samples_project_onto_the_dots(panoptic, unit):
     root, bodies = panoptic
-    ds = PanopticMultiView(root, [SEQ], unit=unit, image_size=CROP, pixel_convention="exact", return_cameras=True)
+    ds = PanopticMultiView(
+        root, [SEQ], unit=unit, image_size=CROP, pixel_convention="exact", return_cameras=True
+    )
     assert ds.camera_names == HD and len(ds) == 3 and ds.num_skipped_not_single == 2
     assert ds.frame_indices.tolist() == SINGLE_FRAMES and ds.actions == [SEQ] * 3
     factor = 1.0 if unit == "cm" else 10.0
@@ -168,7 +198,10 @@ def test_samples_project_onto_the_dots(panoptic, unit):
         body = bodies[frame][0]
         kp = s["keypoints_3d"].double().numpy()
         np.testing.assert_allclose(kp[0], body[NOSE, :3] * factor, rtol=1e-5)
-        assert s["keypoints_valid"].sum() == 16 and not s["keypoints_valid"][COCO17_JOINT_NAMES.index("right_ear")]
+        assert (
+            s["keypoints_valid"].sum() == 16
+            and not s["keypoints_valid"][COCO17_JOINT_NAMES.index("right_ear")]
+        )
         hips = body[[6, 12], :3].mean(axis=0) * factor
         np.testing.assert_allclose(s["pelvis"].numpy(), hips, rtol=1e-5)
         assert s["view_mask"].all() and s["frame_idx"] == frame and s["subject"] == SEQ
@@ -215,7 +248,10 @@ def test_every_nth_missing_image_and_collate(panoptic, tmp_path):
     assert s["camera_names"] == ["00_16", "00_03"] and s["view_mask"].tolist() == [False, True]
     assert (s["images"][0] == 0).all()
     batch = collate_multiview([ds[0], s])
-    assert batch["images"].shape == (2, 2, 3) + CROP and batch["view_mask"].tolist() == [[True, True], [False, True]]
+    assert batch["images"].shape == (2, 2, 3) + CROP and batch["view_mask"].tolist() == [
+        [True, True],
+        [False, True],
+    ]
     with pytest.raises(PanopticFormatError, match="no HD camera"):
         PanopticMultiView(root, [SEQ], cameras=["00_99"])
 
@@ -228,4 +264,3 @@ def test_image_of_the_wrong_size_is_an_error(panoptic, tmp_path):
     ds = PanopticMultiView(copy, [SEQ], image_size=CROP)
     with pytest.raises(ValueError, match="00_03_00000000.jpg: image is 12x10 but camera '00_03'"):
         ds[0]
-

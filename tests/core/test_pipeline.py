@@ -8,6 +8,7 @@ those projection matrices and triangulates them with the real DLT. Real (tiny, r
 through the same pipeline for shapes, states and precisions.
 """
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from lt_core.datasets import MOTIONS, load_cmu_motion
 from lt_core.geometry import project_points, triangulate_dlt
 from lt_core.models import TriangulationOutput, get_config
 from lt_core.pipeline import PipelineConfig, PosePipeline, boxes_from_3d
+from lt_core.precision import cpu_has_bf16, resolve_precision
 from lt_core.skeleton import PELVIS
 
 CAMERAS = ("54138969", "55011271", "58860488", "60457274")
@@ -36,7 +38,7 @@ class OracleModel(torch.nn.Module):
         self.calls = []
         self.corrupt_view = None
 
-    def forward(self, images, proj, pelvis=None):
+    def forward(self, images, proj, *, pelvis=None, view_mask=None, cube_rotation=None, generator=None):
         b, v = images.shape[:2]
         self.calls.append(dict(views=v, pelvis=None if pelvis is None else pelvis.clone()))
         proj64 = proj.double()
@@ -50,7 +52,9 @@ class OracleModel(torch.nn.Module):
             weights = torch.where(img > 0.2, img, torch.zeros_like(img))
             ys, xs = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
             total = weights.sum((-1, -2))
-            found = torch.stack([(weights * xs).sum((-1, -2)) / total, (weights * ys).sum((-1, -2)) / total], -1)
+            found = torch.stack(
+                [(weights * xs).sum((-1, -2)) / total, (weights * ys).sum((-1, -2)) / total], -1
+            )
             self.pelvis_offsets = (found.double() - uv[:, :, PELVIS]).norm(dim=-1)
         if self.corrupt_view is not None:
             uv = uv.clone()
@@ -158,9 +162,9 @@ def test_missing_and_bad_views(cameras, poses):
     pipe, _ = make_pipeline(joints, track=False)
     images = render(cameras, joints)
     images[1] = None
-    images[2] = images[2][:-2]  # size does not match its camera
+    images[2] = images[2][:-2]  # size does not match its camera: a calibration problem
     result = pipe.process(images, cameras)
-    assert result.view_status == ["ok", "missing", "bad_image", "ok"]
+    assert result.view_status == ["ok", "missing", "bad_calibration", "ok"]
     assert result.view_used.tolist() == [True, False, False, True]
     assert np.isnan(result.keypoints_2d[1]).all() and np.isnan(result.reprojection_errors[2])
     np.testing.assert_allclose(result.keypoints_3d, joints, atol=0.05)
@@ -211,9 +215,13 @@ def test_volumetric_takes_cube_centre_from_tracking(cameras, poses):
 
 
 @pytest.mark.parametrize("preset", ["tiny_alg", "tiny_vol_softmax", "tiny_ransac"])
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+@pytest.mark.parametrize("precision", ["auto", "fp32", "bf16"])
 def test_real_networks_run_through_the_pipeline(cameras, poses, preset, precision):
-    pipe = PosePipeline(PipelineConfig(model=preset, precision=precision, track=False))
+    # Forced bf16 runs even where it is emulated (slowly, so with a warning).
+    emulated = precision == "bf16" and not cpu_has_bf16()
+    with pytest.warns(RuntimeWarning, match="emulated") if emulated else contextlib.nullcontext():
+        pipe = PosePipeline(PipelineConfig(model=preset, precision=precision, track=False))
+    assert pipe.precision == resolve_precision(precision, "cpu")
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8) for c in cameras]
     result = pipe.process(images, cameras, boxes=[(300, 200, 700, 600)] * 4)

@@ -1,6 +1,5 @@
 """Crop + resize (+ undistortion) of views: the patch content agrees with the patch camera."""
 
-import cv2
 import numpy as np
 import pytest
 import torch

@@ -19,7 +19,8 @@ def test_2d_subpixel_on_gaussians(dtype, tol):
     g = torch.Generator().manual_seed(1)
     h, w = 40, 56  # non-square: catches swapped x / y
     centres = torch.stack(
-        [torch.rand(2, 3, 5, generator=g) * (w - 24) + 12, torch.rand(2, 3, 5, generator=g) * (h - 24) + 12], -1
+        [torch.rand(2, 3, 5, generator=g) * (w - 24) + 12, torch.rand(2, 3, 5, generator=g) * (h - 24) + 12],
+        -1,
     ).to(dtype)
     alpha = 100.0
     # Logits whose softmax at inverse temperature alpha is a sampled Gaussian (sigma 2 px): its

@@ -46,13 +46,13 @@ def check_accounting(policy):
 
 
 def no_complete_set_queued(policy):
-    """Independent check of the invariant: no window [w, w + slop] starting at a queued stamp
+    """Independent check of the invariant: no window [w, w + slop) starting at a queued stamp
     holds an item of every stream."""
     queued = policy.queued_stamps()
     slop = policy.slop_ns
     for stamps in queued.values():
         for w in stamps:
-            if all(any(w <= s <= w + slop for s in other) for other in queued.values()):
+            if all(any(w <= s < w + slop for s in other) for other in queued.values()):
                 return False
     return True
 
@@ -85,7 +85,7 @@ def test_jitter_within_slop_matches_all_frames():
     policy = ApproximateTimePolicy(names, 0.010, 4)
     sets = run(policy, frames(names, 50, jitter=lambda k, f: rng.randint(-5 * MS, 5 * MS)))
     assert len(sets) == 50
-    assert all(s.spread <= 10 * MS for s in sets)
+    assert all(s.spread < 10 * MS for s in sets)
     assert all(len({item[1] for item in s.items.values()}) == 1 for s in sets)
     check_accounting(policy)
 
@@ -95,10 +95,12 @@ def test_jitter_beyond_slop_gives_no_set():
     assert policy.add("a", BASE, "a0") == []
     assert policy.add("b", BASE + 15 * MS, "b0") == []
     assert policy.stats.queued == {"a": 1, "b": 1}
-    # Exactly slop apart is still a set (max - min <= slop).
-    (s,) = policy.add("a", BASE + 25 * MS, "a1")
-    assert s.items == {"a": "a1", "b": "b0"} and s.spread == 10 * MS
-    assert policy.stats.dropped["unmatched"] == 1  # a0, older than the emitted a1
+    # Exactly slop apart is no set (max - min < slop, as message_filters), 1 ns less is.
+    assert policy.add("a", BASE + 25 * MS, "a1") == []
+    (s,) = policy.add("a", BASE + 25 * MS - 1, "a2")
+    assert s.items == {"a": "a2", "b": "b0"} and s.spread == 10 * MS - 1
+    assert policy.stats.dropped["unmatched"] == 1  # a0, older than the emitted a2
+    assert policy.stats.queued == {"a": 1, "b": 0}  # a1, newer than the set, waits
 
 
 def test_matched_set_stamp_is_floor_mean_and_spread():
@@ -122,13 +124,22 @@ def test_float_seconds_equal_int_nanoseconds():
     assert sa == sb
 
 
-def test_single_stream_and_zero_slop():
-    one = ApproximateTimePolicy(["only"], 0.0, 2)
+def test_single_stream_exact_and_zero_slop():
+    one = ApproximateTimePolicy(["only"], 0.001, 2)
     assert [s.items["only"] for s in run(one, [("only", 5, "x"), ("only", 7, "y")])] == ["x", "y"]
-    exact = ApproximateTimePolicy(["a", "b"], 0.0, 4)
+    # A slop of 1 ns: spread < 1 ns, identical stamps only.
+    exact = ApproximateTimePolicy(["a", "b"], 1e-9, 4)
+    assert exact.slop_ns == 1
     assert exact.add("a", 10, 0) == [] and exact.add("b", 11, 1) == []
     (s,) = exact.add("b", 10, 2)
     assert s.spread == 0 and s.items == {"a": 0, "b": 2}
+    # Slop 0: no spread is below it, so nothing ever matches (message_filters does the same),
+    # not even a single stream or identical stamps.
+    for names in (["only"], ["a", "b"]):
+        zero = ApproximateTimePolicy(names, 0.0, 4)
+        assert run(zero, [(n, 10, n) for n in names] * 2) == []
+        assert zero.stats.emitted_sets == 0
+        check_accounting(zero)
 
 
 # -- choice of the set -------------------------------------------------------------------------
@@ -156,11 +167,24 @@ def test_newest_set_is_preferred():
 def test_reordering_across_and_within_streams():
     names = ["a", "b", "c"]
     f0, f1, f2 = (BASE + f * PERIOD for f in range(3))
-    order = [("a", f1, "a1"), ("c", f0, "c0"), ("a", f0, "a0"), ("b", f1, "b1"),
-             ("c", f2, "c2"), ("b", f0, "b0"), ("c", f1, "c1"), ("b", f2, "b2"), ("a", f2, "a2")]
+    order = [
+        ("a", f1, "a1"),
+        ("c", f0, "c0"),
+        ("a", f0, "a0"),
+        ("b", f1, "b1"),
+        ("c", f2, "c2"),
+        ("b", f0, "b0"),
+        ("c", f1, "c1"),
+        ("b", f2, "b2"),
+        ("a", f2, "a2"),
+    ]
     policy = ApproximateTimePolicy(names, 0.005, 4)
     sets = run(policy, order)
-    assert [sorted(s.items.values()) for s in sets] == [["a0", "b0", "c0"], ["a1", "b1", "c1"], ["a2", "b2", "c2"]]
+    assert [sorted(s.items.values()) for s in sets] == [
+        ["a0", "b0", "c0"],
+        ["a1", "b1", "c1"],
+        ["a2", "b2", "c2"],
+    ]
     assert policy.stats.total_dropped == 0 and policy.stats.total_queued == 0
 
 
@@ -377,7 +401,7 @@ def test_random_arrivals_keep_the_invariants(scenario):
         assert len(got) <= 1
         for s in got:
             assert set(s.items) == set(names)
-            assert s.spread <= slop_ns
+            assert s.spread < slop_ns
             assert max(s.stamps.values()) - min(s.stamps.values()) == s.spread
             for name, it in s.items.items():
                 assert it[0] == name and stamp_of[it] == s.stamps[name]
@@ -406,8 +430,12 @@ def test_work_per_arrival_is_linear_in_streams(monkeypatch):
     monkeypatch.setattr(sync, "bisect_right", counting)
     names = [f"cam{i}" for i in range(8)]
     rng = random.Random(5)
-    arrivals = frames(names, 10_000, jitter=lambda k, f: rng.randint(-3 * MS, 3 * MS),
-                      skip={("cam0", f) for f in range(0, 10_000, 37)})
+    arrivals = frames(
+        names,
+        10_000,
+        jitter=lambda k, f: rng.randint(-3 * MS, 3 * MS),
+        skip={("cam0", f) for f in range(0, 10_000, 37)},
+    )
     keys = [i + rng.uniform(0, 8) for i in range(len(arrivals))]
     arrivals = [a for _, a in sorted(zip(keys, arrivals))]
     policy = ApproximateTimePolicy(names, 0.010, 16)

@@ -3,7 +3,11 @@
 Images are small (96-240 pixels) so the whole file runs in well under a minute.
 """
 
+import dataclasses
 import json
+import math
+import shlex
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -21,6 +25,7 @@ from lt_core.synth.body import (
     random_appearance,
     random_body_shape,
 )
+from lt_core.synth.config import SynthConfig
 from lt_core.synth.generate import (
     MANIFEST_NAME,
     check_motions,
@@ -43,11 +48,21 @@ from lt_core.synth.render import (
     random_background,
 )
 from lt_core.synth.rigs import h36m_rig, look_at, random_rig
+from lt_core.tools.synth import _parser as synth_parser
+from lt_core.tools.synth import config_from_args
 from lt_core.tools.synth import main as synth_main
 
+REPO = Path(__file__).resolve().parents[2]
 
-def camera(position=(3000.0, -200.0, 1200.0), target=(0.0, 0.0, 1000.0), size=(160, 160), f=150.0,
-           dist=(-0.25, 0.08, 0.001, -0.001, 0.0), name="c"):
+
+def camera(
+    position=(3000.0, -200.0, 1200.0),
+    target=(0.0, 0.0, 1000.0),
+    size=(160, 160),
+    f=150.0,
+    dist=(-0.25, 0.08, 0.001, -0.001, 0.0),
+    name="c",
+):
     R, t = look_at(position, target)
     w, h = size
     K = [[f, 0, (w - 1) / 2 + 3], [0, f, (h - 1) / 2 - 2], [0, 0, 1]]
@@ -80,7 +95,7 @@ def test_body_frame_is_right_handed_and_faces_forward():
     joints = np.zeros((17, 3))
     joints[:, 2] = 1000
     # A person facing +y: the right side is +x (z up).
-    for j, name in enumerate(sk.JOINT_NAMES):
+    for j, _name in enumerate(sk.JOINT_NAMES):
         side = sk.side_of(j)
         joints[j, 0] = 150 if side == "right" else -150 if side == "left" else 0
     joints[sk.JOINT_NAMES.index("thorax"), 2] = 1500
@@ -142,10 +157,12 @@ def test_joints_project_onto_the_body(h36m_small, placed):
             assert 0 <= u < cam.width and 0 <= v < cam.height
             if j == head_top:
                 # The head reaches 8 mm (under a pixel here) past this joint: a body pixel next to it.
-                assert view.body_mask[v - 1:v + 2, u - 1:u + 2].any()
+                assert view.body_mask[v - 1 : v + 2, u - 1 : u + 2].any()
                 continue
             assert view.body_mask[v, u], (cam.name, sk.JOINT_NAMES[j])
-            assert not np.array_equal(view.rgb[v, u], np.rint(background[v, u] * 255)), "body pixel shows background"
+            assert not np.array_equal(view.rgb[v, u], np.rint(background[v, u] * 255)), (
+                "body pixel shows background"
+            )
 
 
 def test_sphere_centroid_matches_the_distorted_projection():
@@ -185,10 +202,13 @@ def test_nearer_primitive_hides_the_one_behind(order):
 def test_every_primitive_kind_renders_where_it_projects():
     cam = camera(position=(0.0, -4000.0, 1000.0), target=(0.0, 0.0, 1000.0), size=(200, 200), f=400.0)
     # (primitive, its width along world x through (0, 0, 1000), depth of that silhouette)
-    cases = [(Sphere([0, 0, 1000], 200), 400, 4000), (Capsule([-200, 0, 800], [200, 0, 1200], 120), 340, 4000),
-             (Ellipsoid([0, 0, 1000], np.eye(3), (250, 150, 100)), 500, 4000),
-             (Box([0, 0, 1000], np.eye(3), (200, 200, 300)), 400, 3800),
-             (Cylinder([0, 0, 700], [0, 0, 1300], 200), 400, 4000)]
+    cases = [
+        (Sphere([0, 0, 1000], 200), 400, 4000),
+        (Capsule([-200, 0, 800], [200, 0, 1200], 120), 340, 4000),
+        (Ellipsoid([0, 0, 1000], np.eye(3), (250, 150, 100)), 500, 4000),
+        (Box([0, 0, 1000], np.eye(3), (200, 200, 300)), 400, 3800),
+        (Cylinder([0, 0, 700], [0, 0, 1300], 200), 400, 4000),
+    ]
     centre_px = np.rint(cam.project([0.0, 0.0, 1000.0])).astype(int)
     for prim, width_mm, depth_mm in cases:
         view = ViewRenderer(cam).render([Item(prim, Material((0.8, 0.8, 0.8)))])
@@ -264,8 +284,11 @@ def test_occluders_hide_the_body_but_not_its_box(h36m_small, placed):
     cams, _ = h36m_small
     body = body_items(placed)
     cam = cams[2]
-    wall = Item(Box(0.5 * (cam.center + placed[sk.PELVIS]) * [1, 1, 0] + [0, 0, 900], np.eye(3), (300, 300, 900)),
-                Material((0.2, 0.9, 0.2)), is_body=False)
+    wall = Item(
+        Box(0.5 * (cam.center + placed[sk.PELVIS]) * [1, 1, 0] + [0, 0, 900], np.eye(3), (300, 300, 900)),
+        Material((0.2, 0.9, 0.2)),
+        is_body=False,
+    )
     clear, blocked = ViewRenderer(cam).render(body), ViewRenderer(cam).render(body + [wall])
     assert blocked.body_mask.sum() < 0.8 * clear.body_mask.sum()
     assert not (blocked.body_mask & ~clear.body_mask).any()
@@ -309,7 +332,12 @@ def test_rendering_is_deterministic(h36m_small, placed):
 def test_h36m_rig_is_the_real_one():
     rig = h36m_rig("S9")
     assert [c.name for c in rig.cameras] == ["54138969", "55011271", "58860488", "60457274"]
-    assert [(c.width, c.height) for c in rig.cameras] == [(1000, 1002), (1000, 1000), (1000, 1000), (1000, 1002)]
+    assert [(c.width, c.height) for c in rig.cameras] == [
+        (1000, 1002),
+        (1000, 1000),
+        (1000, 1000),
+        (1000, 1002),
+    ]
     assert all(c.has_distortion and c.unit == "mm" for c in rig.cameras)
     for cam in rig.cameras:
         uv = cam.project(rig.center)
@@ -343,11 +371,13 @@ def test_random_rig_cameras_see_the_volume_centre(n):
 # --- generator --------------------------------------------------------------------------------
 
 
-def _generate(out, **kw):
-    args = dict(motion="01_01", frames=3, every_nth=10, rig="h36m", num_rigs=2, seed=0, image_size=(96, 96),
-                progress=False)
-    args.update(kw)
-    return generate_dataset(out, **args)
+TINY = SynthConfig(
+    motion="01_01", frames=3, every_nth=10, rig="h36m", num_rigs=2, seed=0, image_size=(96, 96)
+)
+
+
+def _generate(out, overwrite=False, **settings):
+    return generate_dataset(out, dataclasses.replace(TINY, **settings), overwrite=overwrite, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -368,7 +398,7 @@ def test_generator_writes_a_readable_dataset(dataset):
     for row in table:
         subject = labels["subject_names"][row["subject_idx"]]
         assert row["frame_idx"] % 10 == 0
-        for c, name in enumerate(labels["camera_names"]):
+        for _c, name in enumerate(labels["camera_names"]):
             img = cv2.imread(str(fmt.image_path(s.out_dir, subject, "01_01", name, row["frame_idx"])))
             assert img is not None and img.shape == (96, 96, 3)
     assert s.images_written == 24
@@ -394,8 +424,12 @@ def test_generated_labels_match_the_images(dataset):
         for c, cam in enumerate(views):
             top, left, bottom, right = row["bbox_by_camera_tlbr"][c]
             jp = cam.project(row["keypoints"].astype(float), distort=False)
-            inside = ((jp[:, 0] >= left - 0.5) & (jp[:, 0] <= right - 0.5) & (jp[:, 1] >= top - 0.5)
-                      & (jp[:, 1] <= bottom - 0.5))
+            inside = (
+                (jp[:, 0] >= left - 0.5)
+                & (jp[:, 0] <= right - 0.5)
+                & (jp[:, 1] >= top - 0.5)
+                & (jp[:, 1] <= bottom - 0.5)
+            )
             if visible_views(row["keypoints"][None].astype(float), [cam])[0, 0]:
                 assert inside.all()
     # A person is placed differently in each sequence.
@@ -406,8 +440,11 @@ def test_generated_labels_match_the_images(dataset):
 
 
 def test_generator_is_deterministic(dataset, tmp_path):
-    again = _generate(tmp_path / "again", occluder_prob=0.5)
-    other = _generate(tmp_path / "other", occluder_prob=0.5, seed=1)
+    # Settings given as keywords (no config) are the same settings.
+    settings = {**dataclasses.asdict(TINY), "occluder_prob": 0.5}
+    again = generate_dataset(tmp_path / "again", progress=False, **settings)
+    # Keywords replace fields of a given config.
+    other = generate_dataset(tmp_path / "other", TINY, occluder_prob=0.5, seed=1, progress=False)
     a, b, c = (fmt.load_labels(s.labels_path) for s in (dataset, again, other))
     assert np.array_equal(a["table"], b["table"]) and np.array_equal(a["cameras"], b["cameras"])
     assert not np.array_equal(a["table"]["keypoints"], c["table"]["keypoints"])
@@ -415,11 +452,19 @@ def test_generator_is_deterministic(dataset, tmp_path):
     path = fmt.image_path(dataset.out_dir, "S1", "01_01", "54138969", row["frame_idx"])
     same = fmt.image_path(again.out_dir, "S1", "01_01", "54138969", row["frame_idx"])
     assert path.read_bytes() == same.read_bytes()
+    assert (dataset.out_dir / MANIFEST_NAME).read_text() == (again.out_dir / MANIFEST_NAME).read_text()
 
 
 def test_random_rigs_with_fewer_used_cameras_mark_missing_views(tmp_path):
-    s = _generate(tmp_path / "rand", rig="random", num_cameras=(2, 3), num_rigs=3, frames=2, image_size=(96, 80),
-                  lens_pool=2)
+    s = _generate(
+        tmp_path / "rand",
+        rig="random",
+        num_cameras=(2, 3),
+        num_rigs=3,
+        frames=2,
+        image_size=(96, 80),
+        lens_pool=2,
+    )
     labels = fmt.load_labels(s.labels_path)
     assert labels["camera_names"] == ["cam0", "cam1", "cam2"]
     manifest = json.loads((s.out_dir / MANIFEST_NAME).read_text())
@@ -460,7 +505,18 @@ def test_train_and_test_motions_never_mix(tmp_path, dataset):
 
 def test_cli_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "cli"
-    args = ["--out", str(out), "--motion", "01_01", "--frames", "1", "--image-size", "64", "64", "--no-progress"]
+    args = [
+        "--out",
+        str(out),
+        "--motion",
+        "01_01",
+        "--frames",
+        "1",
+        "--image-size",
+        "64",
+        "64",
+        "--no-progress",
+    ]
     assert synth_main(args) == 0
     printed = capsys.readouterr().out
     assert "frames/s" in printed and "1 frames" in printed
@@ -472,6 +528,119 @@ def test_cli_refuses_to_overwrite(tmp_path, capsys):
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} != before
     with pytest.raises(SystemExit):
         synth_main(["--out", str(tmp_path / "x"), "--motion", "01_02", "--frames", "1"])
+
+
+BAD_SETTINGS = [
+    ("motion", ["01_01", "01_03"], {}),
+    ("motion", [], {}),
+    ("rig", "ring", {}),
+    ("num_rigs", 0, {}),
+    ("num_rigs", 129, {}),
+    ("num_rigs", True, {}),
+    ("num_rigs", 1.5, {}),
+    ("every_nth", 0, {}),
+    ("rate_hz", 0.0, {}),
+    ("rate_hz", math.nan, {}),
+    ("rate_hz", "50", {}),
+    ("lens_pool", 0, {}),
+    ("frames", 0, {}),
+    ("seed", -1, {}),
+    ("num_cameras", 3, {}),  # the Human3.6M rig has 4
+    ("num_cameras", 9, {"rig": "random"}),
+    ("num_cameras", (3, 2), {"rig": "random"}),
+    ("num_cameras", "four", {"rig": "random"}),
+    ("occluder_prob", 1.5, {}),
+    ("floor_prob", -0.1, {}),
+    ("mirror_prob", math.nan, {}),
+    ("pose_jitter_deg", 91.0, {}),
+    ("pose_jitter_deg", -3.0, {}),
+    ("jpeg_quality", 0, {}),
+    ("jpeg_quality", 101, {}),
+    ("undistorted_copies", "yes", {}),
+    ("image_size", (8, 8), {}),
+    ("image_size", (64, 64, 3), {}),
+    ("image_size", "big", {"rig": "random"}),
+    ("image_size", "random", {}),  # random sizes are for random rigs
+]
+
+
+@pytest.mark.parametrize(("field", "value", "others"), BAD_SETTINGS)
+def test_synth_config_validate_names_the_bad_field(field, value, others, tmp_path):
+    config = dataclasses.replace(SynthConfig(), **others, **{field: value})
+    with pytest.raises(ValueError, match=field) as caught:
+        config.validate()
+    if field != "motion":  # the motion's message shows the captures' splits instead
+        assert repr(value) in str(caught.value) or str(value) in str(caught.value)
+    # The generator checks the settings before it touches the output folder.
+    with pytest.raises(ValueError, match=field):
+        generate_dataset(tmp_path / "bad", config, progress=False)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_synth_config_defaults_and_good_settings_validate():
+    SynthConfig().validate()
+    SynthConfig(rig="random", num_cameras=(2, 8), image_size="random", lens_pool=None).validate()
+    SynthConfig(rig="random", num_cameras=np.int64(3), seed=np.int64(7), image_size=[64, 48]).validate()
+    assert SynthConfig(rig="random").camera_range == (4, 4)
+    assert SynthConfig(rig="random", num_cameras=(2, 3)).camera_range == (2, 3)
+    assert SynthConfig(image_size=[64, 48]).image_size_wh == (64, 48)
+    with pytest.raises(TypeError):
+        generate_dataset("unused", TINY, no_such_setting=1)
+
+
+def test_cli_flags_map_to_the_config():
+    def config(*flags):
+        return config_from_args(synth_parser().parse_args(["--out", "x", "--motion", "01_01", *flags]))
+
+    # The CLI's defaults are the config's.
+    assert config() == SynthConfig(motion="01_01")
+    flags = (
+        "--frames 7 --rate-hz 25 --every-nth 3 --rig random --num-rigs 5 --num-cameras 2 6 --seed 9 "
+        "--image-size 320 240 --lens-pool 3 --occluder-prob 0.1 --floor-prob 0.2 --mirror-prob 0.5 "
+        "--pose-jitter-deg 12 --jpeg-quality 80 --undistorted-copies"
+    )
+    assert config(*flags.split()) == SynthConfig(
+        motion="01_01",
+        frames=7,
+        rate_hz=25.0,
+        every_nth=3,
+        rig="random",
+        num_rigs=5,
+        num_cameras=(2, 6),
+        seed=9,
+        image_size=(320, 240),
+        lens_pool=3,
+        occluder_prob=0.1,
+        floor_prob=0.2,
+        mirror_prob=0.5,
+        pose_jitter_deg=12.0,
+        jpeg_quality=80,
+        undistorted_copies=True,
+    )
+    assert config("--num-cameras", "3").num_cameras == 3
+    assert config("--lens-pool", "0").lens_pool is None  # 0: a lens per camera
+    with pytest.raises(ValueError, match="num-cameras"):
+        config("--num-cameras", "2", "3", "4")
+
+
+def test_cli_reports_bad_settings(tmp_path, capsys):
+    base = ["--out", str(tmp_path / "o"), "--motion", "01_01", "--no-progress"]
+    assert synth_main(base + ["--num-cameras", "2", "3", "4", "--rig", "random"]) == 2
+    assert "--num-cameras takes N or LO HI" in capsys.readouterr().err
+    assert synth_main(base + ["--jpeg-quality", "0"]) == 2
+    assert "jpeg_quality" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_training_script_flags_make_valid_configs():
+    """tools/train_default_weights.sh renders its datasets with lt-synth: its flags still parse."""
+    script = (REPO / "tools" / "train_default_weights.sh").read_text().replace("\\\n", " ")
+    commands = [
+        shlex.split(line.split("lt-synth ", 1)[1]) for line in script.splitlines() if "lt-synth " in line
+    ]
+    assert commands
+    for argv in commands:
+        config_from_args(synth_parser().parse_args(argv)).validate()
 
 
 def test_the_dataset_reader_crops_the_person(dataset):

@@ -1,5 +1,6 @@
 """Pose diversity for training sets: mirrored and limb-perturbed skeletons, and their use by the generator."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from lt_core import skeleton as sk
 from lt_core.datasets import h36m_format as fmt
 from lt_core.datasets import load_cmu_motion
+from lt_core.synth.config import SynthConfig
 from lt_core.synth.generate import MANIFEST_NAME, generate_dataset
 from lt_core.synth.poses import PIVOTS, mirror_pose, perturb_pose, random_rotations
 
@@ -44,9 +46,11 @@ def test_perturbed_poses_keep_bones_and_pelvis_and_move_the_limbs(poses):
     # Every limb end moves; the forearm direction turns by about the asked spread.
     for joint in ("right_wrist", "left_wrist", "right_ankle", "left_ankle", "head_top"):
         assert (np.linalg.norm(out[:, J[joint]] - poses[:, J[joint]], axis=-1) > 1.0).mean() > 0.9
+
     def shin(p):
         d = p[:, J["left_ankle"]] - p[:, J["left_knee"]]
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
     # The shin turns with the hip (0.8 sigma) and the knee (1 sigma): about 20-30 degrees.
     turn = np.degrees(np.arccos(np.clip(np.sum(shin(out) * shin(poses), -1), -1, 1)))
     assert 10.0 < np.median(turn) < 45.0
@@ -54,8 +58,11 @@ def test_perturbed_poses_keep_bones_and_pelvis_and_move_the_limbs(poses):
 
 def test_perturbation_raises_arms_the_capture_never_raises(poses):
     def raised(p):
-        return ((p[:, J["right_wrist"], 2] > p[:, J["head_top"], 2])
-                | (p[:, J["left_wrist"], 2] > p[:, J["head_top"], 2])).mean()
+        return (
+            (p[:, J["right_wrist"], 2] > p[:, J["head_top"], 2])
+            | (p[:, J["left_wrist"], 2] > p[:, J["head_top"], 2])
+        ).mean()
+
     assert raised(poses) == 0.0
     assert 0.05 < raised(perturb_pose(np.repeat(poses, 10, 0), np.random.default_rng(2), 20.0)) < 0.4
 
@@ -91,8 +98,10 @@ def test_mirror_swaps_sides_in_the_sagittal_plane(poses):
     assert np.allclose(mirror_pose(m), poses, atol=1e-9)
     # Bones keep their lengths and swap sides (a mirror is an isometry).
     assert np.allclose(np.sort(_bone_lengths(m), -1), np.sort(_bone_lengths(poses), -1), atol=1e-9)
-    assert np.allclose(np.linalg.norm(m[:, J["left_wrist"]] - m[:, J["left_elbow"]], axis=-1),
-                       np.linalg.norm(poses[:, J["right_wrist"]] - poses[:, J["right_elbow"]], axis=-1))
+    assert np.allclose(
+        np.linalg.norm(m[:, J["left_wrist"]] - m[:, J["left_elbow"]], axis=-1),
+        np.linalg.norm(poses[:, J["right_wrist"]] - poses[:, J["right_elbow"]], axis=-1),
+    )
     assert np.allclose(m[:, sk.PELVIS], poses[:, sk.PELVIS])
     # Heights are kept joint by joint with the labels swapped.
     assert np.allclose(m[..., 2], poses[:, list(sk.MIRROR), 2])
@@ -107,11 +116,16 @@ def test_mirror_swaps_sides_in_the_sagittal_plane(poses):
 
 
 def test_generator_renders_augmented_poses_of_the_same_scenes(tmp_path):
-    args = dict(motion="01_01", frames=2, every_nth=10, rig="h36m", num_rigs=1, seed=3, image_size=(96, 96),
-                progress=False)
-    plain = fmt.load_labels(generate_dataset(tmp_path / "plain", **args).labels_path)["table"]
-    mirrored = fmt.load_labels(generate_dataset(tmp_path / "mirror", mirror_prob=1.0, **args).labels_path)["table"]
-    jittered = generate_dataset(tmp_path / "jitter", pose_jitter_deg=20.0, **args)
+    config = SynthConfig(
+        motion="01_01", frames=2, every_nth=10, rig="h36m", num_rigs=1, seed=3, image_size=(96, 96)
+    )
+
+    def generate(name, **changes):
+        return generate_dataset(tmp_path / name, dataclasses.replace(config, **changes), progress=False)
+
+    plain = fmt.load_labels(generate("plain").labels_path)["table"]
+    mirrored = fmt.load_labels(generate("mirror", mirror_prob=1.0).labels_path)["table"]
+    jittered = generate("jitter", pose_jitter_deg=20.0)
     jitter_table = fmt.load_labels(jittered.labels_path)["table"]
     # Same scenes: only the pose differs, and it is the mirror / a bone-preserving change of it.
     assert np.array_equal(plain["frame_idx"], mirrored["frame_idx"])
@@ -124,5 +138,5 @@ def test_generator_renders_augmented_poses_of_the_same_scenes(tmp_path):
     manifest = json.loads((jittered.out_dir / MANIFEST_NAME).read_text())
     assert manifest["pose_jitter_deg"] == 20.0 and manifest["mirror_prob"] == 0.0
     for bad in (dict(mirror_prob=1.5), dict(pose_jitter_deg=-3.0)):
-        with pytest.raises(ValueError):
-            generate_dataset(tmp_path / "bad", **args, **bad)
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            generate("bad", **bad)

@@ -25,7 +25,9 @@ def look_at(center, target, up=(0.0, 0.0, 1.0)):
     return np.stack([x, y, z])
 
 
-def make_rig(num_views, rng, radius=4500.0, focal=1100.0, spread=2 * math.pi, height=(1000.0, 2000.0), target=900.0):
+def make_rig(
+    num_views, rng, radius=4500.0, focal=1100.0, spread=2 * math.pi, height=(1000.0, 2000.0), target=900.0
+):
     """(V, 3, 4) float64 Human3.6M-like projection matrices (mm) of cameras around the origin.
 
     Cameras sit at random angles within ``spread`` (radians) on a circle, looking at a point near
@@ -48,7 +50,9 @@ def make_points(shape, rng):
 
 def project(proj, points):
     """proj (..., V, 3, 4), points (..., 3) -> (..., V, 2)."""
-    h = (proj @ torch.cat([points, torch.ones_like(points[..., :1])], -1).unsqueeze(-2).unsqueeze(-1)).squeeze(-1)
+    h = (
+        proj @ torch.cat([points, torch.ones_like(points[..., :1])], -1).unsqueeze(-2).unsqueeze(-1)
+    ).squeeze(-1)
     return h[..., :2] / h[..., 2:]
 
 
@@ -71,7 +75,9 @@ def test_matches_opencv_two_views(rng, solver):
         proj = make_rig(2, rng)
         pts = make_points((50,), rng)
         obs = project(proj, pts) + torch.from_numpy(rng.normal(0, 3, (50, 2, 2)))
-        ref = cv2.triangulatePoints(proj[0].numpy(), proj[1].numpy(), obs[:, 0].T.numpy().copy(), obs[:, 1].T.numpy().copy())
+        ref = cv2.triangulatePoints(
+            proj[0].numpy(), proj[1].numpy(), obs[:, 0].T.numpy().copy(), obs[:, 1].T.numpy().copy()
+        )
         ref = torch.from_numpy((ref[:3] / ref[3]).T)
         out = triangulate_dlt(obs, proj, solver=solver)
         assert out.valid.all()
@@ -139,7 +145,9 @@ def test_weights_are_row_multipliers(rng):
     pts = make_points((20,), rng)
     obs = project(proj, pts) + torch.from_numpy(rng.normal(0, 5, (20, 3, 2)))
     base = triangulate_dlt(obs, proj).points
-    assert torch.allclose(triangulate_dlt(obs, proj, torch.full((20, 3), 2.0, dtype=obs.dtype)).points, base, atol=1e-8)
+    assert torch.allclose(
+        triangulate_dlt(obs, proj, torch.full((20, 3), 2.0, dtype=obs.dtype)).points, base, atol=1e-8
+    )
     w = torch.tensor([1.0, 3.0, 1.0], dtype=obs.dtype)
     other = triangulate_dlt(obs, proj, w).points
     assert (other - base).norm(dim=-1).max() > 0.1
@@ -173,7 +181,9 @@ def test_invalid_with_fewer_than_two_views(rng):
     proj = make_rig(3, rng)
     pts = make_points((4,), rng)
     obs = project(proj, pts)
-    mask = torch.tensor([[True, True, True], [True, False, False], [False, False, False], [False, True, True]])
+    mask = torch.tensor(
+        [[True, True, True], [True, False, False], [False, False, False], [False, True, True]]
+    )
     out = triangulate_dlt(obs, proj, view_mask=mask)
     assert out.valid.tolist() == [True, False, False, True]
     assert torch.isnan(out.points[1:3]).all() and torch.isfinite(out.points[[0, 3]]).all()
@@ -271,7 +281,9 @@ def test_bad_shapes():
 def test_reprojection_errors_by_hand():
     k = torch.tensor([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]], dtype=torch.float64)
     p0 = k @ torch.cat([torch.eye(3, dtype=torch.float64), torch.zeros(3, 1, dtype=torch.float64)], 1)
-    p1 = k @ torch.cat([torch.eye(3, dtype=torch.float64), torch.tensor([[-200.0], [0], [0]], dtype=torch.float64)], 1)
+    p1 = k @ torch.cat(
+        [torch.eye(3, dtype=torch.float64), torch.tensor([[-200.0], [0], [0]], dtype=torch.float64)], 1
+    )
     proj = torch.stack([p0, p1])
     point = torch.tensor([100.0, -50.0, 1000.0], dtype=torch.float64)
     # View 0 sees (370, 215), view 1 sees (270, 215).
@@ -296,7 +308,9 @@ def test_ransac_rejects_outlier_views(rng):
     bad = torch.zeros(j, 6, dtype=torch.bool)
     for i in range(j):
         bad[i, rng.choice(6, 2, replace=False)] = True
-    obs[bad] += torch.from_numpy(rng.uniform(150, 300, (int(bad.sum()), 2)) * rng.choice([-1, 1], (int(bad.sum()), 2)))
+    obs[bad] += torch.from_numpy(
+        rng.uniform(150, 300, (int(bad.sum()), 2)) * rng.choice([-1, 1], (int(bad.sum()), 2))
+    )
     plain = triangulate_dlt(obs, proj)
     assert (plain.points - pts).norm(dim=-1).median() > 50.0
     out = triangulate_ransac(obs, proj)

@@ -27,7 +27,7 @@ def test_joints_are_drawn_at_their_projections_and_invalid_ones_are_not():
     for j in range(NUM_JOINTS):
         x, y = uv[j]
         if 0 <= x < 320 and 0 <= y < 240 and j != 3:
-            assert (img[max(0, y - 1):y + 2, max(0, x - 1):x + 2] == ESTIMATE_RGB).all(axis=-1).any(), j
+            assert (img[max(0, y - 1) : y + 2, max(0, x - 1) : x + 2] == ESTIMATE_RGB).all(axis=-1).any(), j
     # Non-finite points are skipped, not drawn at the origin or crashing OpenCV.
     bad = cam.project(pose)
     bad[:] = np.nan

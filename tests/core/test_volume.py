@@ -91,7 +91,9 @@ def test_cube_rotation():
     step_i = rot[1, 1, 0, 0] - rot[1, 0, 0, 0]
     assert torch.allclose(step_i, torch.tensor([0.0, 1000.0 / 3, 0.0], dtype=torch.float64))
     # vertical_axis = 1 (CMU Panoptic) keeps y instead.
-    rot_y = cube_coordinates(centre, 1000.0, 4, rotation=torch.tensor([0.7, 0.3], dtype=torch.float64), vertical_axis=1)
+    rot_y = cube_coordinates(
+        centre, 1000.0, 4, rotation=torch.tensor([0.7, 0.3], dtype=torch.float64), vertical_axis=1
+    )
     assert torch.allclose(rot_y[..., 1], plain[..., 1]) and not torch.allclose(rot_y[..., 2], plain[..., 2])
 
 
@@ -173,7 +175,9 @@ def test_matches_reference_sampler_and_per_view_loop(rng):
             ref = bilinear_zero_padded(feats[bi, vi].numpy(), u, vv)
             assert np.allclose(vol[bi, vi].reshape(k, -1).numpy(), ref, atol=1e-9)
             covered += int((np.abs(ref) > 0).any(0).sum())
-            one = unproject_features(feats[bi : bi + 1, vi : vi + 1], proj[bi : bi + 1, vi : vi + 1], coords[bi : bi + 1])
+            one = unproject_features(
+                feats[bi : bi + 1, vi : vi + 1], proj[bi : bi + 1, vi : vi + 1], coords[bi : bi + 1]
+            )
             assert torch.allclose(one[0, 0], vol[bi, vi])
     # The test is not vacuous: most voxels see the images, some fall outside.
     assert 0.3 * b * v * 216 < covered < b * v * 216
@@ -222,7 +226,9 @@ def tiny_volumes():
         ],
         dtype=torch.float64,
     )
-    conf = torch.tensor([[[1.0, 2.0], [3.0, 1.0], [0.0, 1.0]], [[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]], dtype=torch.float64)
+    conf = torch.tensor(
+        [[[1.0, 2.0], [3.0, 1.0], [0.0, 1.0]], [[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]], dtype=torch.float64
+    )
     return vals.view(2, 3, 2, 1, 1, 2), conf
 
 
@@ -256,7 +262,10 @@ def test_aggregations_with_masks():
     out = {m: aggregate_volumes(vols, m, conf, view_mask=mask) for m in ("sum", "max", "softmax", "conf")}
     assert get(out["sum"]) == [[0.0, 7.0], [1.0, -1.0]]
     assert get(out["max"]) == [[1.0, 5.0], [1.0, 0.0]]
-    expected = [[softmax_by_hand([1, -1]), softmax_by_hand([2, 5])], [softmax_by_hand([0, 1]), softmax_by_hand([-1, 0])]]
+    expected = [
+        [softmax_by_hand([1, -1]), softmax_by_hand([2, 5])],
+        [softmax_by_hand([0, 1]), softmax_by_hand([-1, 0])],
+    ]
     assert np.allclose(get(out["softmax"]), expected)
     assert np.allclose(get(out["conf"]), [[1.0, 2.0], [1 / 3, -2 / 3]])
     for m, o in out.items():
@@ -283,7 +292,9 @@ def test_gradients_reach_features(rng, method):
     feats = torch.from_numpy(rng.normal(size=(b, v, k, H, W))).requires_grad_()
     conf = torch.from_numpy(rng.uniform(0.2, 1.0, (b, v, k))).requires_grad_()
     mask = torch.tensor([[True, False, True]])
-    out = aggregate_volumes(unproject_features(feats, proj, coords, view_mask=mask), method, conf, view_mask=mask)
+    out = aggregate_volumes(
+        unproject_features(feats, proj, coords, view_mask=mask), method, conf, view_mask=mask
+    )
     (out * torch.randn_like(out)).sum().backward()
     assert torch.isfinite(feats.grad).all()
     assert feats.grad[0, 0].abs().sum() > 0 and feats.grad[0, 2].abs().sum() > 0
@@ -291,7 +302,10 @@ def test_gradients_reach_features(rng, method):
     if method == "conf":
         assert conf.grad[0, 0].abs().sum() > 0 and conf.grad[0, 1].abs().sum() == 0
     if method in ("softmax", "conf"):
-        small = (feats.detach()[..., 8:12, 10:16].clone().requires_grad_(), conf.detach().clone().requires_grad_())
+        small = (
+            feats.detach()[..., 8:12, 10:16].clone().requires_grad_(),
+            conf.detach().clone().requires_grad_(),
+        )
         p_small = proj.clone()
         p_small[:, :, :2] -= torch.tensor([10.0, 8.0], dtype=torch.float64).view(2, 1) * p_small[:, :, 2:3]
 

@@ -7,7 +7,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from lt_core.models import PoseResNet, WeightsMismatchError, build_model, load_weights, read_checkpoint, save_weights
+from lt_core.models import (
+    PoseResNet,
+    WeightsMismatchError,
+    build_model,
+    load_weights,
+    read_checkpoint,
+    save_weights,
+)
 
 KEYS_DIR = Path(__file__).resolve().parents[1] / "data" / "reference_keys"
 
@@ -16,7 +23,11 @@ def randomised(model: torch.nn.Module, seed: int = 0) -> dict[str, torch.Tensor]
     """A state dict of ``model``'s layout with values that differ from its initialisation."""
     g = torch.Generator().manual_seed(seed)
     return {
-        k: (torch.randint(0, 100, v.shape, generator=g) if not v.is_floating_point() else torch.randn(v.shape, generator=g))
+        k: (
+            torch.randint(0, 100, v.shape, generator=g)
+            if not v.is_floating_point()
+            else torch.randn(v.shape, generator=g)
+        )
         for k, v in model.state_dict().items()
     }
 
@@ -62,7 +73,9 @@ def test_half_precision_file(tmp_path):
     assert sd["backbone.bn1.num_batches_tracked"].dtype == torch.int64
     dst = load_weights(build_model("tiny_vol_sum"), path)
     assert dst.backbone.conv1.weight.dtype == torch.float32
-    assert_state_equal(dst, state, atol=5e-3 * max(v.abs().max().item() for v in state.values() if v.is_floating_point()))
+    assert_state_equal(
+        dst, state, atol=5e-3 * max(v.abs().max().item() for v in state.values() if v.is_floating_point())
+    )
     # And the other way round: a float32 file into a float64 model.
     f64 = load_weights(build_model("tiny_vol_sum").double(), src.state_dict())
     assert f64.backbone.conv1.weight.dtype == torch.float64
@@ -126,7 +139,7 @@ def test_backbone_only_file_into_the_paper_model(tmp_path):
     keys = {}
     for line in (KEYS_DIR / "alg_noconf_keys.txt").read_text().splitlines():
         k, s = line.split(" ", 1)
-        keys[k[len("backbone."):]] = tuple(int(x) for x in s.strip("()").split(",") if x.strip())
+        keys[k[len("backbone.") :]] = tuple(int(x) for x in s.strip("()").split(",") if x.strip())
     keys["final_layer.weight"], keys["final_layer.bias"] = (20, 256, 1, 1), (20,)
     state = {
         k: torch.full(s, i % 97, dtype=torch.int64 if k.endswith("num_batches_tracked") else torch.float32)
@@ -142,8 +155,16 @@ def test_backbone_only_file_into_the_paper_model(tmp_path):
 def test_bare_backbone_takes_the_backbone_of_a_full_file():
     src = build_model("tiny_alg")
     state = randomised(src)
-    net = load_weights(PoseResNet(18, deconv_channels=32, alg_confidence_outputs=17,
-                                  confidence_conv_channels=(32, 32), confidence_fc_channels=(32, 32)), state)
+    net = load_weights(
+        PoseResNet(
+            18,
+            deconv_channels=32,
+            alg_confidence_outputs=17,
+            confidence_conv_channels=(32, 32),
+            confidence_fc_channels=(32, 32),
+        ),
+        state,
+    )
     assert torch.equal(net.layer1[0].conv1.weight, state["backbone.layer1.0.conv1.weight"])
 
 
@@ -163,8 +184,15 @@ def test_mismatch_errors_name_file_and_keys(tmp_path):
     # Non-strict tolerates missing / unexpected keys, never a shape mismatch.
     noconf = build_model("tiny_alg_noconf")
     load_weights(noconf, path, strict=False)
-    with pytest.raises(WeightsMismatchError, match=r"shape mismatch.*backbone\.conv1\.weight: file \(32, 3, 7, 7\) vs model \(64, 3, 7, 7\)"):
-        load_weights(build_model("tiny_alg"), save_weights(build_model("live_alg"), tmp_path / "live.pth"), strict=False)
+    with pytest.raises(
+        WeightsMismatchError,
+        match=r"shape mismatch.*backbone\.conv1\.weight: file \(32, 3, 7, 7\) vs model \(64, 3, 7, 7\)",
+    ):
+        load_weights(
+            build_model("tiny_alg"),
+            save_weights(build_model("live_alg"), tmp_path / "live.pth"),
+            strict=False,
+        )
 
 
 def test_backbone_only_mismatch(tmp_path):

@@ -50,6 +50,7 @@ try:
     import rclpy.context
     import rclpy.executors
     import rclpy.node
+
     import lt_msgs.msg  # noqa: F401  (built by colcon: proves the workspace is sourced)
 except ImportError as exc:  # pragma: no cover - depends on the shell
     raise ImportError(
@@ -86,8 +87,10 @@ def claim_domain_id(start_offset: int = 0) -> tuple[int, object]:
             lock.close()
             continue
         return domain, lock
-    raise RuntimeError(f"all ROS domain ids {DOMAIN_MIN}..{DOMAIN_MAX} are held by other test processes "
-                       f"(lock files in {_LOCK_DIR})")
+    raise RuntimeError(
+        f"all ROS domain ids {DOMAIN_MIN}..{DOMAIN_MAX} are held by other test processes "
+        f"(lock files in {_LOCK_DIR})"
+    )
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -142,7 +145,12 @@ def ros_context(ros_test_env):
 @pytest.fixture
 def ros_node(ros_context, request):
     """A node (unique name) in ``ros_context``."""
-    name = "test_" + "".join(ch if ch.isalnum() else "_" for ch in request.node.name)[:40] + "_" + uuid.uuid4().hex[:6]
+    name = (
+        "test_"
+        + "".join(ch if ch.isalnum() else "_" for ch in request.node.name)[:40]
+        + "_"
+        + uuid.uuid4().hex[:6]
+    )
     node = rclpy.create_node(name, context=ros_context)
     try:
         yield node
@@ -226,8 +234,14 @@ def spawn_ros_process(request, tmp_path, ros_test_env):
         child_env["PYTHONUNBUFFERED"] = "1"  # the log shows everything up to a crash or a kill
         child_env.update(env or {})
         with open(log_path, "wb") as log:
-            proc = subprocess.Popen([sys.executable, *args], stdout=log, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, env=child_env, cwd=cwd or REPO_ROOT)
+            proc = subprocess.Popen(
+                [sys.executable, *args],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=child_env,
+                cwd=cwd or REPO_ROOT,
+            )
         proc.log_path = log_path
         proc.read_output = lambda: log_path.read_text(errors="replace")
         procs.append(proc)

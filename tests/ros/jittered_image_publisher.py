@@ -34,7 +34,9 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--stop", default=None, help="topic that stops after --frames")
     parser.add_argument("--after-stop", type=int, default=0)
-    parser.add_argument("--period", type=float, default=0.02, help="seconds between frames (stamps and pacing)")
+    parser.add_argument(
+        "--period", type=float, default=0.02, help="seconds between frames (stamps and pacing)"
+    )
     parser.add_argument("--jitter", type=float, default=0.003, help="largest stamp offset, seconds")
     parser.add_argument("--base-ns", type=int, default=1_700_000_000 * 10**9)
     parser.add_argument("--seed", type=int, default=0)

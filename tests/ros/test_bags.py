@@ -28,8 +28,23 @@ def dataset(tmp_path_factory):
 def bag(dataset, tmp_path_factory):
     root, labels = dataset
     out = tmp_path_factory.mktemp("bags") / "raw"
-    assert bag_tools.main(["from-h36m", "--root", str(root), "--subject", labels["subject_names"][0],
-                           "--action", labels["action_names"][0], "--out", str(out), "--no-progress"]) == 0
+    assert (
+        bag_tools.main(
+            [
+                "from-h36m",
+                "--root",
+                str(root),
+                "--subject",
+                labels["subject_names"][0],
+                "--action",
+                labels["action_names"][0],
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -50,7 +65,11 @@ def test_from_h36m_bag_contents(dataset, bag):
     assert all(c == r or c == "cam_" + r for c, r in zip(cams, raw_cams))
     assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.mcap"))
     types, msgs = _read(bag)
-    expected = {f"/{c}/image_raw" for c in cams} | {f"/{c}/camera_info" for c in cams} | {"/camera_rig", "/ground_truth/skeleton"}
+    expected = (
+        {f"/{c}/image_raw" for c in cams}
+        | {f"/{c}/camera_info" for c in cams}
+        | {"/camera_rig", "/ground_truth/skeleton"}
+    )
     assert set(types) == expected
     assert types["/camera_rig"] == "lt_msgs/msg/CameraRig"
     meta = (bag / "metadata.yaml").read_text()
@@ -77,8 +96,18 @@ def test_from_h36m_bag_contents(dataset, bag):
         assert info.distortion_model == "plumb_bob" and (info.width, info.height) == (160, 160)
         # The first image decodes to the stored JPEG's pixels.
         import cv2
-        jpg = cv2.imread(str(fmt.image_path(root, labels["subject_names"][0], labels["action_names"][0],
-                                            raw_cams[c_idx], int(frames[0]))))
+
+        jpg = cv2.imread(
+            str(
+                fmt.image_path(
+                    root,
+                    labels["subject_names"][0],
+                    labels["action_names"][0],
+                    raw_cams[c_idx],
+                    int(frames[0]),
+                )
+            )
+        )
         np.testing.assert_array_equal(np.asarray(imgs[0][1].data).reshape(160, 160, 3), jpg[:, :, ::-1])
     rigs = msgs["/camera_rig"]
     assert len(rigs) == 1
@@ -92,7 +121,7 @@ def test_from_h36m_bag_contents(dataset, bag):
     sks = msgs["/ground_truth/skeleton"]
     assert [t for t, _ in sks] == want_ns
     rows = labels["table"][np.argsort(labels["table"]["frame_idx"])]
-    for (t, sk), row in zip(sks, rows):
+    for (_, sk), row in zip(sks, rows):
         pos = np.array([[p.x, p.y, p.z] for p in sk.positions])
         np.testing.assert_allclose(pos, row["keypoints"] / 1000.0, atol=1e-6)
         assert len(sk.joint_names) == 17 and all(sk.valid)
@@ -101,15 +130,31 @@ def test_from_h36m_bag_contents(dataset, bag):
 def test_compressed_and_synthetic_defaults(dataset, tmp_path):
     root, labels = dataset
     out = tmp_path / "jpeg"
-    assert bag_tools.main(["from-synthetic", "--root", str(root), "--compressed", "--rate", "25",
-                           "--out", str(out), "--no-progress"]) == 0
+    assert (
+        bag_tools.main(
+            [
+                "from-synthetic",
+                "--root",
+                str(root),
+                "--compressed",
+                "--rate",
+                "25",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     types, msgs = _read(out)
     cam = labels["camera_names"][0]
     topic = f"/{bag_tools.ros_camera_name(cam)}/image_raw/compressed"
     assert types[topic] == "sensor_msgs/msg/CompressedImage"
     frames = np.sort(labels["table"]["frame_idx"])
     assert [t for t, _ in msgs[topic]] == [int(round(f / 25.0 * NS)) for f in frames]
-    stored = fmt.image_path(root, labels["subject_names"][0], labels["action_names"][0], cam, int(frames[0])).read_bytes()
+    stored = fmt.image_path(
+        root, labels["subject_names"][0], labels["action_names"][0], cam, int(frames[0])
+    ).read_bytes()
     assert bytes(msgs[topic][0][1].data) == stored and msgs[topic][0][1].format == "jpeg"
 
 
@@ -118,7 +163,12 @@ def test_bench_decode_times_the_sets_of_a_bag(dataset, bag, tmp_path, capsys):
 
     root, labels = dataset
     out = tmp_path / "jpeg"
-    assert bag_tools.main(["from-synthetic", "--root", str(root), "--compressed", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        bag_tools.main(
+            ["from-synthetic", "--root", str(root), "--compressed", "--out", str(out), "--no-progress"]
+        )
+        == 0
+    )
     sets = bench_decode.read_image_sets(out, max_sets=10)
     n_cams = len(labels["camera_names"])
     assert len(sets) == 3 and all(len(s) == n_cams for s in sets)  # 3 frames, every camera
@@ -145,11 +195,39 @@ def test_errors(dataset, tmp_path, capsys):
     assert bag_tools.main(base + ["--subject", labels["subject_names"][0], "--action", "Nope-1"]) == 2
     err = capsys.readouterr().err
     assert "unknown action 'Nope-1'" in err and labels["action_names"][0] in err
-    assert bag_tools.main(["from-h36m", "--root", str(tmp_path / "missing"), "--subject", "S1", "--action", "a",
-                           "--out", str(tmp_path / "y")]) == 2
+    assert (
+        bag_tools.main(
+            [
+                "from-h36m",
+                "--root",
+                str(tmp_path / "missing"),
+                "--subject",
+                "S1",
+                "--action",
+                "a",
+                "--out",
+                str(tmp_path / "y"),
+            ]
+        )
+        == 2
+    )
     assert "does not exist" in capsys.readouterr().err
-    assert bag_tools.main(["from-h36m", "--root", str(tmp_path), "--subject", "S1", "--action", "a",
-                           "--out", str(tmp_path / "z")]) == 2
+    assert (
+        bag_tools.main(
+            [
+                "from-h36m",
+                "--root",
+                str(tmp_path),
+                "--subject",
+                "S1",
+                "--action",
+                "a",
+                "--out",
+                str(tmp_path / "z"),
+            ]
+        )
+        == 2
+    )
     assert "labels file not found" in capsys.readouterr().err
     assert bag_tools.main(["play", "--bag", str(tmp_path / "nobag")]) == 2
     assert not (tmp_path / "x").exists()
@@ -164,11 +242,19 @@ def test_restamp_rewrites_header_stamp():
     from builtin_interfaces.msg import Time
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Header
+
     from lt_msgs.msg import Skeleton3D
 
-    raw = serialize_message(Skeleton3D(header=Header(stamp=Time(sec=1, nanosec=2), frame_id="world"), method="m"))
+    raw = serialize_message(
+        Skeleton3D(header=Header(stamp=Time(sec=1, nanosec=2), frame_id="world"), method="m")
+    )
     out = deserialize_message(bag_tools._restamp(raw, 7 * NS + 123), Skeleton3D)
-    assert (out.header.stamp.sec, out.header.stamp.nanosec, out.header.frame_id, out.method) == (7, 123, "world", "m")
+    assert (out.header.stamp.sec, out.header.stamp.nanosec, out.header.frame_id, out.method) == (
+        7,
+        123,
+        "world",
+        "m",
+    )
 
 
 @pytest.mark.parametrize("restamp", [False, True])
@@ -187,17 +273,33 @@ def test_play_round_trip(bag, ros_node, spawn_ros_process, wait_for, restamp):
                 stamps_by_topic[topic].append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec)
             if topic == "/ground_truth/skeleton":
                 stamps.append(msg.header.stamp.sec * NS + msg.header.stamp.nanosec)
+
         return f
 
     for topic, msgtype in types.items():
         qos = bag_tools._qos_for(topic, msgtype)
         ros_node.create_subscription(bag_tools.rclpy_type(msgtype), topic, cb(topic), qos)
     t_start = time.time_ns()
-    proc = spawn_ros_process(["-m", "learnable_triangulation.bag_tools", "play", "--bag", str(bag),
-                              "--rate", "0.1", "--wait-subscribers", "15", *(["--restamp"] if restamp else [])],
-                             name="player")
-    ok = wait_for(lambda: all(n >= (1 if t == "/camera_rig" else 3) for t, n in counts.items()), timeout=30,
-                  spin_node=ros_node)
+    proc = spawn_ros_process(
+        [
+            "-m",
+            "learnable_triangulation.bag_tools",
+            "play",
+            "--bag",
+            str(bag),
+            "--rate",
+            "0.1",
+            "--wait-subscribers",
+            "15",
+            *(["--restamp"] if restamp else []),
+        ],
+        name="player",
+    )
+    ok = wait_for(
+        lambda: all(n >= (1 if t == "/camera_rig" else 3) for t, n in counts.items()),
+        timeout=30,
+        spin_node=ros_node,
+    )
     assert ok, (counts, proc.read_output())
     assert counts["/camera_rig"] == 1
     assert len(stamps) == 3 and stamps == sorted(stamps)
@@ -218,19 +320,36 @@ def test_play_round_trip(bag, ros_node, spawn_ros_process, wait_for, restamp):
 
 def test_record_and_eval(bag, tmp_path, ros_node, spawn_ros_process, wait_for):
     from rclpy.qos import QoSProfile
+
     from lt_msgs.msg import Skeleton3D
 
     _, msgs = _read(bag)
     gt_pub = ros_node.create_publisher(Skeleton3D, "/ground_truth/skeleton", QoSProfile(depth=10))
     pred_pub = ros_node.create_publisher(Skeleton3D, "/triangulation_node/skeleton", QoSProfile(depth=10))
     out = tmp_path / "rec"
-    proc = spawn_ros_process(["-m", "learnable_triangulation.bag_tools", "record", "--out", str(out), "--topics",
-                              "/ground_truth/skeleton", "/triangulation_node/skeleton", "--duration", "40"],
-                             name="recorder")
-    assert wait_for(lambda: gt_pub.get_subscription_count() > 0 and pred_pub.get_subscription_count() > 0,
-                    timeout=30, spin_node=ros_node), proc.read_output()
+    proc = spawn_ros_process(
+        [
+            "-m",
+            "learnable_triangulation.bag_tools",
+            "record",
+            "--out",
+            str(out),
+            "--topics",
+            "/ground_truth/skeleton",
+            "/triangulation_node/skeleton",
+            "--duration",
+            "40",
+        ],
+        name="recorder",
+    )
+    assert wait_for(
+        lambda: gt_pub.get_subscription_count() > 0 and pred_pub.get_subscription_count() > 0,
+        timeout=30,
+        spin_node=ros_node,
+    ), proc.read_output()
     from geometry_msgs.msg import Point
     from rclpy.serialization import deserialize_message, serialize_message
+
     ts = bag_tools.make_typestore()
     for _, sk in msgs["/ground_truth/skeleton"]:
         # rosbags message -> rclpy message through CDR
@@ -250,8 +369,21 @@ def test_record_and_eval(bag, tmp_path, ros_node, spawn_ros_process, wait_for):
     r = bag_tools.evaluate_bag(out)
     assert r["matched"] == 3 and r["predictions"] == 4 and r["ground_truth"] == 3
     assert r["mpjpe_mm"] == pytest.approx(10.0, abs=1e-3)
-    res = subprocess.run([sys.executable, "-m", "learnable_triangulation.bag_tools", "eval", "--bag", str(out),
-                          "--topic", "/ground_truth/skeleton"], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "learnable_triangulation.bag_tools",
+            "eval",
+            "--bag",
+            str(out),
+            "--topic",
+            "/ground_truth/skeleton",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 0 and "MPJPE 0.00 mm over 3 matched" in res.stdout, res.stderr
     assert bag_tools.main(["eval", "--bag", str(out), "--topic", "/nope"]) == 2
 
@@ -267,14 +399,31 @@ def test_play_loop_with_start_offset(bag, ros_node, spawn_ros_process, wait_for)
     # The player waits for a subscriber on every topic of the bag.
     for topic, msgtype in types.items():
         if topic != "/ground_truth/skeleton":
-            ros_node.create_subscription(bag_tools.rclpy_type(msgtype), topic, lambda m: None,
-                                         bag_tools._qos_for(topic, msgtype))
-    ros_node.create_subscription(Skeleton3D, "/ground_truth/skeleton",
-                                 lambda m: stamps.append(m.header.stamp.sec * NS + m.header.stamp.nanosec),
-                                 bag_tools._qos_for("/ground_truth/skeleton", "lt_msgs/msg/Skeleton3D"))
+            ros_node.create_subscription(
+                bag_tools.rclpy_type(msgtype), topic, lambda m: None, bag_tools._qos_for(topic, msgtype)
+            )
+    ros_node.create_subscription(
+        Skeleton3D,
+        "/ground_truth/skeleton",
+        lambda m: stamps.append(m.header.stamp.sec * NS + m.header.stamp.nanosec),
+        bag_tools._qos_for("/ground_truth/skeleton", "lt_msgs/msg/Skeleton3D"),
+    )
     # The first frame is at the bag's start; 10 ms in skips it, every pass plays frames 2 and 3.
-    proc = spawn_ros_process(["-m", "learnable_triangulation.bag_tools", "play", "--bag", str(bag), "--loop",
-                              "--start-offset", "0.01", "--wait-subscribers", "15"], name="looper")
+    proc = spawn_ros_process(
+        [
+            "-m",
+            "learnable_triangulation.bag_tools",
+            "play",
+            "--bag",
+            str(bag),
+            "--loop",
+            "--start-offset",
+            "0.01",
+            "--wait-subscribers",
+            "15",
+        ],
+        name="looper",
+    )
     assert wait_for(lambda: len(stamps) >= 6, timeout=30, spin_node=ros_node), (stamps, proc.read_output())
     assert stamps[:6] == gt[1:] * 3
     proc.send_signal(signal.SIGINT)

@@ -56,7 +56,9 @@ def raw_image(encoding, width, height, step, data) -> Image:
 # --- images -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("encoding,channels,order", [("rgb8", 3, "rgb"), ("bgr8", 3, "bgr"), ("mono8", 1, "mono")])
+@pytest.mark.parametrize(
+    "encoding,channels,order", [("rgb8", 3, "rgb"), ("bgr8", 3, "bgr"), ("mono8", 1, "mono")]
+)
 def test_image_round_trip_is_a_read_only_view(rng, encoding, channels, order):
     shape = (7, 5) if channels == 1 else (7, 5, channels)
     arr = rng.integers(0, 256, shape, dtype=np.uint8)
@@ -128,27 +130,42 @@ def test_yuv422_with_row_padding_and_rgb_encoding():
     flat[:] = (200, 40, 90)
     msg = numpy_to_image(flat, "uyvy")
     assert msg.step == 16
-    padded = np.concatenate([np.frombuffer(msg.data, np.uint8).reshape(4, 16), np.full((4, 4), 7, np.uint8)], 1)
+    padded = np.concatenate(
+        [np.frombuffer(msg.data, np.uint8).reshape(4, 16), np.full((4, 4), 7, np.uint8)], 1
+    )
     out, _ = image_to_numpy(raw_image("uyvy", 8, 4, 20, padded.tobytes()))
     assert np.abs(out.astype(int) - flat).max() <= 3
 
 
-@pytest.mark.parametrize("fields,pattern", [
-    (("rgb16", 2, 2, 12, 24), r"unsupported image encoding 'rgb16'"),
-    (("RGB8", 2, 2, 6, 12), r"unsupported image encoding 'RGB8'"),
-    (("rgb8", 0, 2, 0, 0), r"rgb8 image has zero size \(0x2\)"),
-    (("mono8", 4, 3, 3, 9), r"step 3 is less than width \* 1 = 4"),
-    (("bgr8", 2, 3, 6, 17), r"truncated, 17 bytes instead of step \* height = 18"),
-    (("bgr8", 2, 3, 6, 19), r"too long, 19 bytes"),
-    (("uyvy", 3, 2, 6, 12), r"uyvy image has odd width 3"),
-])
+@pytest.mark.parametrize(
+    "fields,pattern",
+    [
+        (("rgb16", 2, 2, 12, 24), r"unsupported image encoding 'rgb16'"),
+        (("RGB8", 2, 2, 6, 12), r"unsupported image encoding 'RGB8'"),
+        (("rgb8", 0, 2, 0, 0), r"rgb8 image has zero size \(0x2\)"),
+        (("mono8", 4, 3, 3, 9), r"step 3 is less than width \* 1 = 4"),
+        (("bgr8", 2, 3, 6, 17), r"truncated, 17 bytes instead of step \* height = 18"),
+        (("bgr8", 2, 3, 6, 19), r"too long, 19 bytes"),
+        (("uyvy", 3, 2, 6, 12), r"uyvy image has odd width 3"),
+    ],
+)
 def test_bad_images_raise_clear_errors(fields, pattern):
     encoding, width, height, step, size = fields
     with pytest.raises(ImageConversionError, match=pattern):
         image_to_numpy(raw_image(encoding, width, height, step, bytes(size)))
 
 
-BPP = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "uyvy": 2, "yuv422": 2, "yuyv": 2, "yuv422_yuy2": 2}
+BPP = {
+    "rgb8": 3,
+    "bgr8": 3,
+    "rgba8": 4,
+    "bgra8": 4,
+    "mono8": 1,
+    "uyvy": 2,
+    "yuv422": 2,
+    "yuyv": 2,
+    "yuv422_yuy2": 2,
+}
 UNKNOWN_ENCODINGS = ["", "RGB8", "rgb16", "mono16", "bayer_rggb8", "16UC1", "jpeg", "nv21", "rgb8 "]
 
 
@@ -171,8 +188,14 @@ def test_property_random_image_fields(encoding, width, height, step_delta, size_
     data = np.random.default_rng(seed).integers(0, 256, size, dtype=np.uint8).tobytes()
     msg = raw_image(encoding, width, height, step, data)
     msg.is_bigendian = is_bigendian
-    should_work = (encoding in BPP and width > 0 and height > 0 and step >= width * bpp and size == step * height
-                   and not (bpp == 2 and width % 2))
+    should_work = (
+        encoding in BPP
+        and width > 0
+        and height > 0
+        and step >= width * bpp
+        and size == step * height
+        and not (bpp == 2 and width % 2)
+    )
     try:
         out, order = image_to_numpy(msg)
     except ImageConversionError as exc:
@@ -233,7 +256,9 @@ def test_sixteen_bit_png_is_scaled_to_eight_bit_and_compressed_depth_is_rejected
     np.testing.assert_array_equal(out, (a >> 8).astype(np.uint8))
     # image_transport's compressedDepth puts a 12-byte header before the PNG.
     with pytest.raises(ImageConversionError, match="could not be decoded"):
-        compressed_image_to_numpy(CompressedImage(format="16UC1; compressedDepth png", data=bytes(12) + buf.tobytes()))
+        compressed_image_to_numpy(
+            CompressedImage(format="16UC1; compressedDepth png", data=bytes(12) + buf.tobytes())
+        )
 
 
 @pytest.mark.parametrize("data", [b"", b"not an image at all", b"\xff\xd8\xff\xe0" + bytes(50)])
@@ -247,11 +272,13 @@ def test_decode_images_keeps_order_and_puts_errors_in_place(threads):
     import concurrent.futures
 
     bgr = smooth_image()
-    msgs = [numpy_to_compressed(bgr, format="png"),
-            CompressedImage(format="jpeg", data=b"not an image at all"),
-            numpy_to_image(bgr[..., ::-1].copy(), "rgb8"),
-            Image(encoding="32FC1", width=2, height=2, step=8, data=bytes(16)),
-            numpy_to_compressed(bgr[..., 0].copy(), format="png")]
+    msgs = [
+        numpy_to_compressed(bgr, format="png"),
+        CompressedImage(format="jpeg", data=b"not an image at all"),
+        numpy_to_image(bgr[..., ::-1].copy(), "rgb8"),
+        Image(encoding="32FC1", width=2, height=2, step=8, data=bytes(16)),
+        numpy_to_compressed(bgr[..., 0].copy(), format="png"),
+    ]
     pool = concurrent.futures.ThreadPoolExecutor(threads) if threads > 1 else None
     try:
         out = decode_images(msgs, pool)
@@ -279,14 +306,17 @@ def test_truncated_jpeg_is_rejected_or_decoded_not_crashing():
         assert img.shape == (48, 64, 3) and order == "bgr"  # libjpeg may fill in a partial image
 
 
-@pytest.mark.parametrize("array,encoding", [
-    (np.zeros((4, 4, 3), np.float32), "rgb8"),
-    (np.zeros((4, 4), np.uint8), "rgb8"),
-    (np.zeros((4, 4, 3), np.uint8), "mono8"),
-    (np.zeros((0, 4, 3), np.uint8), "rgb8"),
-    (np.zeros((4, 3, 3), np.uint8), "uyvy"),
-    (np.zeros((4, 4, 3), np.uint8), "bayer_rggb8"),
-])
+@pytest.mark.parametrize(
+    "array,encoding",
+    [
+        (np.zeros((4, 4, 3), np.float32), "rgb8"),
+        (np.zeros((4, 4), np.uint8), "rgb8"),
+        (np.zeros((4, 4, 3), np.uint8), "mono8"),
+        (np.zeros((0, 4, 3), np.uint8), "rgb8"),
+        (np.zeros((4, 3, 3), np.uint8), "uyvy"),
+        (np.zeros((4, 4, 3), np.uint8), "bayer_rggb8"),
+    ],
+)
 def test_numpy_to_image_rejects_wrong_arrays(array, encoding):
     with pytest.raises(ImageConversionError):
         numpy_to_image(array, encoding)
@@ -302,12 +332,25 @@ def test_image_message_survives_serialisation():
 # --- cameras ----------------------------------------------------------------------------------
 
 
-def make_camera(name="cam", unit="mm", rvec=(0.1, -0.4, 0.2), centre=(1500.0, -200.0, 900.0),
-                dist=(-0.2, 0.05, 1e-3, -2e-3, 0.01)):
+def make_camera(
+    name="cam",
+    unit="mm",
+    rvec=(0.1, -0.4, 0.2),
+    centre=(1500.0, -200.0, 900.0),
+    dist=(-0.2, 0.05, 1e-3, -2e-3, 0.01),
+):
     R, _ = cv2.Rodrigues(np.array(rvec, dtype=np.float64))
     t = -R @ np.array(centre, dtype=np.float64)
-    return Camera(name=name, K=[[1145.0, 0, 512.5], [0, 1143.8, 515.4], [0, 0, 1]], R=R, t=t, dist=list(dist),
-                  width=1000, height=1002, unit=unit)
+    return Camera(
+        name=name,
+        K=[[1145.0, 0, 512.5], [0, 1143.8, 515.4], [0, 0, 1]],
+        R=R,
+        t=t,
+        dist=list(dist),
+        width=1000,
+        height=1002,
+        unit=unit,
+    )
 
 
 def test_camera_info_round_trip():
@@ -358,12 +401,24 @@ def valid_camera_info(draw) -> dict:
         # At least one binned pixel must remain in each direction.
         ex, ey = max(bx, 1), max(by, 1)
         x0, y0 = draw(st.integers(0, width - ex)), draw(st.integers(0, height - ey))
-        roi.update(x_offset=x0, y_offset=y0, width=draw(st.one_of(st.just(0), st.integers(ex, width - x0))),
-                   height=draw(st.one_of(st.just(0), st.integers(ey, height - y0))))
-    return dict(width=width, height=height, distortion_model=model, d=d, k=k,
-                r=draw(st.sampled_from([[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0] * 9])),
-                p=k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0],
-                binning_x=bx, binning_y=by, roi=roi)
+        roi.update(
+            x_offset=x0,
+            y_offset=y0,
+            width=draw(st.one_of(st.just(0), st.integers(ex, width - x0))),
+            height=draw(st.one_of(st.just(0), st.integers(ey, height - y0))),
+        )
+    return dict(
+        width=width,
+        height=height,
+        distortion_model=model,
+        d=d,
+        k=k,
+        r=draw(st.sampled_from([[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0] * 9])),
+        p=k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0],
+        binning_x=bx,
+        binning_y=by,
+        roi=roi,
+    )
 
 
 BAD_FLOATS = st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -1.0, 1e308])
@@ -396,7 +451,10 @@ def mutation(draw):
         def apply(f):
             f[field] = value
     elif kind == "roi":
-        key, value = draw(st.sampled_from(["x_offset", "y_offset", "width", "height"])), draw(st.integers(0, 10000))
+        key, value = (
+            draw(st.sampled_from(["x_offset", "y_offset", "width", "height"])),
+            draw(st.integers(0, 10000)),
+        )
 
         def apply(f):
             f["roi"][key] = value
@@ -405,12 +463,17 @@ def mutation(draw):
 
         def apply(f):
             f[field] = value
+
     return kind, apply
 
 
 @SETTINGS
-@given(fields=valid_camera_info(), mutations=st.lists(mutation(), max_size=3), as_message=st.booleans(),
-       use_rectified=st.booleans())
+@given(
+    fields=valid_camera_info(),
+    mutations=st.lists(mutation(), max_size=3),
+    as_message=st.booleans(),
+    use_rectified=st.booleans(),
+)
 def test_property_random_camera_info(fields, mutations, as_message, use_rectified):
     for _, apply in mutations:
         apply(fields)
@@ -437,14 +500,17 @@ def test_property_random_camera_info(fields, mutations, as_message, use_rectifie
 # --- rigs -------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("R", [
-    np.eye(3),
-    np.diag([1.0, -1.0, -1.0]),  # 180 degrees about x: trace -1
-    np.diag([-1.0, 1.0, -1.0]),
-    np.diag([-1.0, -1.0, 1.0]),
-    cv2.Rodrigues(np.array([0.3, -2.9, 0.4]))[0],
-    cv2.Rodrigues(np.array([1e-9, 0.0, 0.0]))[0],
-])
+@pytest.mark.parametrize(
+    "R",
+    [
+        np.eye(3),
+        np.diag([1.0, -1.0, -1.0]),  # 180 degrees about x: trace -1
+        np.diag([-1.0, 1.0, -1.0]),
+        np.diag([-1.0, -1.0, 1.0]),
+        cv2.Rodrigues(np.array([0.3, -2.9, 0.4]))[0],
+        cv2.Rodrigues(np.array([1e-9, 0.0, 0.0]))[0],
+    ],
+)
 def test_quaternion_round_trip(R):
     q = rotation_to_quaternion(R)
     assert abs(np.linalg.norm(q) - 1) < 1e-12 and q[3] >= 0
@@ -464,16 +530,22 @@ def test_bad_quaternions_are_rejected(q):
 
 
 def test_rig_round_trip_and_pose_convention():
-    cams = {n: make_camera(n, rvec=rv, centre=c) for n, rv, c in [
-        ("a", (0.1, -0.4, 0.2), (1500.0, -200.0, 900.0)),
-        ("b", (2.0, 0.5, -1.0), (-3000.0, 2500.0, 1200.0)),
-        ("c", (0.0, math.pi, 0.0), (0.0, 4000.0, 1000.0)),
-    ]}
+    cams = {
+        n: make_camera(n, rvec=rv, centre=c)
+        for n, rv, c in [
+            ("a", (0.1, -0.4, 0.2), (1500.0, -200.0, 900.0)),
+            ("b", (2.0, 0.5, -1.0), (-3000.0, 2500.0, 1200.0)),
+            ("c", (0.0, math.pi, 0.0), (0.0, 4000.0, 1000.0)),
+        ]
+    }
     header = Header(frame_id="world", stamp=Time(sec=12, nanosec=34))
     rig = cameras_to_rig(cams, header)
     rig = deserialize_message(serialize_message(rig), CameraRig)
     assert [c.name for c in rig.cameras] == ["a", "b", "c"]
-    assert rig.cameras[1].info.header.frame_id == "b_optical_frame" and rig.cameras[1].info.header.stamp.sec == 12
+    assert (
+        rig.cameras[1].info.header.frame_id == "b_optical_frame"
+        and rig.cameras[1].info.header.stamp.sec == 12
+    )
     # The message is in metres and follows CameraCalibration.msg: x_cam = R_pose^T (X - position).
     X_mm = np.array([100.0, 200.0, 1700.0])
     for cal in rig.cameras:
@@ -482,7 +554,9 @@ def test_rig_round_trip_and_pose_convention():
         np.testing.assert_allclose(pos, cam.center / 1000.0, atol=1e-12)
         o = cal.pose.orientation
         R_pose = quaternion_to_rotation(o.x, o.y, o.z, o.w)
-        np.testing.assert_allclose(R_pose.T @ (X_mm / 1000.0 - pos), cam.world_to_camera(X_mm) / 1000.0, atol=1e-9)
+        np.testing.assert_allclose(
+            R_pose.T @ (X_mm / 1000.0 - pos), cam.world_to_camera(X_mm) / 1000.0, atol=1e-9
+        )
     back_mm = rig_to_cameras(rig, unit="mm")
     back_m = rig_to_cameras(rig)
     for name, cam in cams.items():
@@ -520,7 +594,9 @@ def test_rig_errors():
 # --- stamps -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("ns", [0, 1, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789, (2**31 - 1) * 10**9])
+@pytest.mark.parametrize(
+    "ns", [0, 1, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789, (2**31 - 1) * 10**9]
+)
 def test_stamp_round_trip(ns):
     stamp = ns_to_stamp(ns)
     assert 0 <= stamp.nanosec < 10**9
@@ -548,13 +624,18 @@ def make_result(unit="mm", n_views=4):
     kp[~valid] = np.nan
     conf = np.linspace(0.0, 1.0, j)
     return PoseResult(
-        keypoints_3d=kp, confidences=conf, valid=valid,
+        keypoints_3d=kp,
+        confidences=conf,
+        valid=valid,
         keypoints_2d=np.full((n_views, j, 2), np.nan),
         view_used=np.array([True, False, True, False])[:n_views],
         view_status=["ok", "missing", "ok", "no_person"][:n_views],
         reprojection_errors=np.array([1.5, np.nan, 0.25, np.nan])[:n_views],
-        boxes=np.full((n_views, 4), np.nan), box_source="coarse",
-        method="algebraic", model="h36m_algebraic", unit=unit,
+        boxes=np.full((n_views, 4), np.nan),
+        box_source="coarse",
+        method="algebraic",
+        model="h36m_algebraic",
+        unit=unit,
     )
 
 
@@ -569,7 +650,12 @@ def test_pose_array_in_metres_with_nan_for_invalid():
             np.testing.assert_allclose(xyz, result.keypoints_3d[j] / 1000.0)
         else:
             assert all(math.isnan(v) for v in xyz)
-        assert (pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w) == (0, 0, 0, 1)
+        assert (pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w) == (
+            0,
+            0,
+            0,
+            1,
+        )
     metres = pose_result_to_pose_array(make_result(unit="m"), header)
     assert metres.poses[0].position.x == pytest.approx(1000.0)
 
@@ -586,13 +672,20 @@ def test_skeleton_message():
     assert (msg.method, msg.model) == ("algebraic", "my_model")
     assert (msg.latency.sec, msg.latency.nanosec) == (0, 42_000_000)
     states = [(c.name, c.used, c.state) for c in msg.cameras]
-    assert states == [("c0", True, CameraContribution.STATE_OK), ("c1", False, CameraContribution.STATE_MISSING),
-                      ("c2", True, CameraContribution.STATE_OK), ("c3", False, CameraContribution.STATE_OK)]
+    assert states == [
+        ("c0", True, CameraContribution.STATE_OK),
+        ("c1", False, CameraContribution.STATE_MISSING),
+        ("c2", True, CameraContribution.STATE_OK),
+        ("c3", False, CameraContribution.STATE_NO_PERSON),  # the pipeline's no_person is representable
+    ]
     assert msg.cameras[0].mean_reprojection_error == pytest.approx(1.5)
     assert math.isnan(msg.cameras[1].mean_reprojection_error)
-    over = pose_result_to_skeleton(result, header, ["c0", "c1", "c2", "c3"],
-                                   states={"c1": CameraContribution.STATE_BAD_CALIBRATION})
-    assert over.model == "h36m_algebraic" and over.cameras[1].state == CameraContribution.STATE_BAD_CALIBRATION
+    over = pose_result_to_skeleton(
+        result, header, ["c0", "c1", "c2", "c3"], states={"c1": CameraContribution.STATE_BAD_CALIBRATION}
+    )
+    assert (
+        over.model == "h36m_algebraic" and over.cameras[1].state == CameraContribution.STATE_BAD_CALIBRATION
+    )
 
 
 def test_skeleton_bad_image_and_errors():

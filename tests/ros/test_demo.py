@@ -17,9 +17,26 @@ SHIPPED = (DEFAULT_WEIGHTS_DIR / "live_alg.pth").is_file()
 
 def _run_demo(out: Path, ros_test_env, *extra) -> subprocess.CompletedProcess:
     env = dict(os.environ)
-    return subprocess.run([sys.executable, "-m", "learnable_triangulation.demo", "--out", str(out), "--frames", "12",
-                           "--no-progress", "--domain-id", ros_test_env["ROS_DOMAIN_ID"], *extra],
-                          cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "learnable_triangulation.demo",
+            "--out",
+            str(out),
+            "--frames",
+            "12",
+            "--no-progress",
+            "--domain-id",
+            ros_test_env["ROS_DOMAIN_ID"],
+            *extra,
+        ],
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def _leftover_processes(marker: str) -> list[str]:
@@ -47,8 +64,9 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     # A preset without shipped weights runs with a random initialisation: the pipeline, the
     # processes and the report work; accuracy is the other test's business.
     out = tmp_path / "demo"
-    result = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures",
-                       "--transport", "raw")
+    result = _run_demo(
+        out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures", "--transport", "raw"
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = next((out / "runs").iterdir())
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -60,8 +78,19 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     # A second run reuses the rendered clip, writes a JPEG bag for the compressed transport (the
     # default; the node decodes CompressedImage) and a new run folder; the node used the threads
     # asked for.
-    again = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures",
-                      "--transport", "compressed", "--threads", "2")
+    again = _run_demo(
+        out,
+        ros_test_env,
+        "--model",
+        "tiny_alg",
+        "--precision",
+        "fp32",
+        "--no-pictures",
+        "--transport",
+        "compressed",
+        "--threads",
+        "2",
+    )
     assert again.returncode == 0 and "rendering" not in again.stdout, again.stdout + again.stderr
     assert "writing the bag" in again.stdout and any(p.name.endswith("-jpeg.bag") for p in out.iterdir())
     runs = sorted((out / "runs").iterdir())
@@ -72,8 +101,28 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     assert "image_transport: compressed" in (runs[1] / "node_params.yaml").read_text()
     # A node that cannot start (weights file missing) fails the demo with the node's own words,
     # and leaves nothing running.
-    failed = _run_demo(out, ros_test_env, "--model", "tiny_alg", "--weights", str(tmp_path / "missing.pth"),
-                       "--no-pictures")
+    failed = _run_demo(
+        out, ros_test_env, "--model", "tiny_alg", "--weights", str(tmp_path / "missing.pth"), "--no-pictures"
+    )
     assert failed.returncode == 1, failed.stdout + failed.stderr
-    assert "node exited with code 2" in failed.stderr and "weights file not found" in failed.stderr, failed.stderr
+    assert "node exited with code 2" in failed.stderr and "weights file not found" in failed.stderr, (
+        failed.stderr
+    )
     assert not _leftover_processes(str(out / "runs")), "the failed demo left processes running"
+
+
+def test_lost_outputs_counts_only_up_to_the_last_reported_stamp():
+    from types import SimpleNamespace
+
+    from learnable_triangulation.demo import lost_outputs
+
+    recorded = [SimpleNamespace(stamp_ns=t) for t in (10, 20, 30, 40)]
+    # Diagnostics sent after the skeleton of stamp 30 (the one of 40 came later): nothing lost.
+    assert lost_outputs(recorded, {"outputs_published": "3", "last_output_stamp_ns": "30"}) == 0
+    # The node published 4 up to stamp 40, the recorder has 3 of them.
+    assert (
+        lost_outputs(recorded[:2] + recorded[3:], {"outputs_published": "4", "last_output_stamp_ns": "40"})
+        == 1
+    )
+    assert lost_outputs(recorded, {"outputs_published": "0", "last_output_stamp_ns": ""}) == 0
+    assert lost_outputs(recorded, {}) != lost_outputs(recorded, {})  # NaN without the counters

@@ -10,7 +10,6 @@ bounds for failure only.
 from __future__ import annotations
 
 import math
-import os
 import py_compile
 import threading
 import time
@@ -19,25 +18,38 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
-from lt_core.camera import Camera, save_toml_rig
-from lt_core.skeleton import BONES, JOINT_NAMES
-from lt_msgs.msg import CameraContribution, Skeleton3D
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from learnable_triangulation.conversions import (camera_to_camera_info, ns_to_stamp, numpy_to_compressed,
-                                                 numpy_to_image, stamp_to_ns)
+from learnable_triangulation.conversions import (
+    camera_to_camera_info,
+    ns_to_stamp,
+    numpy_to_compressed,
+    numpy_to_image,
+    stamp_to_ns,
+)
+from lt_core.camera import Camera, save_toml_rig
+from lt_core.precision import resolve_precision
+from lt_core.skeleton import BONES, JOINT_NAMES
+from lt_msgs.msg import CameraContribution, Skeleton3D
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PKG = REPO_ROOT / "ros2_ws" / "src" / "learnable_triangulation"
-NODE_EXE = REPO_ROOT / "ros2_ws" / "install" / "learnable_triangulation" / "lib" / "learnable_triangulation" / "triangulation_node"
+NODE_EXE = (
+    REPO_ROOT
+    / "ros2_ws"
+    / "install"
+    / "learnable_triangulation"
+    / "lib"
+    / "learnable_triangulation"
+    / "triangulation_node"
+)
 DEFAULT_PARAMS = REPO_ROOT / "config" / "triangulation_node.yaml"
 NODE = "/triangulation_node"
 SIZE = 256
@@ -53,6 +65,7 @@ BAD_IMAGE = CameraContribution.STATE_BAD_IMAGE
 
 
 # -- a synthetic rig around the origin -------------------------------------------------------------
+
 
 def look_at(centre, target=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """World-to-camera R, t of a camera at ``centre`` looking at ``target`` (world z up)."""
@@ -77,10 +90,19 @@ def ring_cameras(names, radius=3.0, height=1.5) -> list[Camera]:
 
 
 # A stick figure standing at the origin (metres), drawn into each view as the "person".
-_FIGURE = np.array([
-    [0.15, 0.0, 0.0], [-0.15, 0.0, 0.0], [0.1, 0.0, 0.9], [-0.1, 0.0, 0.9], [0.0, 0.0, 1.0],
-    [0.0, 0.0, 1.45], [0.0, 0.0, 1.7], [0.45, 0.0, 1.2], [-0.45, 0.0, 1.2],
-])
+_FIGURE = np.array(
+    [
+        [0.15, 0.0, 0.0],
+        [-0.15, 0.0, 0.0],
+        [0.1, 0.0, 0.9],
+        [-0.1, 0.0, 0.9],
+        [0.0, 0.0, 1.0],
+        [0.0, 0.0, 1.45],
+        [0.0, 0.0, 1.7],
+        [0.45, 0.0, 1.2],
+        [-0.45, 0.0, 1.2],
+    ]
+)
 _FIGURE_LINES = [(0, 2), (1, 3), (2, 4), (3, 4), (4, 5), (5, 6), (5, 7), (5, 8)]
 
 
@@ -101,7 +123,9 @@ def write_params(path: Path, **params) -> Path:
 
 
 def node_args(tmp_path: Path, params: dict, *, defaults: bool = False) -> list[str]:
-    files = ([str(DEFAULT_PARAMS)] if defaults else []) + [str(write_params(tmp_path / "node_params.yaml", **params))]
+    files = ([str(DEFAULT_PARAMS)] if defaults else []) + [
+        str(write_params(tmp_path / "node_params.yaml", **params))
+    ]
     args = [str(NODE_EXE), "--ros-args"]
     for f in files:
         args += ["--params-file", f]
@@ -111,8 +135,14 @@ def node_args(tmp_path: Path, params: dict, *, defaults: bool = False) -> list[s
 def base_params(tmp_path: Path, cameras: list[Camera], **extra) -> dict:
     rig = tmp_path / "rig.toml"
     save_toml_rig(cameras, rig, overwrite=True)
-    params = dict(cameras=[c.name for c in cameras], rig_file=str(rig), rig_topic="", model="tiny_vol_softmax",
-                  camera_timeout=0.6, sync_slop=0.02)
+    params = dict(
+        cameras=[c.name for c in cameras],
+        rig_file=str(rig),
+        rig_topic="",
+        model="tiny_vol_softmax",
+        camera_timeout=0.6,
+        sync_slop=0.02,
+    )
     params.update(extra)
     return params
 
@@ -121,6 +151,7 @@ NODE_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 # -- the test process's side: camera publisher and output listener -------------------------------
+
 
 class Harness:
     """Publishes N cameras at ``rate_hz`` and records the node's outputs, spun in a thread.
@@ -154,9 +185,12 @@ class Harness:
         image_type = CompressedImage if transport == "compressed" else Image
         suffix = "/compressed" if transport == "compressed" else ""
         # Publishers reliable (as many drivers are): compatible with the node's best-effort readers.
-        self._image_pubs = {c.name: node.create_publisher(image_type, f"/{c.name}/image_raw{suffix}", 5)
-                            for c in cameras}
-        self._info_pubs = {c.name: node.create_publisher(CameraInfo, f"/{c.name}/camera_info", 5) for c in cameras}
+        self._image_pubs = {
+            c.name: node.create_publisher(image_type, f"/{c.name}/image_raw{suffix}", 5) for c in cameras
+        }
+        self._info_pubs = {
+            c.name: node.create_publisher(CameraInfo, f"/{c.name}/camera_info", 5) for c in cameras
+        }
         out_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(Skeleton3D, f"{NODE}/skeleton", self._keep(self.skeletons), out_qos)
         node.create_subscription(PoseArray, f"{NODE}/poses", self._keep(self.poses), out_qos)
@@ -182,6 +216,7 @@ class Harness:
         def cb(msg):
             with self._lock:
                 store.append(msg)
+
         return cb
 
     def _default_image(self, name: str):
@@ -190,6 +225,7 @@ class Harness:
             if self.transport == "compressed":
                 return numpy_to_compressed(img[..., ::-1], "jpeg", 90, header)
             return numpy_to_image(img, "rgb8", header)
+
         return make
 
     def _tick(self):
@@ -216,11 +252,15 @@ class Harness:
         with self._lock:
             return len(store)
 
-    def wait_outputs(self, n: int, timeout: float = STEP_TIMEOUT, after: int = 0, pred=None) -> list[Skeleton3D]:
+    def wait_outputs(
+        self, n: int, timeout: float = STEP_TIMEOUT, after: int = 0, pred=None
+    ) -> list[Skeleton3D]:
         """Wait for ``n`` skeletons received after index ``after`` (satisfying ``pred``)."""
+
         def ready():
             got = self.snapshot(self.skeletons)[after:]
             return len([s for s in got if pred is None or pred(s)]) >= n
+
         assert self.wait_for(ready, timeout=timeout), self._why(f"{n} skeleton(s) after #{after}")
         return [s for s in self.snapshot(self.skeletons)[after:] if pred is None or pred(s)]
 
@@ -236,12 +276,17 @@ class Harness:
         def ready():
             st = self.status(suffix)
             return st is not None and pred(st)
-        assert self.wait_for(ready, timeout=timeout), self._why(f"diagnostic {suffix!r} condition; last: {self.status(suffix)}")
+
+        assert self.wait_for(ready, timeout=timeout), self._why(
+            f"diagnostic {suffix!r} condition; last: {self.status(suffix)}"
+        )
         return self.status(suffix)
 
     def _why(self, what: str) -> str:
-        return (f"timed out waiting for {what}: {self.count(self.skeletons)} skeletons, "
-                f"{self.count(self.diagnostics)} diagnostics received")
+        return (
+            f"timed out waiting for {what}: {self.count(self.skeletons)} skeletons, "
+            f"{self.count(self.diagnostics)} diagnostics received"
+        )
 
 
 def values(status: DiagnosticStatus) -> dict[str, str]:
@@ -277,6 +322,7 @@ def assert_alive(proc):
 
 # -- main path --------------------------------------------------------------------------------------
 
+
 def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, wait_for):
     cams = ring_cameras(["cam0", "cam1", "cam2"])
     # The shipped defaults file first, the test's settings over it: both load as --params-file.
@@ -304,7 +350,9 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
             else:
                 assert np.all(np.isnan(xyz))
         assert all(0.0 <= c <= 1.0 for c in s.confidences)
-    assert any(any(s.valid) for s in skeletons), "random weights on a visible figure gave no valid joint at all"
+    assert any(any(s.valid) for s in skeletons), (
+        "random weights on a visible figure gave no valid joint at all"
+    )
 
     # PoseArray and markers: same stamps, frame and positions as the skeleton.
     h.wait_outputs(1)
@@ -334,8 +382,10 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     # Diagnostics: per camera, pipeline (random weights -> WARN), synchronisation.
     for name in ("cam0", "cam1", "cam2"):
         # Diagnostics go out on their own timer: the one latest received may predate the first set.
-        st = h.wait_status(f"camera {name}", lambda st: st.level == DiagnosticStatus.OK
-                           and int(values(st)["images_in_sets"]) > 0)
+        st = h.wait_status(
+            f"camera {name}",
+            lambda st: st.level == DiagnosticStatus.OK and int(values(st)["images_in_sets"]) > 0,
+        )
         v = values(st)
         assert v["state"] == "ok" and float(v["input_rate_hz"]) > 0.0
         assert st.hardware_id == name
@@ -344,12 +394,21 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     assert pipe.level == DiagnosticStatus.WARN and "random weights" in pipe.message
     assert v["model"] == "tiny_vol_softmax" and v["device"] == "cpu" and v["method"] == "volumetric"
     assert v["threads"] == "1"  # num_threads reached torch
+    # precision auto (the defaults file): bf16 only where this CPU computes it natively.
+    resolved = resolve_precision("auto", "cpu")
+    assert v["precision_requested"] == "auto" and v["precision"] == resolved
+    assert f"precision {resolved} (requested auto)" in proc.read_output()
     assert v["decode_threads"] == "1"  # decoding in the worker (the default)
     assert float(v["output_rate_hz"]) > 0.0
-    assert float(v["latency_mean_ms"]) >= 0.0 and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
+    assert (
+        float(v["latency_mean_ms"]) >= 0.0
+        and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
+    )
     assert int(v["sets_dropped"]) >= 0 and int(v["frame_errors"]) == 0
-    sync = h.wait_status("synchronization", lambda st: st.level == DiagnosticStatus.OK
-                         and int(values(st)["sets_received"]) >= 3)
+    sync = h.wait_status(
+        "synchronization",
+        lambda st: st.level == DiagnosticStatus.OK and int(values(st)["sets_received"]) >= 3,
+    )
     sv = values(sync)
     assert sv["live_cameras"] == "cam0,cam1,cam2"
     # The worker keeps one set at most: whatever arrives while it is busy replaces it (dropped).
@@ -360,6 +419,7 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
 # -- robustness -------------------------------------------------------------------------------------
 # One node process per group of cases (a start costs seconds of imports): the phases of a test run
 # one after the other on the same node, each with its own assertions.
+
 
 def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_process, harness_factory):
     cams = ring_cameras(["cam0", "cam1", "cam2"])
@@ -405,7 +465,9 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     sets_before = int(values(sync)["sets_received"])
     unmatched_before = int(values(sync)["images_unmatched"])
     n = h.count(h.skeletons)  # + at most the set in the worker and the one waiting in its slot
-    later = h.wait_status("synchronization", lambda st: int(values(st)["images_unmatched"]) >= unmatched_before + 20)
+    later = h.wait_status(
+        "synchronization", lambda st: int(values(st)["images_unmatched"]) >= unmatched_before + 20
+    )
     assert int(values(later)["sets_received"]) == sets_before  # counted, and no set formed
     assert later.level == DiagnosticStatus.WARN
     for name in ("cam0", "cam1", "cam2"):  # they publish: neither missing nor stale
@@ -419,8 +481,13 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     newest_before = max(stamp_to_ns(s.header.stamp) for s in first)
     n = h.count(h.skeletons)
     h.shift_ns = -30_000_000_000
-    looped = h.wait_outputs(2, after=n, pred=lambda s: stamp_to_ns(s.header.stamp) < newest_before - 20_000_000_000
-                            and all(c.used for c in s.cameras))
+    looped = h.wait_outputs(
+        2,
+        after=n,
+        pred=lambda s: (
+            stamp_to_ns(s.header.stamp) < newest_before - 20_000_000_000 and all(c.used for c in s.cameras)
+        ),
+    )
     published = set(h.snapshot(h.published))
     assert all(stamp_to_ns(s.header.stamp) in published for s in looped)
     h.wait_status("synchronization", lambda st: int(values(st)["time_jumps"]) >= 1)
@@ -443,6 +510,7 @@ def _truncated(camera: Camera):
         msg = numpy_to_image(render(camera), "rgb8", header)
         msg.data = data
         return msg
+
     return make
 
 
@@ -450,10 +518,12 @@ def _unknown_encoding(camera: Camera):
     data = bytes(camera.width * camera.height * 4)
 
     def make(header: Header) -> Image:
-        msg = Image(header=header, width=camera.width, height=camera.height, encoding="32FC1",
-                    step=camera.width * 4)
+        msg = Image(
+            header=header, width=camera.width, height=camera.height, encoding="32FC1", step=camera.width * 4
+        )
         msg.data = data  # a float image, which the node does not decode
         return msg
+
     return make
 
 
@@ -474,19 +544,28 @@ def test_bad_camera_info_and_bad_images(tmp_path, spawn_ros_process, harness_fac
     h.make_image["encoding"] = _unknown_encoding(by_name["encoding"])
     h.make_image["truncated"] = _truncated(by_name["truncated"])
 
-    expected = {"good0": OK, "good1": OK, "nan_k": BAD_CALIBRATION, "zero_f": BAD_CALIBRATION,
-                "size": BAD_CALIBRATION, "no_info": BAD_CALIBRATION, "encoding": BAD_IMAGE, "truncated": BAD_IMAGE}
+    expected = {
+        "good0": OK,
+        "good1": OK,
+        "nan_k": BAD_CALIBRATION,
+        "zero_f": BAD_CALIBRATION,
+        "size": BAD_CALIBRATION,
+        "no_info": BAD_CALIBRATION,
+        "encoding": BAD_IMAGE,
+        "truncated": BAD_IMAGE,
+    }
     skeletons = h.wait_outputs(2, timeout=START_TIMEOUT, pred=lambda s: camera_states(s) == expected)
     for s in skeletons:
         assert {c.name: c.used for c in s.cameras} == {n: n.startswith("good") for n in names}
     for name, state, level, needle in (
-            ("nan_k", "bad_calibration", DiagnosticStatus.ERROR, "nan"),
-            ("zero_f", "bad_calibration", DiagnosticStatus.ERROR, "zero focal"),
-            ("size", "bad_calibration", DiagnosticStatus.ERROR, "256x256"),
-            ("no_info", "bad_calibration", DiagnosticStatus.ERROR, "no camera_info"),
-            ("encoding", "bad_image", DiagnosticStatus.WARN, "32fc1"),
-            ("truncated", "bad_image", DiagnosticStatus.WARN, "truncated")):
-        st = h.wait_status(f"camera {name}", lambda st: values(st)["state"] == state)
+        ("nan_k", "bad_calibration", DiagnosticStatus.ERROR, "nan"),
+        ("zero_f", "bad_calibration", DiagnosticStatus.ERROR, "zero focal"),
+        ("size", "bad_calibration", DiagnosticStatus.ERROR, "256x256"),
+        ("no_info", "bad_calibration", DiagnosticStatus.ERROR, "no camera_info"),
+        ("encoding", "bad_image", DiagnosticStatus.WARN, "32fc1"),
+        ("truncated", "bad_image", DiagnosticStatus.WARN, "truncated"),
+    ):
+        st = h.wait_status(f"camera {name}", lambda st, state=state: values(st)["state"] == state)
         assert st.level == level
         assert needle in st.message.lower(), st.message
     assert values(h.status("camera good0"))["state"] == "ok"
@@ -504,22 +583,31 @@ def test_bad_camera_info_and_bad_images(tmp_path, spawn_ros_process, harness_fac
 
 
 def test_compressed_images_rig_topic_and_corrupt_data(tmp_path, spawn_ros_process, harness_factory, ros_node):
-    from lt_msgs.msg import CameraRig
     from rclpy.qos import DurabilityPolicy
 
     from learnable_triangulation.conversions import cameras_to_rig
+    from lt_msgs.msg import CameraRig
 
     names = ["good0", "good1", "corrupt", "unrigged"]
     cams = ring_cameras(names)
     # Extrinsics from a latched lt_msgs/CameraRig published before the node exists; it lacks one
     # camera, whose camera_info and images still arrive.
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    qos = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     rig_pub = ros_node.create_publisher(CameraRig, "/test_rig", qos)
     rig_pub.publish(cameras_to_rig(cams[:3], Header(frame_id="world")))
     # rectified: intrinsics from P (here P = [K | 0] and R = I, so the same cameras).
     # decode_threads: the views are decoded side by side, the corrupt one among them.
-    params = base_params(tmp_path, cams, image_transport="compressed", rig_file="", rig_topic="/test_rig",
-                         rectified=True, decode_threads=3)
+    params = base_params(
+        tmp_path,
+        cams,
+        image_transport="compressed",
+        rig_file="",
+        rig_topic="/test_rig",
+        rectified=True,
+        decode_threads=3,
+    )
     proc = start_node(spawn_ros_process, tmp_path, params)
     h = harness_factory(cams, transport="compressed")
     rng = np.random.default_rng(0)
@@ -569,8 +657,10 @@ def test_no_person_gives_invalid_skeleton_and_method_rule(tmp_path, spawn_ros_pr
     # PoseArray: one NaN pose per joint; markers: DELETE (nothing to draw).
     assert h.wait_for(lambda: h.count(h.poses) >= 1, timeout=STEP_TIMEOUT)
     assert all(math.isnan(p.position.x) for p in h.snapshot(h.poses)[-1].poses)
-    assert h.wait_for(lambda: any(all(m.action == Marker.DELETE for m in ma.markers) for ma in h.snapshot(h.markers)),
-                      timeout=STEP_TIMEOUT)
+    assert h.wait_for(
+        lambda: any(all(m.action == Marker.DELETE for m in ma.markers) for ma in h.snapshot(h.markers)),
+        timeout=STEP_TIMEOUT,
+    )
     pipe = h.wait_status("pipeline", lambda st: int(values(st)["sets_processed"]) >= 2)
     assert "agreement" in values(pipe)["last_invalid_reason"] and int(values(pipe)["valid_outputs"]) == 0
     assert values(pipe)["model"] == "tiny_ransac" and values(pipe)["method"] == "ransac"
@@ -588,8 +678,11 @@ def test_no_person_gives_invalid_skeleton_and_method_rule(tmp_path, spawn_ros_pr
         assert h.wait_for(future.done, timeout=STEP_TIMEOUT)
         return [r.successful for r in future.result().results]
 
-    assert set_params(Parameter("max_rate", value=2.0), Parameter("temporal_filter", value=True),
-                      Parameter("filter_beta", value=0.5)) == [True, True, True]
+    assert set_params(
+        Parameter("max_rate", value=2.0),
+        Parameter("temporal_filter", value=True),
+        Parameter("filter_beta", value=0.5),
+    ) == [True, True, True]
     assert set_params(Parameter("model", value="tiny_alg")) == [False]  # read only
     assert set_params(Parameter("min_views", value=0)) == [False]  # out of range
     assert set_params(Parameter("min_views", value=5)) == [False]  # more than the 3 cameras
@@ -599,6 +692,7 @@ def test_no_person_gives_invalid_skeleton_and_method_rule(tmp_path, spawn_ros_pr
 
 
 # -- start-up errors: exit status != 0 and one clear message, before subscribing ----------------------
+
 
 def _mismatched_weights(path: Path) -> Path:
     from lt_core.models import build_model, save_weights
@@ -614,15 +708,33 @@ def test_startup_errors(tmp_path, spawn_ros_process):
     # Every problem of declaration (types, ranges, required) and values is reported at once; the rig
     # file and the weights are checked once the values are valid.
     cases = {
-        "parameters": ({**no_cameras, "sync_slop": 1, "min_views": 0, "image_transport": "theora",
-                        "model": "huge_vol", "weights": str(tmp_path / "nope.pt"), "num_threads": -1},
-                       ["cameras is required", "sync_slop: wrong type", "(write e.g. 1.0, not 1)", "min_views:",
-                        "num_threads:",
-                        "out of range", "image_transport must be one of", "unknown preset 'huge_vol'",
-                        "weights file not found"]),
+        "parameters": (
+            {
+                **no_cameras,
+                "sync_slop": 1,
+                "min_views": 0,
+                "image_transport": "theora",
+                "model": "huge_vol",
+                "weights": str(tmp_path / "nope.pt"),
+                "num_threads": -1,
+            },
+            [
+                "cameras is required",
+                "sync_slop: wrong type",
+                "(write e.g. 1.0, not 1)",
+                "min_views:",
+                "num_threads:",
+                "out of range",
+                "image_transport must be one of",
+                "unknown preset 'huge_vol'",
+                "weights file not found",
+            ],
+        ),
         "rig_lacks_camera": ({**good, "cameras": ["cam0", "cam9"]}, ["has no camera(s) ['cam9']"]),
-        "weights_mismatch": ({**good, "weights": str(_mismatched_weights(tmp_path / "alg.pt"))},
-                             ["do not match the model", "preset 'tiny_vol_softmax'", "saved from preset 'tiny_alg'"]),
+        "weights_mismatch": (
+            {**good, "weights": str(_mismatched_weights(tmp_path / "alg.pt"))},
+            ["do not match the model", "preset 'tiny_vol_softmax'", "saved from preset 'tiny_alg'"],
+        ),
     }
     procs = {}
     for key, (params, _) in cases.items():
@@ -642,9 +754,11 @@ def test_startup_errors(tmp_path, spawn_ros_process):
 
 # -- files shipped with the package -------------------------------------------------------------------
 
+
 def test_default_params_file_matches_declared_parameters():
-    from learnable_triangulation.node import PARAMETERS
     from rclpy.parameter import Parameter
+
+    from learnable_triangulation.node import PARAMETERS
 
     doc = yaml.safe_load(DEFAULT_PARAMS.read_text())
     params = doc["/**"]["ros__parameters"]

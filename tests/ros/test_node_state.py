@@ -1,5 +1,5 @@
 """The triangulation node's pure logic (no DDS): settings, preset rule, camera states, hand-over
-slot, rates, result widening, diagnostics, and the One-Euro filter."""
+slot, rates, diagnostics, parameter specs, and the One-Euro filter."""
 
 from __future__ import annotations
 
@@ -8,21 +8,27 @@ import threading
 
 import numpy as np
 import pytest
-from lt_core.models import PRESETS
-from lt_core.pipeline import PoseResult
 
+from learnable_triangulation import diagnostics as diag
 from learnable_triangulation import node_state as ns
 from learnable_triangulation.one_euro import OneEuroFilter
+from learnable_triangulation.parameters import PARAMETERS
+from learnable_triangulation.set_processor import SetStats
+from lt_core.models import PRESETS, resolve_preset
+from lt_core.pipeline import ViewStatus
 
+OK, MISSING, STALE = ViewStatus.OK, ViewStatus.MISSING, ViewStatus.STALE
+BAD_CALIBRATION, BAD_IMAGE = ViewStatus.BAD_CALIBRATION, ViewStatus.BAD_IMAGE
 
 # -- settings and the method rule --------------------------------------------------------------------
+
 
 def _settings(tmp_path, **values):
     rig = tmp_path / "rig.toml"
     rig.write_text("")
     base = dict(cameras=["a", "b", "c"], rig_file=str(rig), model="tiny_vol_softmax")
     base.update(values)
-    return ns.validate_settings(base, PRESETS)
+    return ns.validate_settings(base)
 
 
 def test_valid_settings_and_topics(tmp_path):
@@ -42,41 +48,67 @@ def test_weights_resolution(tmp_path):
     base = dict(cameras=["a", "b"], rig_file=str(rig), model="tiny_alg")
     lookup = {"tiny_alg": str(shipped)}.get
     # '' = the preset's shipped weights, where the package ships some ...
-    assert ns.validate_settings({**base, "weights": ""}, PRESETS, lookup)[0].weights == str(shipped)
+    assert ns.validate_settings({**base, "weights": ""}, lookup)[0].weights == str(shipped)
     # ... else a random initialisation; 'random' asks for one explicitly.
-    assert ns.validate_settings({**base, "model": "tiny_alg_noconf", "weights": ""}, PRESETS, lookup)[0].weights == ""
-    assert ns.validate_settings({**base, "weights": "random"}, PRESETS, lookup)[0].weights == ""
-    assert ns.validate_settings({**base, "weights": str(shipped)}, PRESETS, lookup)[0].weights == str(shipped)
+    assert ns.validate_settings({**base, "model": "tiny_alg_noconf", "weights": ""}, lookup)[0].weights == ""
+    assert ns.validate_settings({**base, "weights": "random"}, lookup)[0].weights == ""
+    assert ns.validate_settings({**base, "weights": str(shipped)}, lookup)[0].weights == str(shipped)
     # The preset the method rule picks is the one looked up.
-    settings, preset = ns.validate_settings({**base, "model": "tiny_vol_softmax", "method": "algebraic"}, PRESETS,
-                                            lookup)
+    settings, preset = ns.validate_settings(
+        {**base, "model": "tiny_vol_softmax", "method": "algebraic"}, lookup
+    )
     assert preset == "tiny_alg" and settings.weights == str(shipped)
 
 
 def test_every_problem_is_reported_at_once(tmp_path):
     with pytest.raises(ns.ConfigError) as err:
-        _settings(tmp_path, cameras=["a", "a"], image_transport="theora", precision="fp8", min_views=0,
-                  camera_timeout=0.0, weights=str(tmp_path / "missing.pt"), world_frame="/world",
-                  image_topic="/cam/image", sync_slop=-1.0, num_threads=-2, decode_threads=0)
+        _settings(
+            tmp_path,
+            cameras=["a", "a"],
+            image_transport="theora",
+            precision="fp8",
+            min_views=0,
+            camera_timeout=0.0,
+            weights=str(tmp_path / "missing.pt"),
+            world_frame="/world",
+            image_topic="/cam/image",
+            sync_slop=-1.0,
+            num_threads=-2,
+            decode_threads=0,
+        )
     text = str(err.value)
-    for needle in ("distinct", "image_transport", "precision", "min_views", "camera_timeout", "weights file not found",
-                   "world_frame", "'{camera}' placeholder", "sync_slop", "num_threads", "decode_threads"):
+    for needle in (
+        "distinct",
+        "image_transport",
+        "precision",
+        "min_views",
+        "camera_timeout",
+        "weights file not found",
+        "world_frame",
+        "'{camera}' placeholder",
+        "sync_slop",
+        "num_threads",
+        "decode_threads",
+    ):
         assert needle in text, needle
     assert len(err.value.problems) >= 11
 
 
-@pytest.mark.parametrize("values, needle", [
-    (dict(cameras=[]), "cameras is required"),
-    (dict(rig_file="", rig_topic=""), "no extrinsics"),
-    (dict(rig_file="/nonexistent/rig.toml"), "does not exist"),
-    (dict(rig_file="rig.json"), "must end in"),
-    (dict(min_views=4), "more than the 3 configured"),
-    (dict(model="nope"), "unknown preset 'nope'"),
-    (dict(method="dlt"), "method must be"),
-    (dict(image_topic="/{camera}/{stream}"), "only placeholder"),
-    (dict(pipeline_config="/nonexistent.yaml"), "pipeline_config"),
-    (dict(unknown_thing=1), "unknown setting"),
-])
+@pytest.mark.parametrize(
+    "values, needle",
+    [
+        (dict(cameras=[]), "cameras is required"),
+        (dict(rig_file="", rig_topic=""), "no extrinsics"),
+        (dict(rig_file="/nonexistent/rig.toml"), "does not exist"),
+        (dict(rig_file="rig.json"), "must end in"),
+        (dict(min_views=4), "more than the 3 configured"),
+        (dict(model="nope"), "unknown preset 'nope'"),
+        (dict(method="dlt"), "method must be"),
+        (dict(image_topic="/{camera}/{stream}"), "only placeholder"),
+        (dict(pipeline_config="/nonexistent.yaml"), "pipeline_config"),
+        (dict(unknown_thing=1), "unknown setting"),
+    ],
+)
 def test_invalid_settings(tmp_path, values, needle):
     with pytest.raises(ns.ConfigError, match=None) as err:
         _settings(tmp_path, **values)
@@ -88,25 +120,48 @@ def test_single_camera_topic_needs_no_placeholder(tmp_path):
     assert settings.image_topics() == {"only": "/image_raw"}
 
 
-@pytest.mark.parametrize("model, method, expected", [
-    ("live_vol_softmax", "", "live_vol_softmax"),
-    ("live_vol_softmax", "ransac", "live_ransac"),
-    ("live_vol_softmax", "algebraic", "live_alg"),
-    ("live_vol_sum", "volumetric", "live_vol_sum"),  # already volumetric: kept
-    ("tiny_alg_noconf", "algebraic", "tiny_alg_noconf"),
-    ("tiny_alg", "volumetric", "tiny_vol_softmax"),
-    ("paper_h36m_alg", "ransac", "paper_h36m_ransac"),
-])
+@pytest.mark.parametrize(
+    "model, method, expected",
+    [
+        ("live_vol_softmax", "", "live_vol_softmax"),
+        ("live_vol_softmax", "ransac", "live_ransac"),
+        ("live_vol_softmax", "algebraic", "live_alg"),
+        ("live_vol_sum", "volumetric", "live_vol_sum"),  # already volumetric: kept
+        ("tiny_alg_noconf", "algebraic", "tiny_alg_noconf"),
+        ("tiny_alg", "volumetric", "tiny_vol_softmax"),
+        ("paper_h36m_alg", "ransac", "paper_h36m_ransac"),
+    ],
+)
 def test_method_selects_within_the_preset_family(model, method, expected):
-    assert ns.resolve_preset(model, method, PRESETS) == expected
+    assert resolve_preset(model, method) == expected
     assert PRESETS[expected].method == (method or PRESETS[model].method)
 
 
-def test_method_rule_errors():
+def test_method_rule_errors(monkeypatch):
     with pytest.raises(ValueError, match="unknown preset"):
-        ns.resolve_preset("huge", "", PRESETS)
+        resolve_preset("huge", "")
+    monkeypatch.setitem(PRESETS, "custom_thing", PRESETS["tiny_alg"])
     with pytest.raises(ValueError, match="has no ransac preset"):
-        ns.resolve_preset("custom_thing", "ransac", {"custom_thing": PRESETS["tiny_alg"]})
+        resolve_preset("custom_thing", "ransac")
+
+
+@pytest.mark.parametrize("precision", ["auto", "fp32", "bf16"])
+def test_precision_values(tmp_path, precision):
+    assert _settings(tmp_path, precision=precision)[0].precision == precision
+    assert ns.NodeSettings(cameras=("a",)).precision == "auto"
+
+
+def test_zero_sync_slop_is_rejected_in_words(tmp_path):
+    # message_filters never matches a set with slop 0: a node configured so would publish nothing.
+    with pytest.raises(ns.ConfigError) as err:
+        _settings(tmp_path, sync_slop=0.0)
+    assert err.value.problems == [ns.SYNC_SLOP_PROBLEM]
+    assert "sync_slop must be > 0" in str(err.value) and "strictly below" in str(err.value)
+    assert _settings(tmp_path, sync_slop=1e-6)[0].sync_slop == 1e-6
+    # The declared range stops 0 already at declaration (rclpy ranges are closed: from 1 ns).
+    (slop,) = [p for p in PARAMETERS if p.name == "sync_slop"]
+    low = slop.descriptor().floating_point_range[0].from_value
+    assert 0.0 < low <= 1e-9 and "> 0" in slop.additional_constraints
 
 
 # -- camera monitor ---------------------------------------------------------------------------------
@@ -116,19 +171,19 @@ S = 1_000_000_000
 
 def test_camera_missing_after_timeout_and_back():
     mon = ns.CameraMonitor(["a", "b"], timeout=1.0)
-    assert mon.state("a", 0.0)[0] == ns.MISSING and mon.live_cameras(0.0) == ()
+    assert mon.state("a", 0.0)[0] == MISSING and mon.live_cameras(0.0) == ()
     for t in (0.0, 0.1, 0.2):
         mon.on_image("a", int(t * S), t)
         mon.on_image("b", int(t * S), t)
     mon.set_calibration("a", object())
-    assert mon.state("a", 0.3) == (ns.OK, "")
-    assert mon.state("b", 0.3)[0] == ns.BAD_CALIBRATION  # no camera_info yet
+    assert mon.state("a", 0.3) == (OK, "")
+    assert mon.state("b", 0.3)[0] == BAD_CALIBRATION  # no camera_info yet
     assert mon.live_cameras(0.3) == ("a", "b")
     # b stops; a goes on.
     for t in (0.4, 0.8, 1.25):
         mon.on_image("a", int(t * S), t)
     state, reason = mon.state("b", 1.25)
-    assert state == ns.MISSING and "no image for" in reason
+    assert state == MISSING and "no image for" in reason
     assert mon.live_cameras(1.25) == ("a",)
     mon.on_image("b", int(1.3 * S), 1.3)
     assert mon.live_cameras(1.3) == ("a", "b")
@@ -146,15 +201,15 @@ def test_stale_camera_is_the_odd_one_out_for_long_enough():
         mon.update(t)
 
     feed(0.0, 0.0)
-    assert mon.state("c", 0.0)[0] == ns.OK
+    assert mon.state("c", 0.0)[0] == OK
     feed(0.1, 5.0)  # c's stamps now 5 s behind: suspicious, not yet stale
-    assert mon.state("c", 0.1)[0] == ns.OK and mon.live_cameras(0.1) == ("a", "b", "c")
+    assert mon.state("c", 0.1)[0] == OK and mon.live_cameras(0.1) == ("a", "b", "c")
     feed(0.7, 5.0)
-    assert mon.state("c", 0.7)[0] == ns.STALE
+    assert mon.state("c", 0.7)[0] == STALE
     assert mon.live_cameras(0.7) == ("a", "b")
-    assert mon.state("a", 0.7)[0] == ns.OK
+    assert mon.state("a", 0.7)[0] == OK
     feed(0.8, 0.0)  # stamps line up again
-    assert mon.state("c", 0.8)[0] == ns.OK and mon.live_cameras(0.8) == ("a", "b", "c")
+    assert mon.state("c", 0.8)[0] == OK and mon.live_cameras(0.8) == ("a", "b", "c")
 
 
 def test_two_cameras_out_of_sync_are_not_stale():
@@ -174,16 +229,16 @@ def test_time_jump_detection_and_frame_states():
     assert mon.on_image("a", 50 * S, 0.2)
     assert mon.snapshot(0.2)["a"]["time_jumps"] == 1
     mon.set_calibration("a", object())
-    mon.report_frame("a", ns.BAD_IMAGE, "truncated", 0.2)
-    assert mon.state("a", 0.3) == (ns.BAD_IMAGE, "truncated")
+    mon.report_frame("a", BAD_IMAGE, "truncated", 0.2)
+    assert mon.state("a", 0.3) == (BAD_IMAGE, "truncated")
     mon.on_image("a", 51 * S, 1.5)
-    assert mon.state("a", 1.5)[0] == ns.OK  # the bad frame is older than the timeout
-    mon.report_frame("a", ns.BAD_CALIBRATION, "image is 10x10", 1.5)
-    assert mon.state("a", 1.5)[0] == ns.BAD_CALIBRATION
-    mon.report_frame("a", ns.OK, "", 1.6)
-    assert mon.state("a", 1.6)[0] == ns.OK
+    assert mon.state("a", 1.5)[0] == OK  # the bad frame is older than the timeout
+    mon.report_frame("a", BAD_CALIBRATION, "image is 10x10", 1.5)
+    assert mon.state("a", 1.5)[0] == BAD_CALIBRATION
+    mon.report_frame("a", OK, "", 1.6)
+    assert mon.state("a", 1.6)[0] == OK
     mon.set_calibration("a", None, "invalid camera_info: K has NaN")
-    assert mon.state("a", 1.6) == (ns.BAD_CALIBRATION, "invalid camera_info: K has NaN")
+    assert mon.state("a", 1.6) == (BAD_CALIBRATION, "invalid camera_info: K has NaN")
 
 
 def test_snapshot_counts():
@@ -199,6 +254,7 @@ def test_snapshot_counts():
 
 
 # -- hand-over, rates, latency -----------------------------------------------------------------------
+
 
 def test_latest_slot_keeps_the_newest_and_counts_drops():
     slot = ns.LatestSlot()
@@ -248,68 +304,105 @@ def test_latency_stats():
 
 # -- results and diagnostics -------------------------------------------------------------------------
 
-def _result(n_views=2, j=17):
-    return PoseResult(
-        keypoints_3d=np.zeros((j, 3)), confidences=np.ones(j), valid=np.ones(j, bool),
-        keypoints_2d=np.arange(n_views * j * 2, dtype=float).reshape(n_views, j, 2),
-        view_used=np.array([True, False][:n_views]), view_status=["ok", "no_person"][:n_views],
-        reprojection_errors=np.array([1.5, np.nan][:n_views]), boxes=np.ones((n_views, 4)),
-        box_source="coarse", method="volumetric", model="tiny_vol_softmax", unit="mm",
-    )
-
-
-def test_expand_result_places_views_and_keeps_the_rest():
-    res = _result()
-    full = ns.expand_result(res, [1, 3], 4, [ns.MISSING, ns.BAD_IMAGE, ns.BAD_CALIBRATION, ns.STALE])
-    assert full.view_status == ["missing", "ok", "bad_calibration", "no_person"]
-    assert full.view_used.tolist() == [False, True, False, False]
-    np.testing.assert_array_equal(full.keypoints_2d[1], res.keypoints_2d[0])
-    np.testing.assert_array_equal(full.keypoints_2d[3], res.keypoints_2d[1])
-    assert np.isnan(full.keypoints_2d[0]).all() and np.isnan(full.boxes[2]).all()
-    assert full.reprojection_errors[1] == 1.5 and np.isnan(full.reprojection_errors[0])
-    assert full.keypoints_3d is res.keypoints_3d
-    with pytest.raises(ValueError):
-        ns.expand_result(res, [0], 4, [ns.MISSING] * 4)
-
 
 def test_camera_diagnostic_levels():
-    info = dict(state=ns.OK, reason="", rate_hz=10.0, received=5, matched=4, camera_info_received=5,
-                last_image_age_s=0.1, time_jumps=0)
-    ok = ns.camera_diagnostic("node", "cam0", info)
-    assert ok.level == ns.LEVEL_OK and ok.name == "node: camera cam0" and ok.hardware_id == "cam0"
+    info = dict(
+        state=OK,
+        reason="",
+        rate_hz=10.0,
+        received=5,
+        matched=4,
+        camera_info_received=5,
+        last_image_age_s=0.1,
+        time_jumps=0,
+    )
+    ok = diag.camera_diagnostic("node", "cam0", info)
+    assert ok.level == diag.LEVEL_OK and ok.name == "node: camera cam0" and ok.hardware_id == "cam0"
     assert dict(ok.values)["input_rate_hz"] == "10.000"
-    for state, level in ((ns.MISSING, ns.LEVEL_ERROR), (ns.BAD_CALIBRATION, ns.LEVEL_ERROR),
-                         (ns.STALE, ns.LEVEL_WARN), (ns.BAD_IMAGE, ns.LEVEL_WARN)):
-        entry = ns.camera_diagnostic("node", "cam0", {**info, "state": state, "reason": "why"})
+    for state, level in (
+        (MISSING, diag.LEVEL_ERROR),
+        (BAD_CALIBRATION, diag.LEVEL_ERROR),
+        (STALE, diag.LEVEL_WARN),
+        (BAD_IMAGE, diag.LEVEL_WARN),
+    ):
+        entry = diag.camera_diagnostic("node", "cam0", {**info, "state": state, "reason": "why"})
         assert entry.level == level and entry.message == f"{state}: why"
 
 
-def _snapshot(**changes):
-    base = dict(model="tiny_alg", method="algebraic", device="cpu", precision="fp32", weights="w.pt",
-                output_rate_hz=5.0, latency_mean_s=0.1, latency_p95_s=0.2, sets_received=10, sets_dropped=2,
-                sets_processed=8, valid_outputs=8, frame_errors=0, last_error="", last_reason="",
-                live_cameras=("a", "b"), usable_cameras=2, min_views=2, set_rate_hz=9.0, images_unmatched=1,
-                sync_rebuilds=1, time_jumps=0, slop_s=0.02, synchronizer="x", seconds_since_set=0.1,
-                cameras_arriving=2)
+def _info(**changes) -> diag.NodeInfo:
+    base = dict(
+        model="tiny_alg",
+        method="algebraic",
+        device="cpu",
+        precision="fp32",
+        precision_requested="auto",
+        weights="w.pt",
+        threads=2,
+        decode_threads=1,
+        slop_s=0.02,
+        synchronizer="x",
+        camera_timeout=1.0,
+    )
     base.update(changes)
-    return ns.PipelineSnapshot(**base)
+    return diag.NodeInfo(**base)
+
+
+def _stats(now: float, **changes) -> SetStats:
+    stats = SetStats(sets_received=10, sets_dropped=2, sets_processed=8, valid_outputs=8, sync_rebuilds=1)
+    for k in range(10):  # 5 Hz output for the last 2 s
+        stats.record_output(0.1 if k < 5 else 0.2, now - 2.0 + 0.2 * (k + 1) - 1e-6)
+    stats.set_rate.tick(now - 0.5)
+    stats.last_set_time = now - 0.1
+    for key, value in changes.items():
+        setattr(stats, key, value)
+    return stats
+
+
+def _cameras(*states):
+    return {
+        f"c{i}": dict(state=state, received=5, matched=4 if state == OK else 0)
+        for i, state in enumerate(states)
+    }
+
+
+def _diagnostics(info=None, stats=None, cameras=None, now=100.0, **kwargs):
+    return diag.pipeline_diagnostics(
+        "node",
+        info or _info(),
+        stats or _stats(now),
+        cameras or _cameras(OK, OK),
+        live_cameras=kwargs.get("live_cameras", ("a", "b")),
+        min_views=kwargs.get("min_views", 2),
+        now=now,
+        start_time=kwargs.get("start_time", 0.0),
+        sync_drops=kwargs.get("sync_drops"),
+    )
 
 
 def test_pipeline_and_sync_diagnostics():
-    pipe, sync = ns.pipeline_diagnostics("node", _snapshot(), timeout=1.0)
-    assert pipe.level == ns.LEVEL_OK and sync.level == ns.LEVEL_OK
+    pipe, sync = _diagnostics(sync_drops={"too_old": 3})
+    assert pipe.level == diag.LEVEL_OK and sync.level == diag.LEVEL_OK
     assert dict(pipe.values)["latency_p95_ms"] == "200.000" and dict(sync.values)["live_cameras"] == "a,b"
-    pipe, _ = ns.pipeline_diagnostics("node", _snapshot(weights=""), timeout=1.0)
-    assert pipe.level == ns.LEVEL_WARN and "random weights" in pipe.message
-    pipe, _ = ns.pipeline_diagnostics("node", _snapshot(usable_cameras=1), timeout=1.0)
-    assert pipe.level == ns.LEVEL_ERROR
-    _, sync = ns.pipeline_diagnostics("node", _snapshot(seconds_since_set=5.0), timeout=1.0)
-    assert sync.level == ns.LEVEL_WARN and "no synchronised set" in sync.message
-    _, sync = ns.pipeline_diagnostics("node", _snapshot(cameras_arriving=0), timeout=1.0)
-    assert sync.level == ns.LEVEL_ERROR
+    values = dict(pipe.values)
+    assert values["precision"] == "fp32" and values["precision_requested"] == "auto"
+    assert (
+        values["sets_processed"] == "8" and values["sets_dropped"] == "2" and values["usable_cameras"] == "2"
+    )
+    sync_values = dict(sync.values)
+    assert sync_values["images_unmatched"] == "2" and sync_values["dropped_too_old"] == "3"
+    assert sync_values["sets_received"] == "10" and sync_values["rebuilds"] == "1"
+    pipe, _ = _diagnostics(info=_info(weights=""))
+    assert pipe.level == diag.LEVEL_WARN and "random weights" in pipe.message
+    pipe, _ = _diagnostics(cameras=_cameras(OK, MISSING))
+    assert pipe.level == diag.LEVEL_ERROR
+    _, sync = _diagnostics(stats=_stats(100.0, last_set_time=95.0))
+    assert sync.level == diag.LEVEL_WARN and "no synchronised set" in sync.message
+    _, sync = _diagnostics(cameras=_cameras(MISSING, MISSING))
+    assert sync.level == diag.LEVEL_ERROR
 
 
 # -- One-Euro filter ----------------------------------------------------------------------------------
+
 
 def test_one_euro_first_sample_passes_and_still_signal_is_smoothed():
     f = OneEuroFilter(min_cutoff=1.0, beta=0.0)
@@ -340,6 +433,7 @@ def test_one_euro_beta_reduces_lag_on_fast_motion():
         for k in range(100):
             out = f(k * 0.02, np.array([[k * 0.02 * 2.0, 0.0, 0.0]]))  # 2 m/s
         return 2.0 * 99 * 0.02 - out[0, 0]
+
     assert lag(5.0) < 0.3 * lag(0.0)
 
 

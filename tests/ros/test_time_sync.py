@@ -30,6 +30,7 @@ from learnable_triangulation.time_sync import (
 
 NS = 10**9
 PUBLISHER_SCRIPT = Path(__file__).with_name("jittered_image_publisher.py")
+EXACT = 1e-9  # slop of 1 ns: identical stamps only (spread < slop)
 
 
 class FakeInput(SimpleFilter):
@@ -69,22 +70,35 @@ def test_sets_in_input_order_with_extra_args():
     b.signalMessage(msg(1 * NS - 2_000_000, "b1"))
     b.signalMessage(msg(2 * NS, "b2"))
     a.signalMessage(msg(2 * NS + 1_000_000, "a2"))
-    c.signalMessage(msg(2 * NS - 9_000_000, "c2"))
+    c.signalMessage(msg(2 * NS - 8_000_000, "c2"))  # spread 9 ms, below the 10 ms slop
     assert [[m.header.frame_id for m in s[:3]] for s in got] == [["a1", "b1", "c1"], ["a2", "b2", "c2"]]
     assert all(s[3:] == ("extra", 7) for s in got)
     assert sync.stream_names == ("/a", "/b", "/c")
 
 
-def test_slop_is_inclusive_and_limits_the_spread():
+def test_slop_is_exclusive_and_limits_the_spread():
+    # As message_filters (Jazzy): a set's spread must be strictly below slop.
     a, b = FakeInput("/a"), FakeInput("/b")
     sync = ApproximateTimeSynchronizer([a, b], queue_size=5, slop=0.01)
     got = collect(sync)
     a.signalMessage(msg(NS))
-    b.signalMessage(msg(NS + 10_000_001))  # 1 ns too far
+    b.signalMessage(msg(NS + 10_000_000))  # exactly slop: too far
     assert got == []
     a.signalMessage(msg(2 * NS))
-    b.signalMessage(msg(2 * NS + 10_000_000))  # exactly slop
+    b.signalMessage(msg(2 * NS + 9_999_999))  # 1 ns below slop
     assert len(got) == 1 and got[0][0].header.stamp.sec == 2
+
+
+def test_zero_slop_matches_nothing():
+    # message_filters' ApproximateTimeSynchronizer never matches with slop 0.0, not even
+    # identical stamps; the node therefore requires sync_slop > 0.
+    a, b = FakeInput("/a"), FakeInput("/b")
+    sync = ApproximateTimeSynchronizer([a, b], queue_size=5, slop=0.0)
+    got = collect(sync)
+    for t in (NS, 2 * NS):
+        a.signalMessage(msg(t))
+        b.signalMessage(msg(t))
+    assert got == [] and sync.stats.emitted_sets == 0
 
 
 def test_stopped_input_gives_no_sets_and_queues_stay_bounded():
@@ -135,7 +149,7 @@ def test_backward_jump_resets_and_sync_resumes():
 
 def test_repeated_topics_get_distinct_stream_names():
     a, b = FakeInput("/same"), FakeInput("/same")
-    sync = ApproximateTimeSynchronizer([a, b], queue_size=3, slop=0.0)
+    sync = ApproximateTimeSynchronizer([a, b], queue_size=3, slop=EXACT)
     assert sync.stream_names == ("0:/same", "1:/same")
     got = collect(sync)
     a.signalMessage(msg(NS, "first"))
@@ -162,7 +176,7 @@ def test_headerless_messages():
 
 def test_reconnecting_inputs_detaches_the_old_ones():
     a, b, c = FakeInput("/a"), FakeInput("/b"), FakeInput("/c")
-    sync = ApproximateTimeSynchronizer([a, b], queue_size=3, slop=0.0)
+    sync = ApproximateTimeSynchronizer([a, b], queue_size=3, slop=EXACT)
     got = collect(sync)
     sync.connectInput([a, c])
     b.signalMessage(msg(NS))  # no longer an input: must not count
@@ -177,7 +191,7 @@ def test_concurrent_inputs_are_serialised():
     """Four threads feed four inputs; output callbacks never overlap and every frame is matched."""
     n_frames, topics = 300, ["/a", "/b", "/c", "/d"]
     inputs = [FakeInput(t) for t in topics]
-    sync = ApproximateTimeSynchronizer(inputs, queue_size=n_frames, slop=0.0)
+    sync = ApproximateTimeSynchronizer(inputs, queue_size=n_frames, slop=EXACT)
     inside, overlaps, stamps = [0], [0], []
 
     def on_set(*msgs):
@@ -236,8 +250,16 @@ def test_real_dds_three_cameras(ros_node, spawn_ros_process, wait_for):
     # concurrently (the synchroniser's lock is exercised) while each topic stays in order. A
     # shared reentrant group could reorder one topic's messages, and a message handled after
     # the next frame's set was emitted is dropped as too old.
-    subs = [Subscriber(ros_node, Image, f"{prefix}/{name}", qos_profile=qos,
-                       callback_group=MutuallyExclusiveCallbackGroup()) for name in input_order]
+    subs = [
+        Subscriber(
+            ros_node,
+            Image,
+            f"{prefix}/{name}",
+            qos_profile=qos,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        for name in input_order
+    ]
     sync = ApproximateTimeSynchronizer(subs, queue_size=10, slop=slop)
     sets = []
     sync.registerCallback(lambda *args: sets.append(args), "tag")
@@ -252,16 +274,40 @@ def test_real_dds_three_cameras(ros_node, spawn_ros_process, wait_for):
     for name, sub in zip(input_order, subs):
         sub.registerCallback(count, name)
 
-    proc = spawn_ros_process([PUBLISHER_SCRIPT, "--prefix", prefix, "--topics", "cam0", "cam1", "cam2",
-                              "--frames", frames, "--stop", "cam1", "--after-stop", after_stop,
-                              "--period", "0.02", "--jitter", "0.003", "--seed", "3"], name="publisher")
+    proc = spawn_ros_process(
+        [
+            PUBLISHER_SCRIPT,
+            "--prefix",
+            prefix,
+            "--topics",
+            "cam0",
+            "cam1",
+            "cam2",
+            "--frames",
+            frames,
+            "--stop",
+            "cam1",
+            "--after-stop",
+            after_stop,
+            "--period",
+            "0.02",
+            "--jitter",
+            "0.003",
+            "--seed",
+            "3",
+        ],
+        name="publisher",
+    )
     expected = {"cam0": frames + after_stop, "cam1": frames, "cam2": frames + after_stop}
     executor = MultiThreadedExecutor(num_threads=3, context=ros_node.context)
     executor.add_node(ros_node)
     try:
         # DONE: the publisher has sent everything, so the counts below are final.
-        done = wait_for(lambda: (received == expected and "DONE" in proc.read_output()) or proc.poll() is not None,
-                        timeout=60, spin_node=executor)
+        done = wait_for(
+            lambda: (received == expected and "DONE" in proc.read_output()) or proc.poll() is not None,
+            timeout=60,
+            spin_node=executor,
+        )
     finally:
         executor.remove_node(ros_node)
         executor.shutdown()
@@ -278,7 +324,7 @@ def test_real_dds_three_cameras(ros_node, spawn_ros_process, wait_for):
         assert names == input_order
         assert len({m.header.frame_id.split(":")[1] for m in msgs}) == 1, [m.header.frame_id for m in msgs]
         ns = [m.header.stamp.sec * NS + m.header.stamp.nanosec for m in msgs]
-        assert max(ns) - min(ns) <= slop * NS
+        assert max(ns) - min(ns) < slop * NS
         assert min(ns) > previous
         previous = max(ns)
     stats = sync.stats

@@ -1,4 +1,5 @@
-"""Throughput of the batched geometry against per-item Python loops (``python -m lt_core.benchmarks.geometry``).
+"""Throughput of the batched geometry against per-item Python loops
+(``python -m lt_core.benchmarks.geometry``).
 
 - ``bench_dlt``: :func:`lt_core.geometry.triangulate_dlt` on ``frames x joints`` triangulations
   in one call, against a loop calling ``torch.linalg.svd`` on each joint's (2V, 4) matrix (the
@@ -20,6 +21,7 @@ import time
 import torch
 
 from lt_core.geometry import cube_coordinates, triangulate_dlt, unproject_features
+from lt_core.skeleton import NUM_JOINTS
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -55,7 +57,10 @@ def _dlt_problem(frames: int, joints: int, views: int, seed: int = 0):
     points = points + torch.tensor([0.0, 0.0, 900.0], dtype=torch.float64)
     hom = torch.cat([points, torch.ones_like(points[..., :1])], -1)
     h = torch.einsum("vij,fnj->fnvi", proj, hom)
-    obs = h[..., :2] / h[..., 2:] + torch.randn(frames, joints, views, 2, generator=g, dtype=torch.float64) * 2.0
+    obs = (
+        h[..., :2] / h[..., 2:]
+        + torch.randn(frames, joints, views, 2, generator=g, dtype=torch.float64) * 2.0
+    )
     weights = torch.rand(frames, joints, views, generator=g, dtype=torch.float64) + 0.1
     return obs, proj.expand(frames, 1, views, 3, 4), weights
 
@@ -73,7 +78,7 @@ def _dlt_loop(obs: torch.Tensor, proj: torch.Tensor) -> torch.Tensor:
 
 def bench_dlt(
     frames: int = 1000,
-    joints: int = 17,
+    joints: int = NUM_JOINTS,
     views: int = 4,
     repeats: int = 5,
     loop_subset: int = 1000,
@@ -92,9 +97,22 @@ def bench_dlt(
     flat_obs = obs.reshape(-1, views, 2)[:subset]
     t_loop_subset = _best_time(lambda: _dlt_loop(flat_obs, proj[0, 0]), max(1, repeats // 2))
     t_loop = t_loop_subset * n / subset
-    rows.append({"name": "dlt per-joint loop (torch.linalg.svd)", "value": t_loop * 1e3, "unit": "ms",
-                 "notes": f"{tag}; timed on {subset} joints, extrapolated x{n / subset:.0f}"})
-    rows.append({"name": "dlt per-joint loop throughput", "value": n / t_loop, "unit": "triangulations/s", "notes": tag})
+    rows.append(
+        {
+            "name": "dlt per-joint loop (torch.linalg.svd)",
+            "value": t_loop * 1e3,
+            "unit": "ms",
+            "notes": f"{tag}; timed on {subset} joints, extrapolated x{n / subset:.0f}",
+        }
+    )
+    rows.append(
+        {
+            "name": "dlt per-joint loop throughput",
+            "value": n / t_loop,
+            "unit": "triangulations/s",
+            "notes": tag,
+        }
+    )
 
     variants = [
         ("dlt batched, eig solver (default)", dict()),
@@ -106,15 +124,29 @@ def bench_dlt(
         result = triangulate_dlt(obs, proj, **kwargs)
         err_ref = ref if "weights" not in kwargs else triangulate_dlt(obs64, proj64, w64, solver="svd").points
         err = (result.points.double() - err_ref).norm(dim=-1).max().item()
-        t = _best_time(lambda: triangulate_dlt(obs, proj, **kwargs), repeats)
-        rows.append({"name": name, "value": t * 1e3, "unit": "ms",
-                     "notes": f"{tag}; {n / t:,.0f} triangulations/s; {t_loop / t:.0f}x the loop; "
-                              f"max |diff| to float64 SVD {err:.1e} mm"})
+        t = _best_time(lambda kwargs=kwargs: triangulate_dlt(obs, proj, **kwargs), repeats)
+        rows.append(
+            {
+                "name": name,
+                "value": t * 1e3,
+                "unit": "ms",
+                "notes": f"{tag}; {n / t:,.0f} triangulations/s; {t_loop / t:.0f}x the loop; "
+                f"max |diff| to float64 SVD {err:.1e} mm",
+            }
+        )
         if name.endswith("(default)"):
             t_default = t
-    rows.append({"name": "dlt batched throughput (default)", "value": n / t_default, "unit": "triangulations/s",
-                 "notes": tag})
-    rows.append({"name": "dlt speed-up vs loop (default)", "value": t_loop / t_default, "unit": "x", "notes": tag})
+    rows.append(
+        {
+            "name": "dlt batched throughput (default)",
+            "value": n / t_default,
+            "unit": "triangulations/s",
+            "notes": tag,
+        }
+    )
+    rows.append(
+        {"name": "dlt speed-up vs loop (default)", "value": t_loop / t_default, "unit": "x", "notes": tag}
+    )
 
     obs_g, w_g = obs.clone().requires_grad_(), w.clone().requires_grad_()
 
@@ -123,8 +155,14 @@ def bench_dlt(
         pts.sum().backward()
 
     t_fb = _best_time(forward_backward, repeats)
-    rows.append({"name": "dlt batched forward+backward (weighted)", "value": t_fb * 1e3, "unit": "ms",
-                 "notes": f"{tag}; gradients w.r.t. points and weights"})
+    rows.append(
+        {
+            "name": "dlt batched forward+backward (weighted)",
+            "value": t_fb * 1e3,
+            "unit": "ms",
+            "notes": f"{tag}; gradients w.r.t. points and weights",
+        }
+    )
     return rows
 
 
@@ -147,13 +185,18 @@ def bench_unprojection(
     centre = torch.tensor([[0.0, 0.0, 900.0]], dtype=dtype).expand(batch, 3)
     coords = cube_coordinates(centre, 2500.0, D)
     threads = torch.get_num_threads()
-    tag = f"B={batch}, V={views}, K={K}, {h}x{h} maps, {D}^3 voxels, {str(dtype).replace('torch.', '')}, {threads} threads"
+    tag = (
+        f"B={batch}, V={views}, K={K}, {h}x{h} maps, {D}^3 voxels, "
+        f"{str(dtype).replace('torch.', '')}, {threads} threads"
+    )
 
     def batched():
         return unproject_features(feats, proj, coords)
 
     def per_view():
-        return torch.cat([unproject_features(feats[:, v : v + 1], proj[:, v : v + 1], coords) for v in range(views)], 1)
+        return torch.cat(
+            [unproject_features(feats[:, v : v + 1], proj[:, v : v + 1], coords) for v in range(views)], 1
+        )
 
     assert torch.allclose(batched(), per_view())
     t_b = _best_time(batched, repeats)
@@ -161,8 +204,12 @@ def bench_unprojection(
     voxels = batch * views * D**3
     return [
         {"name": "unprojection per-view loop", "value": t_l * 1e3, "unit": "ms", "notes": tag},
-        {"name": "unprojection batched (one grid_sample)", "value": t_b * 1e3, "unit": "ms",
-         "notes": f"{tag}; {voxels / t_b / 1e6:.1f} M voxel-views/s"},
+        {
+            "name": "unprojection batched (one grid_sample)",
+            "value": t_b * 1e3,
+            "unit": "ms",
+            "notes": f"{tag}; {voxels / t_b / 1e6:.1f} M voxel-views/s",
+        },
         {"name": "unprojection speed-up vs loop", "value": t_l / t_b, "unit": "x", "notes": tag},
     ]
 
@@ -180,7 +227,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--frames", type=int, default=1000)
-    parser.add_argument("--joints", type=int, default=17)
+    parser.add_argument("--joints", type=int, default=NUM_JOINTS)
     parser.add_argument("--views", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--loop-subset", type=int, default=1000)

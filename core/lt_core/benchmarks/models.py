@@ -2,8 +2,11 @@
 
 Times one frame (batch 1, ``views`` crops) per stage (backbone, unprojection + aggregation, V2V,
 the rest: soft-argmax, DLT, 3D soft-argmax) in float32 and under bfloat16 autocast, and the
-keypoint difference between the two in the preset's unit. Stages are timed with forward hooks on
-the model's own submodules, so the numbers are those of the real forward pass.
+keypoint difference between the two in the preset's unit. The bf16 rows are skipped (and the
+output says so) on CPUs without bf16 units, where emulated bf16 is many times slower than fp32
+and the paper preset would take minutes per frame; ``--dtypes fp32 bf16`` forces them. Stages
+are timed with forward hooks on the model's own submodules, so the numbers are those of the real
+forward pass.
 
 Weights are random unless ``--weights`` is given (output layers scaled so that heatmaps are
 peaked, see ``_sharpen_random_heads``): timings do not depend on them, but the bf16-vs-fp32
@@ -17,17 +20,27 @@ difference of a random network only indicates the order of magnitude.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import statistics
 import time
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import torch
 
 from lt_core.models import build_model, fuse_batch_norms, get_config, load_weights
+from lt_core.precision import autocast, cpu_has_bf16
 
-LIVE_PRESETS = ("live_alg", "live_alg_noconf", "live_ransac", "live_vol_softmax", "live_vol_sum", "live_vol_conf")
+DTYPES = ("fp32", "bf16")
+BF16_SKIPPED = "bf16 skipped: this CPU has no bf16 units (emulated bf16 is many times slower)"
+
+LIVE_PRESETS = (
+    "live_alg",
+    "live_alg_noconf",
+    "live_ransac",
+    "live_vol_softmax",
+    "live_vol_sum",
+    "live_vol_conf",
+)
 PAPER_PRESETS = ("paper_h36m_vol_softmax",)
 
 
@@ -40,7 +53,7 @@ def synthetic_rig(
     height: float = 1000.0,
     focal_scale: float = 1.5,
     dtype: torch.dtype = torch.float32,
-    generator: Optional[torch.Generator] = None,
+    generator: torch.Generator | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Cameras on a circle looking at a person, with crops centred on the person.
 
@@ -59,7 +72,8 @@ def synthetic_rig(
         + torch.rand(batch, 1, generator=g, dtype=torch.float64) * 2 * math.pi
     )  # (B, V)
     centre = pelvis[:, None] + torch.stack(
-        [distance * torch.cos(azimuth), distance * torch.sin(azimuth), torch.full_like(azimuth, 500.0)], dim=-1
+        [distance * torch.cos(azimuth), distance * torch.sin(azimuth), torch.full_like(azimuth, 500.0)],
+        dim=-1,
     )
     forward = pelvis[:, None] - centre
     forward = forward / forward.norm(dim=-1, keepdim=True)
@@ -130,8 +144,8 @@ def benchmark_preset(
     views: int = 4,
     repeats: int = 5,
     warmup: int = 1,
-    threads: Optional[int] = 2,
-    weights: Optional[str] = None,
+    threads: int | None = 2,
+    weights: str | None = None,
     dtypes: Sequence[str] = ("fp32", "bf16"),
     seed: int = 0,
     **overrides,
@@ -160,9 +174,7 @@ def benchmark_preset(
         images = torch.randn(1, views, 3, H, W, generator=g)
 
         def run():
-            if config.method == "volumetric":
-                return model(images, proj, pelvis)
-            return model(images, proj)
+            return model(images, proj, pelvis=pelvis)  # only a net with a cube reads the pelvis
 
         if weights:
             load_weights(model, weights)
@@ -175,13 +187,10 @@ def benchmark_preset(
         rows, reference = [], None
         try:
             for dtype in dtypes:
-                if dtype not in ("fp32", "bf16"):
-                    raise ValueError(f"dtypes must be 'fp32' or 'bf16', got {dtype!r}")
-                autocast = (
-                    torch.autocast("cpu", dtype=torch.bfloat16) if dtype == "bf16" else contextlib.nullcontext()
-                )
+                if dtype not in DTYPES:
+                    raise ValueError(f"dtypes must be among {DTYPES}, got {dtype!r}")
                 stages = {k: [] for k in ("backbone", "unproject", "v2v", "other", "total", "cpu")}
-                with torch.inference_mode(), autocast:
+                with torch.inference_mode(), autocast(dtype, "cpu"):
                     for i in range(warmup + repeats):
                         timer.marks.clear()
                         cpu_start, start = time.process_time(), time.perf_counter()
@@ -194,7 +203,9 @@ def benchmark_preset(
                         stages["backbone"].append(timer.span("backbone.start", "backbone.end"))
                         stages["unproject"].append(timer.span("process_features.end", "volume_net.start"))
                         stages["v2v"].append(timer.span("volume_net.start", "volume_net.end"))
-                        stages["other"].append(total - stages["backbone"][-1] - stages["unproject"][-1] - stages["v2v"][-1])
+                        stages["other"].append(
+                            total - stages["backbone"][-1] - stages["unproject"][-1] - stages["v2v"][-1]
+                        )
                 keypoints, heatmaps = out.keypoints_3d.float(), out.heatmaps.float()
                 if reference is None:
                     reference = (keypoints, heatmaps, out.valid)
@@ -204,20 +215,28 @@ def benchmark_preset(
                 heatmap_error = float((heatmaps - ref_heatmaps).norm() / ref_heatmaps.norm().clamp_min(1e-12))
                 ms = {k: 1000 * statistics.median(v) for k, v in stages.items()}
                 best = {k: 1000 * min(v) for k, v in stages.items()}
-                rows.append({
-                    "preset": name,
-                    "dtype": dtype,
-                    "views": views,
-                    "image": f"{H}x{W}",
-                    "repeats": repeats,
-                    **{f"{k}_ms": ms[k] for k in ("backbone", "unproject", "v2v", "other", "total", "cpu")},
-                    **{f"{k}_best_ms": best[k] for k in ("backbone", "unproject", "v2v", "other", "total")},
-                    "fps": 1000.0 / ms["total"],
-                    "max_diff": float(diff.max()) if diff.numel() else float("nan"),
-                    "mean_diff": float(diff.mean()) if diff.numel() else float("nan"),
-                    "heatmap_rel_error": heatmap_error,
-                    "unit": config.unit,
-                })
+                rows.append(
+                    {
+                        "preset": name,
+                        "dtype": dtype,
+                        "views": views,
+                        "image": f"{H}x{W}",
+                        "repeats": repeats,
+                        **{
+                            f"{k}_ms": ms[k]
+                            for k in ("backbone", "unproject", "v2v", "other", "total", "cpu")
+                        },
+                        **{
+                            f"{k}_best_ms": best[k]
+                            for k in ("backbone", "unproject", "v2v", "other", "total")
+                        },
+                        "fps": 1000.0 / ms["total"],
+                        "max_diff": float(diff.max()) if diff.numel() else float("nan"),
+                        "mean_diff": float(diff.mean()) if diff.numel() else float("nan"),
+                        "heatmap_rel_error": heatmap_error,
+                        "unit": config.unit,
+                    }
+                )
         finally:
             timer.close()
         return rows
@@ -225,7 +244,14 @@ def benchmark_preset(
         torch.set_num_threads(old_threads)
 
 
-def reference_backbone_ms(threads: Optional[int] = 2, repeats: int = 20) -> float:
+def default_dtypes() -> tuple[tuple[str, ...], str | None]:
+    """(dtypes to time, a note to print or None): bf16 only where this CPU computes it natively."""
+    if cpu_has_bf16():
+        return DTYPES, None
+    return ("fp32",), BF16_SKIPPED
+
+
+def reference_backbone_ms(threads: int | None = 2, repeats: int = 20) -> float:
     """Fastest of ``repeats`` 4-view passes of ResNet-18 + 3x128-ch deconvs at 128x128.
 
     The project's design notes measured 31 ms for this on an idle 2-core machine here: printing it
@@ -268,7 +294,7 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=list(LIVE_PRESETS), help="presets to time")
     parser.add_argument("--paper", action="store_true", help=f"also time {', '.join(PAPER_PRESETS)}")
@@ -276,18 +302,30 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--weights", default=None, help="checkpoint to load (all presets must fit it)")
+    parser.add_argument(
+        "--dtypes",
+        nargs="+",
+        choices=DTYPES,
+        default=None,
+        help="precisions to time (default: fp32, and bf16 where this CPU has bf16 units)",
+    )
     args = parser.parse_args(argv)
     presets = list(args.presets) + (list(PAPER_PRESETS) if args.paper else [])
+    dtypes, note = (tuple(args.dtypes), None) if args.dtypes else default_dtypes()
     rows = []
     for name in presets:
         repeats = 2 if name.startswith("paper_") else args.repeats
-        rows += benchmark_preset(name, views=args.views, repeats=repeats, threads=args.threads, weights=args.weights)
+        rows += benchmark_preset(
+            name, views=args.views, repeats=repeats, threads=args.threads, weights=args.weights, dtypes=dtypes
+        )
     reference = reference_backbone_ms(args.threads)
     print(
         f"torch {torch.__version__}, {args.threads} thread(s), batch 1, {args.views} views, "
         + (f"weights {args.weights}" if args.weights else "random weights")
         + f"; load check: reference backbone {reference:.1f} ms (31 ms on an idle machine)"
     )
+    if note:
+        print(note)
     print(markdown_table(rows))
 
 

@@ -2,7 +2,9 @@
 
 Four Human3.6M cameras (S9 calibration, real lens distortion, 1000x1000 images), given person
 boxes (the steady tracking state: one backbone pass per view) and the coarse whole-frame pass
-(tracking lost: two passes). Random weights: speed does not depend on them.
+(tracking lost: two passes). Random weights: speed does not depend on them. Precisions default to
+fp32, plus bf16 where this CPU has bf16 units (emulated bf16 is many times slower: skipped, and
+the output says so).
 """
 
 from __future__ import annotations
@@ -15,11 +17,17 @@ import torch
 
 from lt_core.camera import load_h36m_camera_parameters
 from lt_core.pipeline import PipelineConfig, PosePipeline
+from lt_core.precision import PRECISIONS
+
+from .models import default_dtypes
 
 H36M_CAMERAS = ("54138969", "55011271", "58860488", "60457274")
 
 
-def bench_pipeline(preset: str = "live_vol_softmax", precision: str = "fp32", repeats: int = 10, threads: int = 2) -> list[dict]:
+def bench_pipeline(
+    preset: str = "live_vol_softmax", precision: str = "auto", repeats: int = 10, threads: int = 2
+) -> list[dict]:
+    """Rows of median / p95 latency per box mode; ``precision`` is reported as resolved."""
     torch.set_num_threads(threads)
     cams = load_h36m_camera_parameters()["S9"]
     cameras = [cams[n] for n in H36M_CAMERAS]
@@ -39,7 +47,7 @@ def bench_pipeline(preset: str = "live_vol_softmax", precision: str = "fp32", re
         rows.append(
             dict(
                 preset=preset,
-                precision=precision,
+                precision=pipe.precision,
                 mode=mode,
                 median_ms=float(np.median(runs)),
                 p95_ms=float(np.percentile(runs, 95)),
@@ -50,9 +58,13 @@ def bench_pipeline(preset: str = "live_vol_softmax", precision: str = "fp32", re
 
 
 def markdown_table(rows: list[dict]) -> str:
-    lines = ["| preset | precision | boxes | median ms | p95 ms | last run's stages (ms) |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| preset | precision | boxes | median ms | p95 ms | last run's stages (ms) |",
+        "|---|---|---|---|---|---|",
+    ]
     lines += [
-        f"| {r['preset']} | {r['precision']} | {r['mode']} | {r['median_ms']:.0f} | {r['p95_ms']:.0f} | {r['stages']} |"
+        f"| {r['preset']} | {r['precision']} | {r['mode']} | "
+        f"{r['median_ms']:.0f} | {r['p95_ms']:.0f} | {r['stages']} |"
         for r in rows
     ]
     return "\n".join(lines)
@@ -61,10 +73,21 @@ def markdown_table(rows: list[dict]) -> str:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=["live_vol_softmax", "live_alg"])
-    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
+    parser.add_argument(
+        "--precisions",
+        nargs="+",
+        choices=PRECISIONS,
+        default=None,
+        help="default: fp32, and bf16 where this CPU has bf16 units",
+    )
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args(argv)
+    note = None
+    if args.precisions is None:
+        args.precisions, note = default_dtypes()
+    if note:
+        print(note)
     rows = []
     for preset in args.presets:
         for precision in args.precisions:

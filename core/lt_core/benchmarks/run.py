@@ -20,8 +20,10 @@ def main(argv=None) -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats, no paper preset")
     args = parser.parse_args(argv)
     repeats = "2" if args.quick else "5"
-    print(f"# lt_core benchmarks\n\ntorch {torch.__version__}, {platform.processor() or platform.machine()}, "
-          f"{torch.get_num_threads()} default threads, run with {args.threads}\n")
+    print(
+        f"# lt_core benchmarks\n\ntorch {torch.__version__}, {platform.processor() or platform.machine()}, "
+        f"{torch.get_num_threads()} default threads, run with {args.threads}\n"
+    )
     print("## Triangulation and unprojection\n")
     geometry.main(["--threads", str(args.threads), "--repeats", repeats])
     print("\n## Models, one 4-view frame\n")

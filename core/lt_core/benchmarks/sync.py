@@ -33,7 +33,9 @@ def _arrivals(num_streams: int, frames: int, seed: int, loss: float = 0.02):
     return names, [e for _, e in sorted(zip(keys, events))]
 
 
-def benchmark_sync(stream_counts=(4, 16), frames: int = 20_000, queue_size: int = 16, seed: int = 0) -> list[dict]:
+def benchmark_sync(
+    stream_counts=(4, 16), frames: int = 20_000, queue_size: int = 16, seed: int = 0
+) -> list[dict]:
     """One row per stream count: items, seconds, items_per_s, sets, dropped."""
     rows = []
     for num_streams in stream_counts:
@@ -45,14 +47,16 @@ def benchmark_sync(stream_counts=(4, 16), frames: int = 20_000, queue_size: int 
             add(name, stamp, item)
         seconds = time.perf_counter() - start
         stats = policy.stats
-        rows.append({
-            "streams": num_streams,
-            "items": len(events),
-            "seconds": seconds,
-            "items_per_s": len(events) / seconds,
-            "sets": stats.emitted_sets,
-            "dropped": stats.total_dropped,
-        })
+        rows.append(
+            {
+                "streams": num_streams,
+                "items": len(events),
+                "seconds": seconds,
+                "items_per_s": len(events) / seconds,
+                "sets": stats.emitted_sets,
+                "dropped": stats.total_dropped,
+            }
+        )
     return rows
 
 

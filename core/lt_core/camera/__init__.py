@@ -20,12 +20,19 @@ from lt_core.camera.io import (
     h36m_image_size,
     load_h36m_camera_parameters,
     load_opencv_yaml,
+    load_qualisys_calibration,
     load_rig,
     load_toml_rig,
     save_opencv_yaml,
     save_toml_rig,
 )
-from lt_core.camera.model import REMAP_OUTSIDE, Camera, CameraError, check_camera_list, stack_projection_matrices
+from lt_core.camera.model import (
+    REMAP_OUTSIDE,
+    Camera,
+    CameraError,
+    check_camera_list,
+    stack_projection_matrices,
+)
 
 __all__ = [
     "DISTORTION_MODELS",
@@ -45,6 +52,7 @@ __all__ = [
     "h36m_image_size",
     "load_h36m_camera_parameters",
     "load_opencv_yaml",
+    "load_qualisys_calibration",
     "load_rig",
     "load_toml_rig",
     "save_opencv_yaml",

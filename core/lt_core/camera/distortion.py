@@ -53,7 +53,9 @@ def check_num_coefficients(model: str, n: int, argument: str = "coeffs") -> None
     if n > most:
         if model == "none":
             raise DistortionError(f"{argument}: distortion model 'none' takes no coefficients, got {n}")
-        raise DistortionError(f"{argument}: distortion model {model!r} takes at most {most} coefficients, got {n}")
+        raise DistortionError(
+            f"{argument}: distortion model {model!r} takes at most {most} coefficients, got {n}"
+        )
 
 
 def _coefficients(coeffs, model: str, like: Tensor) -> Tensor | None:
@@ -160,8 +162,13 @@ def distort(xy: Tensor, coeffs, model: str) -> Tensor:
     return torch.stack([xd, yd], dim=-1)
 
 
-def undistort(xy_distorted: Tensor, coeffs, model: str, iterations: int = DEFAULT_UNDISTORT_ITERATIONS,
-              return_valid: bool = False):
+def undistort(
+    xy_distorted: Tensor,
+    coeffs,
+    model: str,
+    iterations: int = DEFAULT_UNDISTORT_ITERATIONS,
+    return_valid: bool = False,
+):
     """Invert ``distort``: normalised distorted coordinates -> normalised undistorted ones.
 
     Newton's method on the 2D distortion map (on the angle for ``"equidistant"``), started at
@@ -301,8 +308,14 @@ def distort_pixels(uv: Tensor, K: Tensor, coeffs, model: str) -> Tensor:
     return normalised_to_pixels(distort(pixels_to_normalised(uv, K), coeffs, model), K)
 
 
-def undistort_pixels(uv: Tensor, K: Tensor, coeffs, model: str, iterations: int = DEFAULT_UNDISTORT_ITERATIONS,
-                     return_valid: bool = False):
+def undistort_pixels(
+    uv: Tensor,
+    K: Tensor,
+    coeffs,
+    model: str,
+    iterations: int = DEFAULT_UNDISTORT_ITERATIONS,
+    return_valid: bool = False,
+):
     """Pixels of the distorted camera -> pixels of the ideal pinhole camera with the same K.
 
     NaN where ``undistort`` cannot invert (see its range).

@@ -2,7 +2,7 @@
 
 Formats: the Human3.6M ``camera-parameters.json`` (packaged) and the ``cameras`` array of the
 published implementation's labels file; OpenCV ``cv2.FileStorage`` YAML and ROS
-``camera_calibration`` YAML; the TOML rigs of anipose / Pose2Sim.
+``camera_calibration`` YAML; the TOML rigs of anipose / Pose2Sim; Qualisys ``.qca.txt``.
 
 Every reader raises ``CalibrationFileError`` (a ``ValueError``) naming the file and the problem;
 invalid camera parameters found in a file are reported the same way.
@@ -19,6 +19,7 @@ import importlib.resources
 import json
 import numbers
 import os
+import re
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -85,8 +86,11 @@ def _array(value, shape, source: str, field: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise CalibrationFileError(f"{source}: {field} must be numeric, got {value!r}") from None
     if shape is not None and arr.shape != shape:
-        if arr.size == int(np.prod(shape)) and (arr.ndim == 1 or (arr.ndim == 2 and min(arr.shape) == 1)) \
-                and shape != (3, 3):
+        if (
+            arr.size == int(np.prod(shape))
+            and (arr.ndim == 1 or (arr.ndim == 2 and min(arr.shape) == 1))
+            and shape != (3, 3)
+        ):
             arr = arr.reshape(shape)  # (3, 1) as written by OpenCV for (3,), flat ROS data for (3, 4)
         else:
             raise CalibrationFileError(f"{source}: {field} must have shape {shape}, got {arr.shape}")
@@ -97,19 +101,27 @@ def _array(value, shape, source: str, field: str) -> np.ndarray:
 
 def _int(value, source: str, field: str) -> int:
     """An image size entry: an integer, or a float with an integral value (FileStorage, Pose2Sim)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) \
-            or value != int(value) or value <= 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not np.isfinite(value)
+        or value != int(value)
+        or value <= 0
+    ):
         raise CalibrationFileError(f"{source}: {field} must be a positive integer, got {value!r}")
     return int(value)
 
 
 # --- Human3.6M ----------------------------------------------------------------------------
 
+
 def h36m_image_size(camera_name) -> tuple[int, int]:
     """(width, height) of a Human3.6M camera's images (name as str or int)."""
     key = str(camera_name)
     if key not in H36M_IMAGE_SIZES:
-        raise ValueError(f"camera_name {camera_name!r} is not a Human3.6M camera (known: {H36M_CAMERA_NAMES})")
+        raise ValueError(
+            f"camera_name {camera_name!r} is not a Human3.6M camera (known: {H36M_CAMERA_NAMES})"
+        )
     return H36M_IMAGE_SIZES[key]
 
 
@@ -123,9 +135,15 @@ def load_h36m_camera_parameters(path=None) -> dict[str, dict[str, Camera]]:
     if path is None:
         source = f"<lt_core package data>/{_PACKAGED_H36M}"
         try:
-            text = importlib.resources.files("lt_core").joinpath("data", _PACKAGED_H36M).read_text(encoding="utf-8")
+            text = (
+                importlib.resources.files("lt_core")
+                .joinpath("data", _PACKAGED_H36M)
+                .read_text(encoding="utf-8")
+            )
         except FileNotFoundError:
-            raise CalibrationFileError(f"{source}: file not found (is lt_core installed with its data?)") from None
+            raise CalibrationFileError(
+                f"{source}: file not found (is lt_core installed with its data?)"
+            ) from None
     else:
         text, source = _read_text(path)
     try:
@@ -148,23 +166,37 @@ def load_h36m_camera_parameters(path=None) -> dict[str, dict[str, Camera]]:
             intr = intrinsics.get(cam_name)
             if not isinstance(intr, dict):
                 raise CalibrationFileError(f"{source}: missing field intrinsics[{cam_name!r}]")
-            for field, holder, name in (("calibration_matrix", intr, f"intrinsics[{cam_name!r}]"),
-                                        ("distortion", intr, f"intrinsics[{cam_name!r}]"),
-                                        ("R", ext, where), ("t", ext, where)):
+            for field, holder, name in (
+                ("calibration_matrix", intr, f"intrinsics[{cam_name!r}]"),
+                ("distortion", intr, f"intrinsics[{cam_name!r}]"),
+                ("R", ext, where),
+                ("t", ext, where),
+            ):
                 if not isinstance(holder, dict) or field not in holder:
                     raise CalibrationFileError(f"{source}: missing field {name}[{field!r}]")
             if cam_name not in H36M_IMAGE_SIZES:
-                raise CalibrationFileError(f"{source}: {where}: unknown camera {cam_name!r}, "
-                                           f"image size not known (known: {H36M_CAMERA_NAMES})")
+                raise CalibrationFileError(
+                    f"{source}: {where}: unknown camera {cam_name!r}, "
+                    f"image size not known (known: {H36M_CAMERA_NAMES})"
+                )
             width, height = H36M_IMAGE_SIZES[cam_name]
             with _camera_errors(source, where):
                 cameras[subject][cam_name] = Camera(
                     name=cam_name,
-                    K=_array(intr["calibration_matrix"], (3, 3), source, f"intrinsics[{cam_name!r}].calibration_matrix"),
+                    K=_array(
+                        intr["calibration_matrix"],
+                        (3, 3),
+                        source,
+                        f"intrinsics[{cam_name!r}].calibration_matrix",
+                    ),
                     R=_array(ext["R"], (3, 3), source, f"{where}.R"),
                     t=_array(ext["t"], (3,), source, f"{where}.t"),
                     dist=_array(intr["distortion"], (5,), source, f"intrinsics[{cam_name!r}].distortion"),
-                    distortion_model="plumb_bob", width=width, height=height, unit="mm")
+                    distortion_model="plumb_bob",
+                    width=width,
+                    height=height,
+                    unit="mm",
+                )
     return cameras
 
 
@@ -190,7 +222,9 @@ def cameras_from_h36m_labels(labels, image_sizes: Mapping | None = None) -> dict
         if isinstance(loaded, np.ndarray) and loaded.dtype == object and loaded.shape == ():
             loaded = loaded.item()
         if not isinstance(loaded, Mapping):
-            raise CalibrationFileError(f"{source}: expected a pickled dict of labels, got {type(loaded).__name__}")
+            raise CalibrationFileError(
+                f"{source}: expected a pickled dict of labels, got {type(loaded).__name__}"
+            )
         labels = loaded
     for key in ("subject_names", "camera_names", "cameras"):
         if key not in labels:
@@ -199,20 +233,26 @@ def cameras_from_h36m_labels(labels, image_sizes: Mapping | None = None) -> dict
     camera_names = [str(c) for c in labels["camera_names"]]
     table = np.asarray(labels["cameras"])
     if table.dtype.names is None:
-        raise CalibrationFileError(f"{source}: 'cameras' must be a structured array with fields R, t, K, dist")
+        raise CalibrationFileError(
+            f"{source}: 'cameras' must be a structured array with fields R, t, K, dist"
+        )
     for field in ("R", "t", "K", "dist"):
         if field not in table.dtype.names:
             raise CalibrationFileError(f"{source}: 'cameras' is missing field {field!r}")
     if table.shape != (len(subjects), len(camera_names)):
-        raise CalibrationFileError(f"{source}: 'cameras' must have shape (subjects, cameras) = "
-                                   f"({len(subjects)}, {len(camera_names)}), got {table.shape}")
+        raise CalibrationFileError(
+            f"{source}: 'cameras' must have shape (subjects, cameras) = "
+            f"({len(subjects)}, {len(camera_names)}), got {table.shape}"
+        )
     sizes = dict(H36M_IMAGE_SIZES if image_sizes is None else {str(k): v for k, v in image_sizes.items()})
     cameras: dict[str, dict[str, Camera]] = {}
     for i, subject in enumerate(subjects):
         cameras[subject] = {}
         for j, cam_name in enumerate(camera_names):
             if cam_name not in sizes:
-                raise CalibrationFileError(f"{source}: image size of camera {cam_name!r} is not known: pass image_sizes")
+                raise CalibrationFileError(
+                    f"{source}: image size of camera {cam_name!r} is not known: pass image_sizes"
+                )
             entry = table[i, j]
             where = f"cameras[{i}, {j}] ({subject}, {cam_name})"
             width, height = sizes[cam_name]
@@ -223,11 +263,16 @@ def cameras_from_h36m_labels(labels, image_sizes: Mapping | None = None) -> dict
                     R=_array(entry["R"], (3, 3), source, f"{where}.R"),
                     t=_array(entry["t"], (3,), source, f"{where}.t"),
                     dist=_array(entry["dist"], None, source, f"{where}.dist"),
-                    distortion_model="plumb_bob", width=width, height=height, unit="mm")
+                    distortion_model="plumb_bob",
+                    width=width,
+                    height=height,
+                    unit="mm",
+                )
     return cameras
 
 
 # --- OpenCV / ROS YAML --------------------------------------------------------------------
+
 
 def _fs_value(node):
     """A cv2.FileNode as a Python value: matrices as arrays, sequences as lists."""
@@ -254,7 +299,9 @@ def _read_filestorage(path: str) -> dict:
         # The binding reports parse errors as SystemError wrapping the cv2.error.
         cause = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ is not None else exc
         lines = [line.strip() for line in str(cause).splitlines() if line.strip()]
-        raise CalibrationFileError(f"{path}: bad OpenCV YAML syntax: {lines[-1] if lines else 'parse error'}") from None
+        raise CalibrationFileError(
+            f"{path}: bad OpenCV YAML syntax: {lines[-1] if lines else 'parse error'}"
+        ) from None
     try:
         if not fs.isOpened():
             raise CalibrationFileError(f"{path}: OpenCV cannot open it as YAML")
@@ -273,7 +320,9 @@ def _ros_matrix(value, source: str, field: str):
         rows, cols = value.get("rows"), value.get("cols")
         if rows is not None and cols is not None:
             if not all(isinstance(n, int) and n >= 0 for n in (rows, cols)) or rows * cols != data.size:
-                raise CalibrationFileError(f"{source}: {field} has rows={rows!r}, cols={cols!r} but {data.size} values")
+                raise CalibrationFileError(
+                    f"{source}: {field} has rows={rows!r}, cols={cols!r} but {data.size} values"
+                )
             return data.reshape(rows, cols)
         return data
     return _array(value, None, source, field)
@@ -308,8 +357,9 @@ def load_opencv_yaml(path, *, unit: str | None = None, use_rectified: bool = Fal
         except yaml.YAMLError as exc:
             raise CalibrationFileError(f"{source}: bad YAML syntax: {exc}") from None
         if not isinstance(data, dict):
-            raise CalibrationFileError(f"{source}: expected a YAML mapping of calibration fields, got "
-                                       f"{type(data).__name__}")
+            raise CalibrationFileError(
+                f"{source}: expected a YAML mapping of calibration fields, got {type(data).__name__}"
+            )
 
     def field(name, required=True):
         if name not in data or data[name] is None:
@@ -317,7 +367,11 @@ def load_opencv_yaml(path, *, unit: str | None = None, use_rectified: bool = Fal
                 raise CalibrationFileError(f"{source}: missing field {name!r}")
             return None
         value = data[name]
-        return value if opencv_style or not isinstance(value, (Mapping, list)) else _ros_matrix(value, source, name)
+        return (
+            value
+            if opencv_style or not isinstance(value, (Mapping, list))
+            else _ros_matrix(value, source, name)
+        )
 
     width = _int(field("image_width"), source, "image_width")
     height = _int(field("image_height"), source, "image_height")
@@ -325,7 +379,9 @@ def load_opencv_yaml(path, *, unit: str | None = None, use_rectified: bool = Fal
     dist = field("distortion_coefficients", required=False)
     dist = np.zeros(0) if dist is None else _array(dist, None, source, "distortion_coefficients")
     if dist.ndim > 2 or (dist.ndim == 2 and min(dist.shape) > 1):
-        raise CalibrationFileError(f"{source}: distortion_coefficients must be a vector, got shape {dist.shape}")
+        raise CalibrationFileError(
+            f"{source}: distortion_coefficients must be a vector, got shape {dist.shape}"
+        )
     dist = dist.reshape(-1)
     name = field("camera_name", required=False) or ""
     if not isinstance(name, str):
@@ -343,20 +399,26 @@ def load_opencv_yaml(path, *, unit: str | None = None, use_rectified: bool = Fal
         elif dist.size == 8:
             model = "rational_polynomial"
         else:
-            raise CalibrationFileError(f"{source}: {dist.size} distortion coefficients are not supported "
-                                       "(4, 5 or 8; thin prism and tilt models are not)")
+            raise CalibrationFileError(
+                f"{source}: {dist.size} distortion coefficients are not supported "
+                "(4, 5 or 8; thin prism and tilt models are not)"
+            )
     if model not in MAX_COEFFICIENTS:
-        raise CalibrationFileError(f"{source}: distortion_model {model!r} is not supported "
-                                   f"(supported: {tuple(MAX_COEFFICIENTS)})")
+        raise CalibrationFileError(
+            f"{source}: distortion_model {model!r} is not supported (supported: {tuple(MAX_COEFFICIENTS)})"
+        )
     if model == "none":
         # save_opencv_yaml writes a pinhole camera as model "none" with zero coefficients.
         if np.any(dist):
-            raise CalibrationFileError(f"{source}: distortion_model 'none' with non-zero distortion_coefficients "
-                                       f"{dist.tolist()}")
+            raise CalibrationFileError(
+                f"{source}: distortion_model 'none' with non-zero distortion_coefficients {dist.tolist()}"
+            )
         model, dist = "", np.zeros(0)
     elif dist.size > MAX_COEFFICIENTS[model]:
-        raise CalibrationFileError(f"{source}: distortion model {model!r} takes at most {MAX_COEFFICIENTS[model]} "
-                                   f"coefficients, distortion_coefficients has {dist.size}")
+        raise CalibrationFileError(
+            f"{source}: distortion model {model!r} takes at most {MAX_COEFFICIENTS[model]} "
+            f"coefficients, distortion_coefficients has {dist.size}"
+        )
 
     R_value = field("R", required=False)
     rvec = field("rvec", required=False)
@@ -373,8 +435,9 @@ def load_opencv_yaml(path, *, unit: str | None = None, use_rectified: bool = Fal
         elif R_arr.shape == (3, 3):
             R = R_arr
         else:
-            raise CalibrationFileError(f"{source}: R must be a 3x3 matrix or a Rodrigues vector of 3, "
-                                       f"got shape {R_arr.shape}")
+            raise CalibrationFileError(
+                f"{source}: R must be a 3x3 matrix or a Rodrigues vector of 3, got shape {R_arr.shape}"
+            )
     T_value = field("T", required=False)
     tvec = field("tvec", required=False)
     if T_value is not None and tvec is not None:
@@ -389,7 +452,9 @@ def load_opencv_yaml(path, *, unit: str | None = None, use_rectified: bool = Fal
         if value is not None:
             info[ros_key] = _array(value, shape, source, key)
     with _camera_errors(source):
-        camera = Camera.from_camera_info(info, R=R, t=t, name=name, unit=file_unit, use_rectified=use_rectified)
+        camera = Camera.from_camera_info(
+            info, R=R, t=t, name=name, unit=file_unit, use_rectified=use_rectified
+        )
         return camera.with_unit(convert_to) if convert_to else camera
 
 
@@ -414,8 +479,10 @@ def save_opencv_yaml(camera: Camera, path, *, overwrite: bool = False, style: st
     path = _check_writable(path, overwrite)
     if style == "ros":
         if not (np.array_equal(camera.R, np.eye(3)) and not np.any(camera.t)):
-            raise CameraError(f"camera {camera.name!r}: ROS camera_calibration YAML has no pose; write style='opencv' "
-                              "or save camera.with_pose(np.eye(3), np.zeros(3))")
+            raise CameraError(
+                f"camera {camera.name!r}: ROS camera_calibration YAML has no pose; write style='opencv' "
+                "or save camera.with_pose(np.eye(3), np.zeros(3))"
+            )
         info = camera.to_camera_info()
         doc = {
             "image_width": info["width"],
@@ -448,6 +515,7 @@ def save_opencv_yaml(camera: Camera, path, *, overwrite: bool = False, style: st
 
 
 # --- TOML rigs (anipose / Pose2Sim) -------------------------------------------------------
+
 
 def load_toml_rig(path, *, unit: str | None = None) -> list[Camera]:
     """Read the cameras of an anipose / Pose2Sim TOML calibration, in file order.
@@ -486,7 +554,9 @@ def load_toml_rig(path, *, unit: str | None = None) -> list[Camera]:
         K = _array(table["matrix"], (3, 3), source, f"{where} matrix")
         dist = _array(table["distortions"], None, source, f"{where} distortions")
         if dist.ndim != 1:
-            raise CalibrationFileError(f"{source}: {where} distortions must be a list of numbers, got shape {dist.shape}")
+            raise CalibrationFileError(
+                f"{source}: {where} distortions must be a list of numbers, got shape {dist.shape}"
+            )
         rvec = _array(table["rotation"], (3,), source, f"{where} rotation")
         t = _array(table["translation"], (3,), source, f"{where} translation")
         fisheye = table.get("fisheye", False)
@@ -501,14 +571,27 @@ def load_toml_rig(path, *, unit: str | None = None) -> list[Camera]:
         elif dist.size == 8:
             model = "rational_polynomial"
         else:
-            raise CalibrationFileError(f"{source}: {where} distortions must have 4, 5 or 8 numbers "
-                                       f"(4 with fisheye = true), got {dist.size}")
+            raise CalibrationFileError(
+                f"{source}: {where} distortions must have 4, 5 or 8 numbers "
+                f"(4 with fisheye = true), got {dist.size}"
+            )
         name = table.get("name", key)
         if model == "none" and dist.size not in (4, 5, 8):
-            raise CalibrationFileError(f"{source}: {where} distortions must have 4, 5 or 8 numbers, got {dist.size}")
+            raise CalibrationFileError(
+                f"{source}: {where} distortions must have 4, 5 or 8 numbers, got {dist.size}"
+            )
         with _camera_errors(source, where):
-            camera = Camera(name=str(name), K=K, R=cv2.Rodrigues(rvec.reshape(3, 1))[0], t=t, dist=dist,
-                            distortion_model=model, width=width, height=height, unit=file_unit)
+            camera = Camera(
+                name=str(name),
+                K=K,
+                R=cv2.Rodrigues(rvec.reshape(3, 1))[0],
+                t=t,
+                dist=dist,
+                distortion_model=model,
+                width=width,
+                height=height,
+                unit=file_unit,
+            )
             cameras.append(camera.with_unit(convert_to) if convert_to else camera)
     if not cameras:
         raise CalibrationFileError(f"{source}: no camera tables found")
@@ -560,15 +643,165 @@ def save_toml_rig(cameras: Iterable[Camera], path, overwrite: bool = False) -> N
     path.write_text("\n".join(lines), encoding="utf-8")
 
 
+# --- Qualisys (QTM) .qca.txt --------------------------------------------------------------
+
+# Qualisys stores the principal point and focal lengths in sub-pixels: 64 per pixel.
+_QCA_SUBPIXELS = 64.0
+# Camera models that record video (the others are marker-only cameras with no images to use).
+_QCA_VIDEO_MODELS = ("miqus video", "miqus video underwater", "none")
+# The Qualisys camera frame looks along -z with y up; OpenCV's looks along +z with y down.
+_QCA_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+
+
+def _natural_key(name: str):
+    """Sort key putting ``cam_2`` before ``cam_10``."""
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+
+
+def _qca_float(element, field: str, source: str, where: str) -> float:
+    value = element.get(field)
+    if value is None:
+        raise CalibrationFileError(f"{source}: {where}: missing attribute {field!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise CalibrationFileError(f"{source}: {where}: {field} must be a number, got {value!r}") from None
+    if not np.isfinite(number):
+        raise CalibrationFileError(f"{source}: {where}: {field} is not finite: {value!r}")
+    return number
+
+
+def load_qualisys_calibration(
+    path, *, unit: str | None = None, video_only: bool = True, pose2sim_distortion: bool = True
+) -> list[Camera]:
+    """Read the cameras of a Qualisys Track Manager calibration (``.qca.txt``, XML).
+
+    Layout: ``<calibration><cameras><camera serial=... model=... viewrotation=...>`` with
+    ``<fov_video left right top bottom>`` (the video window on the sensor, inclusive pixel
+    bounds: width = right - left + 1), ``<intrinsic focalLengthU/V centerPointU/V
+    radialDistortion1..3 tangentalDistortion1..2 skew>`` and ``<transform x y z r11..r33>``.
+
+    Conversions (checked against Pose2Sim's conversion of the same file, ``Calib_pose2sim.toml``
+    of the vendored demo data, to 1e-9 px, see tests/core/test_qualisys.py):
+
+    - focal lengths and principal point are in sub-pixels (/64); the principal point is relative
+      to the sensor, so the video window's ``left`` / ``top`` are subtracted.
+    - ``transform``: the camera centre (x, y, z, millimetres) and a rotation whose ``r_ij`` are
+      column-major (``r_ij`` is row j, column i of the camera-to-world rotation). The Qualisys
+      camera looks along -z with y up, so world-to-camera in OpenCV axes is
+      ``R = diag(1, -1, -1) @ [[r11 r12 r13], [r21 r22 r23], [r31 r32 r33]]``, ``t = -R c``.
+    - distortion: k1 k2 p1 p2 k3 (radialDistortion1, 2, tangentalDistortion1, 2,
+      radialDistortion3; "plumb_bob"). ``pose2sim_distortion=True`` (default) divides them by 64
+      as Pose2Sim does (its TOML conversions, the demo's, are made so). Whether QTM means that
+      is not documented in what we have; on the demo data the choice moves the median
+      reprojection error of the subject's triangulated joints by < 0.01 px (12.341 vs 12.347 px:
+      the person stays near the image centre, where either lens model is almost the identity),
+      so the data cannot tell. ``False`` keeps the coefficients as written.
+    - names: the camera's ``serial`` (``cam_01``; Pose2Sim's names), in natural order as
+      Pose2Sim lists them.
+
+    Args:
+        path: the ``.qca.txt`` file.
+        unit: "mm" (the file's unit, default) or "m".
+        video_only: keep only video cameras (models "Miqus Video", "Miqus Video UnderWater",
+            "none" as Pose2Sim does); marker-only cameras have no images.
+        pose2sim_distortion: see above.
+
+    Raises:
+        CalibrationFileError: missing / unreadable file, bad XML, missing attributes, a camera
+            with a view rotation or skew (not supported), or no usable camera.
+    """
+    import xml.etree.ElementTree as ET
+
+    text, source = _read_text(path)
+    if unit is not None and unit not in UNITS:
+        raise CalibrationFileError(f"unit must be one of {UNITS}, got {unit!r}")
+    try:
+        root = ET.fromstring(text.encode("utf-8"))
+    except ET.ParseError as exc:
+        raise CalibrationFileError(f"{source}: bad XML syntax: {exc}") from None
+    if root.tag != "calibration":
+        raise CalibrationFileError(f"{source}: expected a <calibration> root element, got <{root.tag}>")
+    elements = root.findall("cameras/camera")
+    if not elements:
+        raise CalibrationFileError(f"{source}: no <cameras><camera> elements found")
+    cameras = []
+    for i, element in enumerate(elements):
+        name = element.get("serial") or element.get("id") or f"camera_{i}"
+        where = f"camera {name!r}"
+        model = (element.get("model") or "none").strip().lower()
+        if video_only and model not in _QCA_VIDEO_MODELS:
+            continue
+        rotation = element.get("viewrotation", "0")
+        if rotation.strip() not in ("0", "0.0", ""):
+            raise CalibrationFileError(
+                f"{source}: {where}: viewrotation={rotation!r} is not supported (rotate the video "
+                "and its calibration first)"
+            )
+        fov, intr, tr = (element.find(tag) for tag in ("fov_video", "intrinsic", "transform"))
+        for tag, node in (("fov_video", fov), ("intrinsic", intr), ("transform", tr)):
+            if node is None:
+                raise CalibrationFileError(f"{source}: {where}: missing element <{tag}>")
+        left, right, top, bottom = (
+            _qca_float(fov, k, source, where) for k in ("left", "right", "top", "bottom")
+        )
+        width = _int(right - left + 1, source, f"{where} fov_video width")
+        height = _int(bottom - top + 1, source, f"{where} fov_video height")
+        skew = float(intr.get("skew", "0") or 0)
+        if skew != 0:
+            raise CalibrationFileError(f"{source}: {where}: skew={skew} is not supported")
+        fu, fv, cu, cv = (
+            _qca_float(intr, k, source, where) / _QCA_SUBPIXELS
+            for k in ("focalLengthU", "focalLengthV", "centerPointU", "centerPointV")
+        )
+        K = np.array([[fu, 0.0, cu - left], [0.0, fv, cv - top], [0.0, 0.0, 1.0]])
+        dist = np.array(
+            [
+                _qca_float(intr, "radialDistortion1", source, where),
+                _qca_float(intr, "radialDistortion2", source, where),
+                _qca_float(intr, "tangentalDistortion1", source, where),
+                _qca_float(intr, "tangentalDistortion2", source, where),
+                float(intr.get("radialDistortion3", "0") or 0),
+            ]
+        )
+        if pose2sim_distortion:
+            dist = dist / _QCA_SUBPIXELS
+        M = np.array([[_qca_float(tr, f"r{r}{c}", source, where) for c in (1, 2, 3)] for r in (1, 2, 3)])
+        centre = np.array([_qca_float(tr, k, source, where) for k in ("x", "y", "z")])
+        R = _QCA_TO_OPENCV @ M
+        with _camera_errors(source, where):
+            camera = Camera(
+                name=name,
+                K=K,
+                R=R,
+                t=-R @ centre,
+                dist=dist,
+                distortion_model="plumb_bob",
+                width=width,
+                height=height,
+                unit="mm",
+            )
+            cameras.append(camera.with_unit(unit) if unit not in (None, "mm") else camera)
+    if not cameras:
+        raise CalibrationFileError(f"{source}: no video cameras (models {_QCA_VIDEO_MODELS}) found")
+    return sorted(cameras, key=lambda c: _natural_key(c.name))
+
+
 # --- dispatch -----------------------------------------------------------------------------
 
+
 def load_rig(path, **kwargs) -> list[Camera]:
-    """Cameras of a calibration file, by extension: ``.toml`` (``load_toml_rig``) or ``.yaml`` /
-    ``.yml`` (one camera, ``load_opencv_yaml``). ``kwargs`` go to that reader."""
+    """Cameras of a calibration file, by extension: ``.toml`` (``load_toml_rig``), ``.yaml`` /
+    ``.yml`` (one camera, ``load_opencv_yaml``) or ``.qca.txt`` (Qualisys,
+    ``load_qualisys_calibration``). ``kwargs`` go to that reader."""
+    if Path(os.fspath(path)).name.lower().endswith(".qca.txt"):
+        return load_qualisys_calibration(path, **kwargs)
     suffix = Path(os.fspath(path)).suffix.lower()
     if suffix == ".toml":
         return load_toml_rig(path, **kwargs)
     if suffix in (".yaml", ".yml"):
         return [load_opencv_yaml(path, **kwargs)]
-    raise CalibrationFileError(f"{path}: unknown calibration format {suffix or '(no extension)'!r}; "
-                               "expected .toml (anipose / Pose2Sim rig) or .yaml / .yml (OpenCV or ROS)")
+    raise CalibrationFileError(
+        f"{path}: unknown calibration format {suffix or '(no extension)'!r}; "
+        "expected .toml (anipose / Pose2Sim rig), .yaml / .yml (OpenCV or ROS) or .qca.txt (Qualisys)"
+    )

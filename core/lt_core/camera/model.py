@@ -60,8 +60,10 @@ def _as_vector(value, argument: str, length: int | None = None) -> np.ndarray:
         raise CameraError(f"{argument} must be a vector, got shape {arr.shape}")
     arr = arr.reshape(-1)
     if length is not None and arr.shape != (length,):
-        raise CameraError(f"{argument} must have {length} elements (shape ({length},), ({length}, 1) or (1, {length})), "
-                          f"got {arr.size}")
+        raise CameraError(
+            f"{argument} must have {length} elements (shape ({length},), ({length}, 1) or (1, {length})), "
+            f"got {arr.size}"
+        )
     if not np.all(np.isfinite(arr)):
         raise CameraError(f"{argument} contains non-finite values (NaN or inf): {arr.tolist()}")
     return arr
@@ -88,8 +90,10 @@ def _infer_model(n: int) -> str:
         return "plumb_bob"
     if n == 8:
         return "rational_polynomial"
-    raise CameraError(f"dist has {n} coefficients: cannot infer the distortion model, pass distortion_model "
-                      f"(supported: {_dist.DISTORTION_MODELS})")
+    raise CameraError(
+        f"dist has {n} coefficients: cannot infer the distortion model, pass distortion_model "
+        f"(supported: {_dist.DISTORTION_MODELS})"
+    )
 
 
 def check_rotation(R: np.ndarray, argument: str = "R") -> None:
@@ -182,7 +186,9 @@ class Camera:
         else:
             most = _dist.MAX_COEFFICIENTS[model]
             if dist.size > most:
-                raise CameraError(f"dist: distortion model {model!r} takes at most {most} coefficients, got {dist.size}")
+                raise CameraError(
+                    f"dist: distortion model {model!r} takes at most {most} coefficients, got {dist.size}"
+                )
             dist = np.concatenate([dist, np.zeros(most - dist.size)])
         set_("dist", _readonly(dist))
         set_("distortion_model", model)
@@ -206,15 +212,17 @@ class Camera:
         return (_rebuild_camera, (self._fields(),))
 
     def __repr__(self):
-        return (f"Camera(name={self.name!r}, {self.width}x{self.height}, fx={self.fx:.6g}, fy={self.fy:.6g}, "
-                f"cx={self.cx:.6g}, cy={self.cy:.6g}, distortion_model={self.distortion_model!r}, "
-                f"center={np.round(self.center, 6).tolist()} {self.unit})")
+        return (
+            f"Camera(name={self.name!r}, {self.width}x{self.height}, fx={self.fx:.6g}, fy={self.fy:.6g}, "
+            f"cx={self.cx:.6g}, cy={self.cy:.6g}, distortion_model={self.distortion_model!r}, "
+            f"center={np.round(self.center, 6).tolist()} {self.unit})"
+        )
 
-    def replace(self, **fields) -> "Camera":
+    def replace(self, **fields) -> Camera:
         """A copy with some fields changed (validated like a new camera)."""
         return dataclasses.replace(self, **fields)
 
-    def _derived(self, **fields) -> "Camera":
+    def _derived(self, **fields) -> Camera:
         """A copy with fields that this class's own methods derived from valid ones (a crop or a
         resize of K, no distortion): valid by construction, so not validated again. The live
         pipeline derives a few cameras per view and frame; re-validating each cost milliseconds.
@@ -308,14 +316,19 @@ class Camera:
         object and returned read-only."""
         return self._undistortion_maps
 
-    def undistort_image(self, img: np.ndarray, interpolation: int = cv2.INTER_LINEAR,
-                        border_mode: int = cv2.BORDER_CONSTANT, border_value=0) -> np.ndarray:
+    def undistort_image(
+        self,
+        img: np.ndarray,
+        interpolation: int = cv2.INTER_LINEAR,
+        border_mode: int = cv2.BORDER_CONSTANT,
+        border_value=0,
+    ) -> np.ndarray:
         """The image as the pinhole camera ``undistorted()`` would see it."""
         self._check_image(img, "img")
         map_x, map_y = self.undistortion_maps()
         return cv2.remap(img, map_x, map_y, interpolation, borderMode=border_mode, borderValue=border_value)
 
-    def remap_to(self, target: "Camera", step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def remap_to(self, target: Camera, step: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Maps for ``cv2.remap`` that render, from this camera's image, the view of ``target``.
 
         ``target`` must share this camera's centre (any K, size, distortion and rotation about the
@@ -340,28 +353,38 @@ class Camera:
         target_center = convert(target.center, target.unit, self.unit)
         gap = np.linalg.norm(target_center - self.center)
         if gap > 1e-6 * max(1.0, float(np.linalg.norm(self.center))):
-            raise CameraError(f"target camera {target.name!r} is {gap:.6g} {self.unit} away from this camera's centre: "
-                              "a remap is only exact for cameras that share their centre")
+            raise CameraError(
+                f"target camera {target.name!r} is {gap:.6g} {self.unit} away from this camera's centre: "
+                "a remap is only exact for cameras that share their centre"
+            )
         if step > 1 and min(target.width, target.height) > step:
             nodes_w = -(-(target.width - 1) // step) + 1
             nodes_h = -(-(target.height - 1) // step) + 1
-            uv = self._remap_nodes(target, torch.linspace(0, target.width - 1, nodes_w, dtype=torch.float64),
-                                   torch.linspace(0, target.height - 1, nodes_h, dtype=torch.float64))
+            uv = self._remap_nodes(
+                target,
+                torch.linspace(0, target.width - 1, nodes_w, dtype=torch.float64),
+                torch.linspace(0, target.height - 1, nodes_h, dtype=torch.float64),
+            )
             if bool(torch.isfinite(uv).all()):
                 # align_corners: output pixel i samples node i * (nodes - 1) / (size - 1), which is
                 # where linspace put the nodes.
-                dense = torch.nn.functional.interpolate(uv.permute(2, 0, 1)[None], size=(target.height, target.width),
-                                                        mode="bilinear", align_corners=True)[0]
+                dense = torch.nn.functional.interpolate(
+                    uv.permute(2, 0, 1)[None],
+                    size=(target.height, target.width),
+                    mode="bilinear",
+                    align_corners=True,
+                )[0]
                 dense = dense.to(torch.float32).numpy()
                 return np.ascontiguousarray(dense[0]), np.ascontiguousarray(dense[1])
         u = torch.arange(target.width, dtype=torch.float64)
         v = torch.arange(target.height, dtype=torch.float64)
-        uv = torch.nan_to_num(self._remap_nodes(target, u, v), nan=REMAP_OUTSIDE, posinf=REMAP_OUTSIDE,
-                              neginf=REMAP_OUTSIDE)
+        uv = torch.nan_to_num(
+            self._remap_nodes(target, u, v), nan=REMAP_OUTSIDE, posinf=REMAP_OUTSIDE, neginf=REMAP_OUTSIDE
+        )
         uv = uv.to(torch.float32).numpy()
         return np.ascontiguousarray(uv[..., 0]), np.ascontiguousarray(uv[..., 1])
 
-    def _remap_nodes(self, target: "Camera", u, v):
+    def _remap_nodes(self, target: Camera, u, v):
         """(len(v), len(u), 2) float64 source pixels (NaN: unseen) of the target pixels u x v."""
         grid = torch.stack(torch.meshgrid(u, v, indexing="xy"), dim=-1)  # (H, W, 2) as (u, v)
         xy_target = _dist.pixels_to_normalised(grid, _t(target.K))
@@ -373,8 +396,14 @@ class Camera:
         uv, _ = _dist.project_camera_frame(rays, _t(self.K), _t(self.dist), self.distortion_model)
         return uv
 
-    def render_view(self, img: np.ndarray, target: "Camera", interpolation: int = cv2.INTER_LINEAR,
-                    border_mode: int = cv2.BORDER_CONSTANT, border_value=0) -> np.ndarray:
+    def render_view(
+        self,
+        img: np.ndarray,
+        target: Camera,
+        interpolation: int = cv2.INTER_LINEAR,
+        border_mode: int = cv2.BORDER_CONSTANT,
+        border_value=0,
+    ) -> np.ndarray:
         """``cv2.remap`` of this camera's image ``img`` to the view of ``target`` (see ``remap_to``)."""
         self._check_image(img, "img")
         map_x, map_y = self.remap_to(target)
@@ -382,14 +411,18 @@ class Camera:
 
     def _check_image(self, img, argument: str) -> None:
         if not isinstance(img, np.ndarray) or img.ndim not in (2, 3):
-            raise ValueError(f"{argument} must be a (H, W) or (H, W, C) numpy array, got "
-                             f"{getattr(img, 'shape', type(img).__name__)}")
+            raise ValueError(
+                f"{argument} must be a (H, W) or (H, W, C) numpy array, got "
+                f"{getattr(img, 'shape', type(img).__name__)}"
+            )
         if img.shape[:2] != (self.height, self.width):
-            raise ValueError(f"{argument} has size {img.shape[1]}x{img.shape[0]} but camera {self.name!r} is "
-                             f"{self.width}x{self.height}")
+            raise ValueError(
+                f"{argument} has size {img.shape[1]}x{img.shape[0]} but camera {self.name!r} is "
+                f"{self.width}x{self.height}"
+            )
 
     # --- derived cameras -------------------------------------------------------------------
-    def cropped(self, left, top, right, bottom) -> "Camera":
+    def cropped(self, left, top, right, bottom) -> Camera:
         """The camera of the image crop ``img[top:bottom, left:right]``.
 
         The box may extend outside the image (the pixels there are padding). Integer box
@@ -397,8 +430,12 @@ class Camera:
         """
         box = []
         for name, value in (("left", left), ("top", top), ("right", right), ("bottom", bottom)):
-            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) \
-                    or value != int(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, numbers.Real)
+                or not math.isfinite(value)
+                or value != int(value)
+            ):
                 raise CameraError(f"cropped: {name} must be an integer pixel coordinate, got {value!r}")
             box.append(int(value))
         left, top, right, bottom = box
@@ -409,7 +446,7 @@ class Camera:
         K[1, 2] -= top
         return self._derived(K=_readonly(K), width=right - left, height=bottom - top)
 
-    def resized(self, width: int, height: int, convention: str = "exact") -> "Camera":
+    def resized(self, width: int, height: int, convention: str = "exact") -> Camera:
         """The camera of this image resized to ``width`` x ``height``.
 
         ``convention`` as in ``lt_core.geometry.projection.pixel_rescale_matrix``: "exact" matches
@@ -419,11 +456,11 @@ class Camera:
         S = pixel_rescale_matrix(width / self.width, height / self.height, convention).numpy()
         return self._derived(K=_readonly(S @ self.K), width=width, height=height)
 
-    def undistorted(self) -> "Camera":
+    def undistorted(self) -> Camera:
         """The ideal pinhole camera with the same K, R, t and size."""
         return self._derived(dist=_readonly(np.zeros(0)), distortion_model="none")
 
-    def with_unit(self, unit: str) -> "Camera":
+    def with_unit(self, unit: str) -> Camera:
         """The same camera with ``t`` (and the world it expects) in ``unit``."""
         try:
             t = convert(self.t, self.unit, unit)
@@ -431,7 +468,7 @@ class Camera:
             raise CameraError(str(exc)) from None
         return self.replace(t=t, unit=unit)
 
-    def with_pose(self, R, t) -> "Camera":
+    def with_pose(self, R, t) -> Camera:
         """The same intrinsics at another pose (``t`` in this camera's unit)."""
         return self.replace(R=R, t=t)
 
@@ -463,8 +500,17 @@ class Camera:
         }
 
     @classmethod
-    def from_camera_info(cls, info: Mapping, *, R=None, t=None, name: str = "", unit: str = "m",
-                         use_rectified: bool = False, binning_convention: str = "exact") -> "Camera":
+    def from_camera_info(
+        cls,
+        info: Mapping,
+        *,
+        R=None,
+        t=None,
+        name: str = "",
+        unit: str = "m",
+        use_rectified: bool = False,
+        binning_convention: str = "exact",
+    ) -> Camera:
         """Build the camera of the images that come with a ROS ``CameraInfo`` (as a mapping).
 
         Keys may be ROS 2 (``k, d, r, p``) or ROS 1 (``K, D, R, P``) spelling.
@@ -488,6 +534,7 @@ class Camera:
         ``d`` means no distortion (except for "equidistant", where zero coefficients still
         describe a fisheye projection).
         """
+
         def get(key, default=None):
             for k in (key, key.upper()):
                 if k in info:
@@ -512,7 +559,9 @@ class Camera:
 
         if use_rectified:
             if not np.any(P[:, :3]):
-                raise CameraError("info['p'] is all zeros: the camera info has no rectified projection matrix")
+                raise CameraError(
+                    "info['p'] is all zeros: the camera info has no rectified projection matrix"
+                )
             check_rotation(r, "info['r']")
             intrinsics, dist, dist_model = P[:, :3].copy(), np.zeros(0), "none"
             R, t = r @ R, r @ t
@@ -523,19 +572,27 @@ class Camera:
             if not np.any(d) and model != "equidistant":
                 dist, dist_model = np.zeros(0), "none"
             elif model == "":
-                raise CameraError(f"info['distortion_model'] is empty but info['d'] is not all zero: {d.tolist()}")
+                raise CameraError(
+                    f"info['distortion_model'] is empty but info['d'] is not all zero: {d.tolist()}"
+                )
             elif model not in _dist.DISTORTION_MODELS or model == "none":
-                raise CameraError(f"info['distortion_model'] {model!r} is not supported "
-                                  f"(supported: plumb_bob, rational_polynomial, equidistant)")
+                raise CameraError(
+                    f"info['distortion_model'] {model!r} is not supported "
+                    f"(supported: plumb_bob, rational_polynomial, equidistant)"
+                )
             elif d.size > _dist.MAX_COEFFICIENTS[model]:
-                raise CameraError(f"info['d'] has {d.size} coefficients, distortion model {model!r} takes at most "
-                                  f"{_dist.MAX_COEFFICIENTS[model]}")
+                raise CameraError(
+                    f"info['d'] has {d.size} coefficients, distortion model {model!r} takes at most "
+                    f"{_dist.MAX_COEFFICIENTS[model]}"
+                )
             else:
                 dist, dist_model = d, model
         if intrinsics[0, 0] == 0 or intrinsics[1, 1] == 0:
             field = "p" if use_rectified else "k"
-            raise CameraError(f"info[{field!r}] has a zero focal length (fx={intrinsics[0, 0]}, fy={intrinsics[1, 1]}): "
-                              "is the camera calibrated?")
+            raise CameraError(
+                f"info[{field!r}] has a zero focal length (fx={intrinsics[0, 0]}, fy={intrinsics[1, 1]}): "
+                "is the camera calibrated?"
+            )
 
         roi = get("roi", {})
         if not isinstance(roi, Mapping):
@@ -547,8 +604,10 @@ class Camera:
         roi_h = _info_int(roi.get("height", 0), "roi.height", positive=False)
         if x_off or y_off or roi_w or roi_h:
             if use_rectified:
-                raise CameraError("use_rectified with a non-zero roi is not supported: the rectified image's roi is "
-                                  "not the raw roi; rectify the full image or crop with Camera.cropped")
+                raise CameraError(
+                    "use_rectified with a non-zero roi is not supported: the rectified image's roi is "
+                    "not the raw roi; rectify the full image or crop with Camera.cropped"
+                )
             intrinsics[0, 2] -= x_off
             intrinsics[1, 2] -= y_off
             width = roi_w if roi_w else width - x_off
@@ -562,8 +621,17 @@ class Camera:
             S = pixel_rescale_matrix(1.0 / bx, 1.0 / by, binning_convention).numpy()
             intrinsics = S @ intrinsics
             width, height = width // bx, height // by
-        return cls(name=name, K=intrinsics, R=R, t=t, dist=dist, distortion_model=dist_model,
-                   width=width, height=height, unit=unit)
+        return cls(
+            name=name,
+            K=intrinsics,
+            R=R,
+            t=t,
+            dist=dist,
+            distortion_model=dist_model,
+            width=width,
+            height=height,
+            unit=unit,
+        )
 
 
 def _info_int(value, field: str, positive: bool = True) -> int:
@@ -571,7 +639,9 @@ def _info_int(value, field: str, positive: bool = True) -> int:
         raise CameraError(f"info[{field!r}] must be an integer, got {value!r}")
     value = int(value)
     if value < 0 or (positive and value == 0):
-        raise CameraError(f"info[{field!r}] must be {'positive' if positive else 'non-negative'}, got {value}")
+        raise CameraError(
+            f"info[{field!r}] must be {'positive' if positive else 'non-negative'}, got {value}"
+        )
     return value
 
 

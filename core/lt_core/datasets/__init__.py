@@ -8,6 +8,10 @@ and a held-out test capture. Both need numpy only.
 file, image layout; numpy only). The torch datasets are imported on first use of their names:
 ``human36m`` (``Human36MMultiView``), ``panoptic`` (``PanopticMultiView``), ``multiview`` (the
 sample dict, ``collate_multiview``) and ``augment`` (training augmentation).
+
+Real footage: ``pose2sim`` (the vendored Pose2Sim demo trials, ``demo_trial``; OpenPose BODY_25B
+JSON readers and the BODY_25B -> Human3.6M mapping), ``video`` (``VideoReader``) and ``markers``
+(TRC and npz reference 3D tracks); also loaded on first use.
 """
 
 import importlib
@@ -57,6 +61,25 @@ _LAZY = {
     "random_cube_rotation": "augment",
     "random_view_subset": "augment",
     "whole_frame_box": "augment",
+    "DemoTrial": "pose2sim",
+    "demo_trial": "pose2sim",
+    "BODY_25B_NAMES": "pose2sim",
+    "BODY_25B_TO_H36M": "pose2sim",
+    "OpenPoseFormatError": "pose2sim",
+    "load_openpose_json": "pose2sim",
+    "load_openpose_folder": "pose2sim",
+    "openpose_to_h36m": "pose2sim",
+    "VideoReader": "video",
+    "VideoFileError": "video",
+    "video_info": "video",
+    "MarkerFileError": "markers",
+    "MarkerTrack": "markers",
+    "POSE2SIM_TO_H36M": "markers",
+    "load_trc": "markers",
+    "save_trc": "markers",
+    "to_h36m": "markers",
+    "load_reference_npz": "markers",
+    "save_reference_npz": "markers",
 }
 
 

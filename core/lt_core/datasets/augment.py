@@ -32,7 +32,9 @@ __all__ = [
 
 def _check_rng(rng) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng).__name__}")
+        raise TypeError(
+            f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng).__name__}"
+        )
     return rng
 
 
@@ -45,8 +47,9 @@ def random_cube_rotation(rng: np.random.Generator) -> float:
     return float(_check_rng(rng).uniform(0.0, 2.0 * math.pi))
 
 
-def random_view_subset(num_views: int, rng: np.random.Generator, min_views: int = 1,
-                       max_views: int | None = None) -> np.ndarray:
+def random_view_subset(
+    num_views: int, rng: np.random.Generator, min_views: int = 1, max_views: int | None = None
+) -> np.ndarray:
     """Sorted distinct indices of a random subset of ``range(num_views)``.
 
     The count is uniform in ``[min_views, min(max_views, num_views)]`` (the paper trains on
@@ -70,8 +73,12 @@ def random_view_subset(num_views: int, rng: np.random.Generator, min_views: int 
     return np.sort(rng.choice(num_views, size=count, replace=False)).astype(np.int64)
 
 
-def jitter_box(box: Sequence[float], rng: np.random.Generator, scale_range: tuple[float, float] = (0.8, 1.3),
-               shift_fraction: float = 0.15) -> np.ndarray:
+def jitter_box(
+    box: Sequence[float],
+    rng: np.random.Generator,
+    scale_range: tuple[float, float] = (0.8, 1.3),
+    shift_fraction: float = 0.15,
+) -> np.ndarray:
     """Randomly rescale and shift a box so that a network learns to find a person in a loose box.
 
     Width and height are scaled by one factor uniform in ``scale_range`` (the aspect ratio is
@@ -147,12 +154,17 @@ class Augmentation:
                 raise ValueError(f"Augmentation.{name} must be a probability in [0, 1], got {p!r}")
         if isinstance(self.min_views, bool) or not isinstance(self.min_views, int) or self.min_views < 1:
             raise ValueError(f"Augmentation.min_views must be a positive integer, got {self.min_views!r}")
-        if self.max_views is not None and (not isinstance(self.max_views, int) or self.max_views < self.min_views):
-            raise ValueError(f"Augmentation.max_views must be None or an integer >= min_views, got {self.max_views!r}")
+        if self.max_views is not None and (
+            not isinstance(self.max_views, int) or self.max_views < self.min_views
+        ):
+            raise ValueError(
+                f"Augmentation.max_views must be None or an integer >= min_views, got {self.max_views!r}"
+            )
         lo, hi = self.scale_range
         if not 0 < lo <= hi:
-            raise ValueError("Augmentation.scale_range must be (low, high) with 0 < low <= high, "
-                             f"got {self.scale_range}")
+            raise ValueError(
+                f"Augmentation.scale_range must be (low, high) with 0 < low <= high, got {self.scale_range}"
+            )
         if not self.shift_fraction >= 0:
             raise ValueError(f"Augmentation.shift_fraction must be >= 0, got {self.shift_fraction!r}")
         object.__setattr__(self, "scale_range", (float(lo), float(hi)))
@@ -174,8 +186,9 @@ class Augmentation:
         angle = random_cube_rotation(rng) if self.cube_rotation else 0.0
         return ViewAugmentation(views=views, whole_frame=whole, jitter=jitter, cube_rotation=angle, rng=rng)
 
-    def box(self, box: Sequence[float], camera: Camera, whole_frame: bool, jitter: bool,
-            rng: np.random.Generator) -> np.ndarray:
+    def box(
+        self, box: Sequence[float], camera: Camera, whole_frame: bool, jitter: bool, rng: np.random.Generator
+    ) -> np.ndarray:
         """The box to crop for one view after the treatment ``draw`` chose for it."""
         if whole_frame:
             return whole_frame_box(camera)

@@ -30,7 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BvhError", "BvhFileNotFoundError", "BvhMotion", "load_bvh", "forward_kinematics", "local_rotations"]
+__all__ = [
+    "BvhError",
+    "BvhFileNotFoundError",
+    "BvhMotion",
+    "load_bvh",
+    "forward_kinematics",
+    "local_rotations",
+]
 
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
@@ -177,7 +184,9 @@ def _parse_hierarchy(tokens: _Tokens):
             count_tok = tokens.next("the channel count")
             if not count_tok.isdigit():
                 tokens.pos -= 1
-                tokens.fail(f"channel count of joint {name!r} must be a non-negative integer, found {count_tok!r}")
+                tokens.fail(
+                    f"channel count of joint {name!r} must be a non-negative integer, found {count_tok!r}"
+                )
             listed = tuple(tokens.next(f"channel {i + 1} of joint {name!r}") for i in range(int(count_tok)))
             for ch in listed:
                 if ch not in ROTATION_CHANNELS + POSITION_CHANNELS:
@@ -237,7 +246,9 @@ def _parse_motion(lines: list[str], first_line: int, num_channels: int, source: 
         raise BvhError(f"{source}: truncated MOTION section: 'Frames:' and 'Frame Time:' lines are missing")
     frames_tok = _header_value(lines[0], "Frames", source, first_line)
     if not frames_tok.isdigit():
-        raise BvhError(f"{source}: line {first_line}: Frames must be a non-negative integer, found {frames_tok!r}")
+        raise BvhError(
+            f"{source}: line {first_line}: Frames must be a non-negative integer, found {frames_tok!r}"
+        )
     num_frames = int(frames_tok)
     time_tok = _header_value(lines[1], "Frame Time", source, first_line + 1)
     try:
@@ -245,11 +256,15 @@ def _parse_motion(lines: list[str], first_line: int, num_channels: int, source: 
     except ValueError:
         frame_time = float("nan")
     if not (np.isfinite(frame_time) and frame_time > 0):
-        raise BvhError(f"{source}: line {first_line + 1}: Frame Time must be a positive number, found {time_tok!r}")
+        raise BvhError(
+            f"{source}: line {first_line + 1}: Frame Time must be a positive number, found {time_tok!r}"
+        )
 
     data = [(n, line.split()) for n, line in enumerate(lines[2:], start=first_line + 2) if line.strip()]
     if len(data) < num_frames:
-        raise BvhError(f"{source}: truncated motion: the header says {num_frames} frames, found {len(data)} frame lines")
+        raise BvhError(
+            f"{source}: truncated motion: the header says {num_frames} frames, found {len(data)} frame lines"
+        )
     if len(data) > num_frames:
         raise BvhError(
             f"{source}: line {data[num_frames][0]}: {len(data) - num_frames} frame lines beyond the "
@@ -273,7 +288,9 @@ def _parse_motion(lines: list[str], first_line: int, num_channels: int, source: 
                 except ValueError:
                     ok = False
                 if not ok:
-                    raise BvhError(f"{source}: line {line_no}: value {col + 1} is not a finite number: {tok!r}")
+                    raise BvhError(
+                        f"{source}: line {line_no}: value {col + 1} is not a finite number: {tok!r}"
+                    )
         raise BvhError(f"{source}: the motion values could not be read as numbers")
     return frame_time, motion
 
@@ -297,7 +314,7 @@ def load_bvh(path) -> BvhMotion:
     counts = np.array([len(c) for c in channels], dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     starts = np.where(counts > 0, starts, -1)
-    frame_time, motion = _parse_motion(lines[motion_at + 1:], motion_at + 2, int(counts.sum()), source)
+    frame_time, motion = _parse_motion(lines[motion_at + 1 :], motion_at + 2, int(counts.sum()), source)
     return BvhMotion(
         joint_names=tuple(names),
         parents=np.array(parents, dtype=np.int64),

@@ -59,12 +59,14 @@ LABELS_FILENAME = "human36m-multiview-labels-GTbboxes.npy"
 LABELS_KEYS = ("subject_names", "camera_names", "action_names", "cameras", "table")
 H36M_SUBJECT_NAMES = ("S1", "S5", "S6", "S7", "S8", "S9", "S11")
 
-CAMERA_DTYPE = np.dtype([
-    ("R", np.float32, (3, 3)),
-    ("t", np.float32, (3, 1)),
-    ("K", np.float32, (3, 3)),
-    ("dist", np.float32, (5,)),
-])
+CAMERA_DTYPE = np.dtype(
+    [
+        ("R", np.float32, (3, 3)),
+        ("t", np.float32, (3, 1)),
+        ("K", np.float32, (3, 3)),
+        ("dist", np.float32, (5,)),
+    ]
+)
 
 
 def table_dtype(num_cameras: int = 4, num_joints: int = NUM_JOINTS) -> np.dtype:
@@ -72,13 +74,15 @@ def table_dtype(num_cameras: int = 4, num_joints: int = NUM_JOINTS) -> np.dtype:
     for name, value in (("num_cameras", num_cameras), ("num_joints", num_joints)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return np.dtype([
-        ("subject_idx", np.int8),
-        ("action_idx", np.int8),
-        ("frame_idx", np.int16),
-        ("keypoints", np.float32, (int(num_joints), 3)),
-        ("bbox_by_camera_tlbr", np.int16, (int(num_cameras), 4)),
-    ])
+    return np.dtype(
+        [
+            ("subject_idx", np.int8),
+            ("action_idx", np.int8),
+            ("frame_idx", np.int16),
+            ("keypoints", np.float32, (int(num_joints), 3)),
+            ("bbox_by_camera_tlbr", np.int16, (int(num_cameras), 4)),
+        ]
+    )
 
 
 TABLE_DTYPE = table_dtype()
@@ -89,8 +93,21 @@ TABLE_DTYPE = table_dtype()
 # uses the alphabetical order of the scenarios. Every labels file carries its own list and every
 # reader here uses that list, never this constant, to decode ``action_idx``.
 H36M_ACTIONS = (
-    "Directions", "Discussion", "Eating", "Greeting", "Phoning", "Photo", "Posing", "Purchases",
-    "Sitting", "SittingDown", "Smoking", "Waiting", "WalkDog", "Walking", "WalkTogether",
+    "Directions",
+    "Discussion",
+    "Eating",
+    "Greeting",
+    "Phoning",
+    "Photo",
+    "Posing",
+    "Purchases",
+    "Sitting",
+    "SittingDown",
+    "Smoking",
+    "Waiting",
+    "WalkDog",
+    "Walking",
+    "WalkTogether",
 )
 H36M_ACTION_NAMES = tuple(f"{action}-{trial}" for action in H36M_ACTIONS for trial in (1, 2))
 
@@ -119,7 +136,9 @@ def bbox_missing(bbox_tlbr: np.ndarray) -> np.ndarray:
     return ~np.any(np.asarray(bbox_tlbr) != 0, axis=-1)
 
 
-def image_path(root, subject: str, action: str, camera: str, frame_idx: int, *, undistorted: bool = False) -> Path:
+def image_path(
+    root, subject: str, action: str, camera: str, frame_idx: int, *, undistorted: bool = False
+) -> Path:
     """Path of one image: ``<root>/<subject>/<action>/imageSequence[-undistorted]/<camera>/img_%06d.jpg``.
 
     The file number is ``frame_idx + 1`` (the prepared frames are numbered from 1).
@@ -128,7 +147,14 @@ def image_path(root, subject: str, action: str, camera: str, frame_idx: int, *, 
     if frame_idx < 0:
         raise ValueError(f"frame_idx must be >= 0, got {frame_idx}")
     folder = "imageSequence-undistorted" if undistorted else "imageSequence"
-    return Path(os.fspath(root)) / str(subject) / str(action) / folder / str(camera) / f"img_{frame_idx + 1:06d}.jpg"
+    return (
+        Path(os.fspath(root))
+        / str(subject)
+        / str(action)
+        / folder
+        / str(camera)
+        / f"img_{frame_idx + 1:06d}.jpg"
+    )
 
 
 def camera_record(camera) -> np.ndarray:
@@ -141,15 +167,19 @@ def camera_record(camera) -> np.ndarray:
     if camera.unit != "mm":
         # The format's world is millimetres; converting silently here would leave the table's
         # keypoints in another unit than the cameras.
-        raise ValueError(f"camera {camera.name!r} is in {camera.unit!r}: the labels format is in mm, "
-                         "pass camera.with_unit('mm') and keypoints in mm")
+        raise ValueError(
+            f"camera {camera.name!r} is in {camera.unit!r}: the labels format is in mm, "
+            "pass camera.with_unit('mm') and keypoints in mm"
+        )
     if camera.distortion_model == "none":
         dist = np.zeros(5)
     elif camera.distortion_model == "plumb_bob":
         dist = camera.dist
     else:
-        raise ValueError(f"camera {camera.name!r} has distortion model {camera.distortion_model!r}: the labels "
-                         "format stores only plumb_bob (k1 k2 p1 p2 k3)")
+        raise ValueError(
+            f"camera {camera.name!r} has distortion model {camera.distortion_model!r}: the labels "
+            "format stores only plumb_bob (k1 k2 p1 p2 k3)"
+        )
     record = np.zeros((), dtype=CAMERA_DTYPE)
     record["R"] = camera.R
     record["t"] = camera.t.reshape(3, 1)
@@ -172,17 +202,23 @@ def _names(value, key: str, source: str) -> list[str]:
 def _check_fields(arr, expected: Mapping[str, tuple[str, tuple | None]], key: str, source: str) -> None:
     """Structured array ``arr`` has every field with the given dtype kind(s) and shape (None: any)."""
     if not isinstance(arr, np.ndarray) or arr.dtype.names is None:
-        raise LabelsFileError(f"{source}: {key} must be a structured numpy array with fields {list(expected)}, "
-                              f"got {type(arr).__name__} {getattr(arr, 'dtype', '')}")
+        raise LabelsFileError(
+            f"{source}: {key} must be a structured numpy array with fields {list(expected)}, "
+            f"got {type(arr).__name__} {getattr(arr, 'dtype', '')}"
+        )
     for field, (kinds, shape) in expected.items():
         if field not in arr.dtype.names:
             raise LabelsFileError(f"{source}: {key} is missing field {field!r} (has {list(arr.dtype.names)})")
         sub = arr.dtype.fields[field][0]
         if sub.base.kind not in kinds:
-            raise LabelsFileError(f"{source}: {key}[{field!r}] must have a {'float' if kinds == 'f' else 'integer'} "
-                                  f"dtype, got {sub.base}")
+            raise LabelsFileError(
+                f"{source}: {key}[{field!r}] must have a {'float' if kinds == 'f' else 'integer'} "
+                f"dtype, got {sub.base}"
+            )
         if shape is not None and sub.shape != shape:
-            raise LabelsFileError(f"{source}: {key}[{field!r}] must have shape {shape} per entry, got {sub.shape}")
+            raise LabelsFileError(
+                f"{source}: {key}[{field!r}] must have shape {shape} per entry, got {sub.shape}"
+            )
 
 
 def validate_labels(labels, source: str = "labels") -> dict:
@@ -203,11 +239,17 @@ def validate_labels(labels, source: str = "labels") -> dict:
         raise LabelsFileError(f"{source}: at most {_INT8_MAX + 1} subjects and actions fit the int8 indices")
 
     cameras = labels["cameras"]
-    _check_fields(cameras, {"R": ("f", (3, 3)), "t": ("f", (3, 1)), "K": ("f", (3, 3)), "dist": ("f", (5,))},
-                  "cameras", source)
+    _check_fields(
+        cameras,
+        {"R": ("f", (3, 3)), "t": ("f", (3, 1)), "K": ("f", (3, 3)), "dist": ("f", (5,))},
+        "cameras",
+        source,
+    )
     if cameras.shape != (len(subjects), len(cameras_names)):
-        raise LabelsFileError(f"{source}: cameras must have shape (subjects, cameras) = "
-                              f"({len(subjects)}, {len(cameras_names)}), got {cameras.shape}")
+        raise LabelsFileError(
+            f"{source}: cameras must have shape (subjects, cameras) = "
+            f"({len(subjects)}, {len(cameras_names)}), got {cameras.shape}"
+        )
     for field in ("R", "t", "K", "dist"):
         if not np.all(np.isfinite(cameras[field])):
             raise LabelsFileError(f"{source}: cameras[{field!r}] contains NaN or inf")
@@ -217,23 +259,36 @@ def validate_labels(labels, source: str = "labels") -> dict:
     # The joint count is the file's own (17 for Human3.6M); the camera count must match camera_names.
     kp_shape = table.dtype.fields["keypoints"][0].shape
     if len(kp_shape) != 2 or kp_shape[1] != 3 or kp_shape[0] < 1:
-        raise LabelsFileError(f"{source}: table['keypoints'] must have shape (joints, 3) per row, got {kp_shape}")
-    _check_fields(table, {
-        "subject_idx": ("iu", ()),
-        "action_idx": ("iu", ()),
-        "frame_idx": ("iu", ()),
-        "keypoints": ("f", kp_shape),
-        "bbox_by_camera_tlbr": ("iu", (len(cameras_names), 4)),
-    }, "table", source)
+        raise LabelsFileError(
+            f"{source}: table['keypoints'] must have shape (joints, 3) per row, got {kp_shape}"
+        )
+    _check_fields(
+        table,
+        {
+            "subject_idx": ("iu", ()),
+            "action_idx": ("iu", ()),
+            "frame_idx": ("iu", ()),
+            "keypoints": ("f", kp_shape),
+            "bbox_by_camera_tlbr": ("iu", (len(cameras_names), 4)),
+        },
+        "table",
+        source,
+    )
     if table.ndim != 1:
-        raise LabelsFileError(f"{source}: table must be one-dimensional (one row per frame), got shape {table.shape}")
-    for field, count, names in (("subject_idx", len(subjects), "subject_names"),
-                                ("action_idx", len(actions), "action_names")):
+        raise LabelsFileError(
+            f"{source}: table must be one-dimensional (one row per frame), got shape {table.shape}"
+        )
+    for field, count, names in (
+        ("subject_idx", len(subjects), "subject_names"),
+        ("action_idx", len(actions), "action_names"),
+    ):
         idx = table[field].astype(np.int64)
         bad = np.flatnonzero((idx < 0) | (idx >= count))
         if bad.size:
-            raise LabelsFileError(f"{source}: table row {bad[0]}: {field} = {idx[bad[0]]} is out of range for the "
-                                  f"{count} {names}")
+            raise LabelsFileError(
+                f"{source}: table row {bad[0]}: {field} = {idx[bad[0]]} is out of range for the "
+                f"{count} {names}"
+            )
     frames = table["frame_idx"].astype(np.int64)
     bad = np.flatnonzero(frames < 0)
     if bad.size:
@@ -243,9 +298,11 @@ def validate_labels(labels, source: str = "labels") -> dict:
     malformed = present & ((boxes[..., 2] <= boxes[..., 0]) | (boxes[..., 3] <= boxes[..., 1]))
     if malformed.any():
         row, cam = np.argwhere(malformed)[0]
-        raise LabelsFileError(f"{source}: table row {row}, camera {cameras_names[cam]}: bbox (top, left, bottom, "
-                              f"right) = {boxes[row, cam].tolist()} needs bottom > top and right > left "
-                              "(all zeros marks a missing view)")
+        raise LabelsFileError(
+            f"{source}: table row {row}, camera {cameras_names[cam]}: bbox (top, left, bottom, "
+            f"right) = {boxes[row, cam].tolist()} needs bottom > top and right > left "
+            "(all zeros marks a missing view)"
+        )
     out = dict(labels)
     out.update(subject_names=subjects, camera_names=cameras_names, action_names=actions)
     return out
@@ -259,15 +316,19 @@ def _camera_array(cameras, subjects: list[str], camera_names: list[str]) -> np.n
         if missing:
             raise ValueError(f"cameras is missing field(s) {missing}")
         if cameras.shape != (len(subjects), len(camera_names)):
-            raise ValueError(f"cameras must have shape (subjects, cameras) = ({len(subjects)}, {len(camera_names)}), "
-                             f"got {cameras.shape}")
+            raise ValueError(
+                f"cameras must have shape (subjects, cameras) = ({len(subjects)}, {len(camera_names)}), "
+                f"got {cameras.shape}"
+            )
         out = np.zeros(cameras.shape, dtype=CAMERA_DTYPE)
         for field in CAMERA_DTYPE.names:
             out[field] = np.asarray(cameras[field]).reshape(out[field].shape)
         return out
     if not isinstance(cameras, Mapping):
-        raise ValueError(f"cameras must be {{subject: {{camera: Camera}}}} or a structured array, got "
-                         f"{type(cameras).__name__}")
+        raise ValueError(
+            f"cameras must be {{subject: {{camera: Camera}}}} or a structured array, got "
+            f"{type(cameras).__name__}"
+        )
     out = np.zeros((len(subjects), len(camera_names)), dtype=CAMERA_DTYPE)
     for i, subject in enumerate(subjects):
         if subject not in cameras:
@@ -308,16 +369,24 @@ def build_labels(subject_names, camera_names, action_names, cameras, table: np.n
     if missing:
         raise ValueError(f"table is missing field(s) {missing}")
     table = np.asarray(table).reshape(-1)
-    for field, info in (("subject_idx", np.iinfo(np.int8)), ("action_idx", np.iinfo(np.int8)),
-                        ("frame_idx", _INT16), ("bbox_by_camera_tlbr", _INT16)):
+    for field, info in (
+        ("subject_idx", np.iinfo(np.int8)),
+        ("action_idx", np.iinfo(np.int8)),
+        ("frame_idx", _INT16),
+        ("bbox_by_camera_tlbr", _INT16),
+    ):
         values = np.asarray(table[field])
         if values.size and (values.min() < info.min or values.max() > info.max):
-            raise ValueError(f"table[{field!r}] has values outside {info.dtype} ({values.min()}..{values.max()})")
+            raise ValueError(
+                f"table[{field!r}] has values outside {info.dtype} ({values.min()}..{values.max()})"
+            )
     out_table = np.zeros(table.shape, dtype=dtype)
     for field in dtype.names:
         src = np.asarray(table[field])
         if field == "bbox_by_camera_tlbr" and src.shape[1:] != (len(cams), 4):
-            raise ValueError(f"table['bbox_by_camera_tlbr'] must be ({len(cams)}, 4) per row, got {src.shape[1:]}")
+            raise ValueError(
+                f"table['bbox_by_camera_tlbr'] must be ({len(cams)}, 4) per row, got {src.shape[1:]}"
+            )
         out_table[field] = src
     labels = {
         "subject_names": subjects,
@@ -363,10 +432,16 @@ def load_labels(path) -> dict:
     try:
         loaded = np.load(path, allow_pickle=True)
     except Exception as exc:  # numpy raises ValueError, OSError, UnpicklingError, EOFError ...
-        raise LabelsFileError(f"{source}: cannot read as a .npy labels file: {type(exc).__name__}: {exc}") from None
+        raise LabelsFileError(
+            f"{source}: cannot read as a .npy labels file: {type(exc).__name__}: {exc}"
+        ) from None
     if isinstance(loaded, np.ndarray) and loaded.dtype == object and loaded.shape == ():
         loaded = loaded.item()
     if not isinstance(loaded, Mapping):
-        what = f"array {loaded.dtype} {loaded.shape}" if isinstance(loaded, np.ndarray) else type(loaded).__name__
+        what = (
+            f"array {loaded.dtype} {loaded.shape}"
+            if isinstance(loaded, np.ndarray)
+            else type(loaded).__name__
+        )
         raise LabelsFileError(f"{source}: expected a pickled dict of labels, got {what}")
     return validate_labels(loaded, source)

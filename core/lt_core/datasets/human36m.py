@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..camera import Camera, H36M_IMAGE_SIZES
+from ..camera import H36M_IMAGE_SIZES, Camera
 from ..skeleton import PELVIS
 from . import h36m_format as fmt
 from .augment import Augmentation
@@ -66,16 +66,40 @@ class Human36MMultiView(MultiViewDataset):
     ``damaged`` (bool array per sample), ``camera_names`` (the views used).
     """
 
-    def __init__(self, root, labels, subjects: Sequence[str] | None = None, *, config=None, image_size=None,
-                 pixel_convention=None, undistorted: bool = True, every_nth_frame: int = 1,
-                 exclude_damaged: bool = False, actions: Sequence[str] | None = None, scale_bbox: float = 1.0,
-                 views: Sequence[str | int] | None = None, min_views: int = 1,
-                 augment: Augmentation | None = None, seed: int | None = None, missing_image: str = "mask",
-                 image_sizes: Mapping[str, tuple[int, int]] | None = None, return_cameras: bool = False,
-                 proj_dtype: torch.dtype = torch.float32):
-        super().__init__(config=config, image_size=image_size, pixel_convention=pixel_convention,
-                         scale_bbox=scale_bbox, augment=augment, seed=seed, missing_image=missing_image,
-                         return_cameras=return_cameras, proj_dtype=proj_dtype)
+    def __init__(
+        self,
+        root,
+        labels,
+        subjects: Sequence[str] | None = None,
+        *,
+        config=None,
+        image_size=None,
+        pixel_convention=None,
+        undistorted: bool = True,
+        every_nth_frame: int = 1,
+        exclude_damaged: bool = False,
+        actions: Sequence[str] | None = None,
+        scale_bbox: float = 1.0,
+        views: Sequence[str | int] | None = None,
+        min_views: int = 1,
+        augment: Augmentation | None = None,
+        seed: int | None = None,
+        missing_image: str = "mask",
+        image_sizes: Mapping[str, tuple[int, int]] | None = None,
+        return_cameras: bool = False,
+        proj_dtype: torch.dtype = torch.float32,
+    ):
+        super().__init__(
+            config=config,
+            image_size=image_size,
+            pixel_convention=pixel_convention,
+            scale_bbox=scale_bbox,
+            augment=augment,
+            seed=seed,
+            missing_image=missing_image,
+            return_cameras=return_cameras,
+            proj_dtype=proj_dtype,
+        )
         self.root = Path(os.fspath(root))
         if not self.root.is_dir():
             raise FileNotFoundError(f"{self.root}: Human3.6M image root folder not found")
@@ -92,11 +116,17 @@ class Human36MMultiView(MultiViewDataset):
         self.every_nth_frame = int(every_nth_frame)
 
         lab = self.labels
-        all_subjects, all_cameras, all_actions = lab["subject_names"], lab["camera_names"], lab["action_names"]
+        all_subjects, all_cameras, all_actions = (
+            lab["subject_names"],
+            lab["camera_names"],
+            lab["action_names"],
+        )
         subjects = list(all_subjects) if subjects is None else [str(s) for s in subjects]
         unknown = [s for s in subjects if s not in all_subjects]
         if unknown:
-            raise ValueError(f"{self.labels_source}: subjects {unknown} are not in its subject_names {all_subjects}")
+            raise ValueError(
+                f"{self.labels_source}: subjects {unknown} are not in its subject_names {all_subjects}"
+            )
         if actions is not None:
             actions = [str(a) for a in actions]
             unknown = [a for a in actions if a not in all_actions]
@@ -152,7 +182,9 @@ class Human36MMultiView(MultiViewDataset):
 
     def _build_cameras(self, image_sizes) -> dict[tuple[int, int], Camera]:
         """Cameras per (subject index, camera index) for the subjects in use."""
-        sizes = {str(k): tuple(v) for k, v in (H36M_IMAGE_SIZES if image_sizes is None else image_sizes).items()}
+        sizes = {
+            str(k): tuple(v) for k, v in (H36M_IMAGE_SIZES if image_sizes is None else image_sizes).items()
+        }
         lab = self.labels
         cams: dict[tuple[int, int], Camera] = {}
         for s in {lab["subject_names"].index(name) for name in self.subjects}:
@@ -165,12 +197,21 @@ class Human36MMultiView(MultiViewDataset):
                 width, height = sizes.get(name, (max(1, round(2 * K[0, 2])), max(1, round(2 * K[1, 2]))))
                 dist = np.zeros(0) if self.undistorted else rec["dist"].astype(np.float64)
                 try:
-                    cams[s, c] = Camera(name=name, K=K, R=rec["R"].astype(np.float64), t=rec["t"].reshape(3),
-                                        dist=dist, distortion_model="none" if self.undistorted else "plumb_bob",
-                                        width=width, height=height, unit="mm")
+                    cams[s, c] = Camera(
+                        name=name,
+                        K=K,
+                        R=rec["R"].astype(np.float64),
+                        t=rec["t"].reshape(3),
+                        dist=dist,
+                        distortion_model="none" if self.undistorted else "plumb_bob",
+                        width=width,
+                        height=height,
+                        unit="mm",
+                    )
                 except ValueError as exc:
-                    raise ValueError(f"{self.labels_source}: cameras[{s}, {c}] ({lab['subject_names'][s]}, {name}): "
-                                     f"{exc}") from None
+                    raise ValueError(
+                        f"{self.labels_source}: cameras[{s}, {c}] ({lab['subject_names'][s]}, {name}): {exc}"
+                    ) from None
         return cams
 
     def __len__(self) -> int:
@@ -184,9 +225,15 @@ class Human36MMultiView(MultiViewDataset):
         for c in self.view_indices:
             name = self.labels["camera_names"][c]
             top, left, bottom, right = (int(v) for v in row["bbox_by_camera_tlbr"][c])
-            box = None if (top, left, bottom, right) == (0, 0, 0, 0) else np.array([left, top, right, bottom], float)
+            box = (
+                None
+                if (top, left, bottom, right) == (0, 0, 0, 0)
+                else np.array([left, top, right, bottom], float)
+            )
             path = fmt.image_path(self.root, subject, action, name, f, undistorted=self.undistorted)
-            views.append(View(name=name, camera=self._cameras[s, c], path=path, box=box, size_from_image=True))
+            views.append(
+                View(name=name, camera=self._cameras[s, c], path=path, box=box, size_from_image=True)
+            )
         return views
 
     def _target(self, index: int) -> dict:

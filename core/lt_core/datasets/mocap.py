@@ -31,7 +31,8 @@ What :func:`load_cmu_motion` does, and why:
 - **First frame.** The cgspeed conversion starts every file with a reference T-pose that is not
   part of the capture; it is dropped by default (``drop_first_frame``).
 - **Rate.** The source rate is the file's ``Frame Time`` snapped to a whole number of frames per
-  second when it is one up to print rounding (``.0083333`` s -> 120 fps). Joint positions (not angles) are resampled to ``rate_hz`` at times ``k / rate_hz``
+  second when it is one up to print rounding (``.0083333`` s -> 120 fps). Joint positions (not
+  angles) are resampled to ``rate_hz`` at times ``k / rate_hz``
   from the first kept frame, by linear interpolation between the two neighbouring source frames
   (default) or by taking the nearest one. At 120 fps source frames are 8.3 ms apart, so linear
   interpolation of positions changes bone lengths by well under a millimetre; ``"nearest"`` keeps
@@ -128,7 +129,8 @@ class MotionClip:
             raise ValueError(f"joints must have shape (F, {skeleton.NUM_JOINTS}, 3), got {joints.shape}")
         if np.asarray(self.source_frames).shape != (joints.shape[0],):
             raise ValueError(
-                f"source_frames must have shape ({joints.shape[0]},), got {np.asarray(self.source_frames).shape}"
+                f"source_frames must have shape ({joints.shape[0]},), "
+                f"got {np.asarray(self.source_frames).shape}"
             )
         if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError(f"rate_hz must be a positive number, got {self.rate_hz!r}")
@@ -207,7 +209,9 @@ def _resolve(name) -> tuple[str, Path | None]:
     if isinstance(name, str) and name in MOTIONS.values():
         return name, None
     if not isinstance(name, (str, Path)):
-        raise ValueError(f"name must be a capture name {sorted(MOTIONS.values())} or a path, got {type(name).__name__}")
+        raise ValueError(
+            f"name must be a capture name {sorted(MOTIONS.values())} or a path, got {type(name).__name__}"
+        )
     path = Path(name)
     if not path.is_file():
         raise BvhFileNotFoundError(

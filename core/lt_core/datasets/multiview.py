@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -71,7 +72,9 @@ class InputSpec:
             raise ValueError(f"image_size must be (H, W) positive integers, got {self.image_size!r}")
         object.__setattr__(self, "image_size", (int(size[0]), int(size[1])))
         if self.pixel_convention not in ("exact", "published"):
-            raise ValueError(f"pixel_convention must be 'exact' or 'published', got {self.pixel_convention!r}")
+            raise ValueError(
+                f"pixel_convention must be 'exact' or 'published', got {self.pixel_convention!r}"
+            )
         if str(self.channel_order).upper() not in ("RGB", "BGR"):
             raise ValueError(f"channel_order must be 'RGB' or 'BGR', got {self.channel_order!r}")
         object.__setattr__(self, "channel_order", str(self.channel_order).upper())
@@ -81,20 +84,27 @@ class InputSpec:
                 raise ValueError(f"{name} must have 3 values, got {getattr(self, name)!r}")
             object.__setattr__(self, name, values)
         if min(self.std) <= 0 or self.max_value <= 0:
-            raise ValueError(f"std and max_value must be positive, got std={self.std}, max_value={self.max_value}")
+            raise ValueError(
+                f"std and max_value must be positive, got std={self.std}, max_value={self.max_value}"
+            )
 
     @classmethod
-    def from_config(cls, config: ModelConfig | str) -> "InputSpec":
+    def from_config(cls, config: ModelConfig | str) -> InputSpec:
         if isinstance(config, str):
             config = get_config(config)
         if not isinstance(config, ModelConfig):
             raise TypeError(f"config must be a ModelConfig or a preset name, got {type(config).__name__}")
-        return cls(image_size=config.image_size, pixel_convention=config.pixel_convention,
-                   channel_order=config.input_channel_order, mean=config.input_mean, std=config.input_std,
-                   max_value=config.input_max_value)
+        return cls(
+            image_size=config.image_size,
+            pixel_convention=config.pixel_convention,
+            channel_order=config.input_channel_order,
+            mean=config.input_mean,
+            std=config.input_std,
+            max_value=config.input_max_value,
+        )
 
     @classmethod
-    def resolve(cls, config=None, image_size=None, pixel_convention=None) -> "InputSpec":
+    def resolve(cls, config=None, image_size=None, pixel_convention=None) -> InputSpec:
         """The spec of ``config`` (default: the paper preset's), with ``image_size`` /
         ``pixel_convention`` overriding it when given."""
         spec = cls() if config is None else cls.from_config(config)
@@ -141,9 +151,19 @@ class MultiViewDataset(Dataset):
     and of the order samples are read; without it each read draws fresh OS entropy.
     """
 
-    def __init__(self, *, config=None, image_size=None, pixel_convention=None, scale_bbox: float = 1.0,
-                 augment: Augmentation | None = None, seed: int | None = None, missing_image: str = "mask",
-                 return_cameras: bool = False, proj_dtype: torch.dtype = torch.float32):
+    def __init__(
+        self,
+        *,
+        config=None,
+        image_size=None,
+        pixel_convention=None,
+        scale_bbox: float = 1.0,
+        augment: Augmentation | None = None,
+        seed: int | None = None,
+        missing_image: str = "mask",
+        return_cameras: bool = False,
+        proj_dtype: torch.dtype = torch.float32,
+    ):
         self.spec = InputSpec.resolve(config, image_size, pixel_convention)
         if not (isinstance(scale_bbox, (int, float)) and scale_bbox > 0):
             raise ValueError(f"scale_bbox must be a positive number, got {scale_bbox!r}")
@@ -151,7 +171,9 @@ class MultiViewDataset(Dataset):
         if augment is not None and not isinstance(augment, Augmentation):
             raise TypeError(f"augment must be an Augmentation or None, got {type(augment).__name__}")
         self.augment = augment
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
             raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
         self.seed = None if seed is None else int(seed)
         self.epoch = 0
@@ -200,8 +222,10 @@ class MultiViewDataset(Dataset):
         if view.size_from_image:
             return camera if (camera.width, camera.height) == (w, h) else camera.replace(width=w, height=h)
         if (camera.width, camera.height) != (w, h):
-            raise ValueError(f"{view.path}: image is {w}x{h} but camera {view.name!r} is calibrated for "
-                             f"{camera.width}x{camera.height}")
+            raise ValueError(
+                f"{view.path}: image is {w}x{h} but camera {view.name!r} is calibrated for "
+                f"{camera.width}x{camera.height}"
+            )
         return camera
 
     # --- the sample ------------------------------------------------------------------------
@@ -236,8 +260,9 @@ class MultiViewDataset(Dataset):
                 # A masked view still gets a finite camera: its whole frame at the crop size,
                 # rendered from a blank frame so that the camera follows crop_view's rules.
                 blank = np.zeros((camera.height, camera.width, 3), np.uint8)
-                _, crop_camera = crop_view(blank, camera.undistorted(), full_image_box(camera), (H, W),
-                                           self.spec.pixel_convention)
+                _, crop_camera = crop_view(
+                    blank, camera.undistorted(), full_image_box(camera), (H, W), self.spec.pixel_convention
+                )
                 crop_cameras.append(crop_camera)
                 continue
             box = square_box(view.box, scale=self.scale_bbox)
@@ -249,11 +274,19 @@ class MultiViewDataset(Dataset):
             crop_cameras.append(crop_camera)
         if not mask.any():
             where = f"{target['subject']} {target['action']} frame {target['frame_idx']}"
-            raise MissingImageError(f"sample {index} ({where}) has no view left: image files missing: "
-                                    f"{missing if missing else 'none (no view has a box)'}")
+            raise MissingImageError(
+                f"sample {index} ({where}) has no view left: image files missing: "
+                f"{missing if missing else 'none (no view has a box)'}"
+            )
 
-        images = normalize_patches(patches, "bgr", self.spec.channel_order.lower(), self.spec.mean, self.spec.std,
-                                   max_value=self.spec.max_value)
+        images = normalize_patches(
+            patches,
+            "bgr",
+            self.spec.channel_order.lower(),
+            self.spec.mean,
+            self.spec.std,
+            max_value=self.spec.max_value,
+        )
         images[~torch.from_numpy(mask)] = 0.0
         proj = np.stack([c.projection_matrix for c in crop_cameras])
         scale = target.get("translation_scale", 1.0)
@@ -274,7 +307,9 @@ class MultiViewDataset(Dataset):
             "keypoints_valid": torch.from_numpy(valid),
             "pelvis": torch.from_numpy(np.where(pelvis_valid, pelvis, 0.0)).float(),
             "pelvis_valid": torch.tensor(pelvis_valid),
-            "cube_rotation": torch.tensor(draw.cube_rotation if draw is not None else 0.0, dtype=torch.float32),
+            "cube_rotation": torch.tensor(
+                draw.cube_rotation if draw is not None else 0.0, dtype=torch.float32
+            ),
             "subject": target["subject"],
             "action": target["action"],
             "frame_idx": int(target["frame_idx"]),

@@ -57,13 +57,43 @@ __all__ = [
 ]
 
 PANOPTIC_JOINT_NAMES = (
-    "neck", "nose", "body_centre", "left_shoulder", "left_elbow", "left_wrist", "left_hip", "left_knee",
-    "left_ankle", "right_shoulder", "right_elbow", "right_wrist", "right_hip", "right_knee", "right_ankle",
-    "left_eye", "left_ear", "right_eye", "right_ear",
+    "neck",
+    "nose",
+    "body_centre",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "left_eye",
+    "left_ear",
+    "right_eye",
+    "right_ear",
 )
 COCO17_JOINT_NAMES = (
-    "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder", "left_elbow",
-    "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle",
+    "nose",
+    "left_eye",
+    "right_eye",
+    "left_ear",
+    "right_ear",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
     "right_ankle",
 )
 # COCO joint i is Panoptic joint PANOPTIC_TO_COCO17[i].
@@ -136,12 +166,19 @@ def load_panoptic_calibration(path, camera_type: str | None = "hd") -> dict[str,
         name = str(entry["name"])
         where = f"camera {name!r}"
         resolution = entry["resolution"]
-        if (not isinstance(resolution, (list, tuple)) or len(resolution) != 2
-                or not all(isinstance(v, int) and v > 0 for v in resolution)):
-            raise PanopticFormatError(f"{path}: {where}: resolution must be [width, height], got {resolution!r}")
+        if (
+            not isinstance(resolution, (list, tuple))
+            or len(resolution) != 2
+            or not all(isinstance(v, int) and v > 0 for v in resolution)
+        ):
+            raise PanopticFormatError(
+                f"{path}: {where}: resolution must be [width, height], got {resolution!r}"
+            )
         dist = np.array(entry["distCoef"], dtype=np.float64).reshape(-1)
         if dist.size > 5:
-            raise PanopticFormatError(f"{path}: {where}: distCoef must have at most 5 values, got {dist.size}")
+            raise PanopticFormatError(
+                f"{path}: {where}: distCoef must have at most 5 values, got {dist.size}"
+            )
         try:
             cameras[name] = Camera(
                 name=name,
@@ -174,8 +211,10 @@ def load_panoptic_bodies(path) -> list[np.ndarray]:
         except (TypeError, ValueError):
             raise PanopticFormatError(f"{path}: bodies[{i}].joints19 must be numbers") from None
         if joints.size != 19 * 4:
-            raise PanopticFormatError(f"{path}: bodies[{i}].joints19 must hold 76 numbers (x, y, z, confidence "
-                                      f"for 19 joints), got {joints.size}")
+            raise PanopticFormatError(
+                f"{path}: bodies[{i}].joints19 must hold 76 numbers (x, y, z, confidence "
+                f"for 19 joints), got {joints.size}"
+            )
         bodies.append(joints.reshape(19, 4))
     return bodies
 
@@ -218,14 +257,38 @@ class PanopticMultiView(MultiViewDataset):
     ``actions`` and ``subjects`` (the sequence name per sample), ``frame_indices``.
     """
 
-    def __init__(self, root, sequences: Sequence[str], *, cameras: Sequence[str] | None = None, unit: str = "cm",
-                 every_nth_frame: int = 1, min_confidence: float = 0.1, scale_bbox: float = 1.3, min_views: int = 1,
-                 ignore_distortion: bool = False, config=None, image_size=None, pixel_convention=None,
-                 augment: Augmentation | None = None, seed: int | None = None, missing_image: str = "mask",
-                 return_cameras: bool = False, proj_dtype: torch.dtype = torch.float32):
-        super().__init__(config=config, image_size=image_size, pixel_convention=pixel_convention,
-                         scale_bbox=scale_bbox, augment=augment, seed=seed, missing_image=missing_image,
-                         return_cameras=return_cameras, proj_dtype=proj_dtype)
+    def __init__(
+        self,
+        root,
+        sequences: Sequence[str],
+        *,
+        cameras: Sequence[str] | None = None,
+        unit: str = "cm",
+        every_nth_frame: int = 1,
+        min_confidence: float = 0.1,
+        scale_bbox: float = 1.3,
+        min_views: int = 1,
+        ignore_distortion: bool = False,
+        config=None,
+        image_size=None,
+        pixel_convention=None,
+        augment: Augmentation | None = None,
+        seed: int | None = None,
+        missing_image: str = "mask",
+        return_cameras: bool = False,
+        proj_dtype: torch.dtype = torch.float32,
+    ):
+        super().__init__(
+            config=config,
+            image_size=image_size,
+            pixel_convention=pixel_convention,
+            scale_bbox=scale_bbox,
+            augment=augment,
+            seed=seed,
+            missing_image=missing_image,
+            return_cameras=return_cameras,
+            proj_dtype=proj_dtype,
+        )
         self.root = Path(os.fspath(root))
         if isinstance(sequences, str):
             sequences = [sequences]
@@ -257,7 +320,9 @@ class PanopticMultiView(MultiViewDataset):
         for seq, calib in self._calibrations.items():
             missing = [c for c in self.camera_names if c not in calib]
             if missing:
-                raise PanopticFormatError(f"{self.root / seq / f'calibration_{seq}.json'}: no HD camera(s) {missing}")
+                raise PanopticFormatError(
+                    f"{self.root / seq / f'calibration_{seq}.json'}: no HD camera(s) {missing}"
+                )
 
         seqs, frames, poses19 = [], [], []
         self.num_skipped_not_single = 0
@@ -326,9 +391,14 @@ class PanopticMultiView(MultiViewDataset):
         views = []
         for c, name in enumerate(self.camera_names):
             box = self._boxes[index, c]
-            views.append(View(name=name, camera=self._calibrations[seq][name],
-                              path=panoptic_image_path(self.root, seq, name, frame),
-                              box=box if np.isfinite(box).all() else None))
+            views.append(
+                View(
+                    name=name,
+                    camera=self._calibrations[seq][name],
+                    path=panoptic_image_path(self.root, seq, name, frame),
+                    box=box if np.isfinite(box).all() else None,
+                )
+            )
         return views
 
     def _target(self, index: int) -> dict:

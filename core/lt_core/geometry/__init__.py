@@ -4,8 +4,10 @@
 - :mod:`.triangulation`: the paper's (confidence-)weighted DLT, reprojection errors, RANSAC + Huber.
 - :mod:`.soft_argmax`: 2D / 3D soft-argmax.
 - :mod:`.volume`: voxel grids, unprojection of features, view aggregation, nearest-voxel lookup.
+- :mod:`.association`: choosing one subject among several detected people across views.
 """
 
+from lt_core.geometry.association import SubjectSelection, select_subject
 from lt_core.geometry.projection import (
     PIXEL_CONVENTIONS,
     from_homogeneous,
@@ -33,6 +35,8 @@ from lt_core.geometry.volume import (
 )
 
 __all__ = [
+    "SubjectSelection",
+    "select_subject",
     "PIXEL_CONVENTIONS",
     "from_homogeneous",
     "heatmap_coords_to_image",

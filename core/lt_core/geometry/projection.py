@@ -39,7 +39,9 @@ def project_points(proj: Tensor, points: Tensor, return_depth: bool = False):
     return (uv, h[..., 2]) if return_depth else uv
 
 
-def pixel_rescale_matrix(scale_x, scale_y, convention: str = "exact", *, dtype=torch.float64, device=None) -> Tensor:
+def pixel_rescale_matrix(
+    scale_x, scale_y, convention: str = "exact", *, dtype=torch.float64, device=None
+) -> Tensor:
     """3x3 matrix S such that S @ K is the intrinsics of an image resized by (scale_x, scale_y).
 
     ``"exact"``: pixel centres map as u' = (u + 0.5) * s - 0.5, which is what ``cv2.resize`` and
@@ -69,7 +71,9 @@ def pixel_rescale_matrix(scale_x, scale_y, convention: str = "exact", *, dtype=t
     return torch.stack(rows, dim=-2)
 
 
-def heatmap_coords_to_image(coords: Tensor, scale_x: float, scale_y: float, convention: str = "exact") -> Tensor:
+def heatmap_coords_to_image(
+    coords: Tensor, scale_x: float, scale_y: float, convention: str = "exact"
+) -> Tensor:
     """Map (..., 2) heatmap pixel coordinates (x, y) to image pixels of an image ``scale`` times larger.
 
     Inverse of resizing the image by (1 / scale_x, 1 / scale_y) under ``convention``.

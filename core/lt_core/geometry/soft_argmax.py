@@ -41,7 +41,9 @@ def soft_argmax_2d(heatmaps: Tensor, inverse_temperature: float = 100.0) -> Tens
     return torch.stack([x, y], dim=-1)
 
 
-def soft_argmax_3d(volumes: Tensor, coords: Tensor, inverse_temperature: float = 1.0) -> tuple[Tensor, Tensor]:
+def soft_argmax_3d(
+    volumes: Tensor, coords: Tensor, inverse_temperature: float = 1.0
+) -> tuple[Tensor, Tensor]:
     """Expected coordinates under the softmax over all voxels of ``inverse_temperature * volumes``.
 
     Args:
@@ -55,12 +57,17 @@ def soft_argmax_3d(volumes: Tensor, coords: Tensor, inverse_temperature: float =
         volumetric cross-entropy term).
     """
     if not isinstance(volumes, Tensor) or volumes.ndim < 3:
-        raise ValueError(f"volumes must have shape (..., D, H, W), got {tuple(getattr(volumes, 'shape', ()))}")
+        raise ValueError(
+            f"volumes must have shape (..., D, H, W), got {tuple(getattr(volumes, 'shape', ()))}"
+        )
     if not isinstance(coords, Tensor) or coords.ndim < 4 or coords.shape[-1] != 3:
-        raise ValueError(f"coords must have shape (..., D, H, W, 3), got {tuple(getattr(coords, 'shape', ()))}")
+        raise ValueError(
+            f"coords must have shape (..., D, H, W, 3), got {tuple(getattr(coords, 'shape', ()))}"
+        )
     if coords.shape[-4:-1] != volumes.shape[-3:]:
         raise ValueError(
-            f"coords grid {tuple(coords.shape[-4:-1])} does not match volumes grid {tuple(volumes.shape[-3:])}"
+            f"coords grid {tuple(coords.shape[-4:-1])} does not match "
+            f"volumes grid {tuple(volumes.shape[-3:])}"
         )
     if not volumes.is_floating_point():
         raise ValueError(f"volumes must be floating point, got {volumes.dtype}")
@@ -68,7 +75,8 @@ def soft_argmax_3d(volumes: Tensor, coords: Tensor, inverse_temperature: float =
         lead = torch.broadcast_shapes(volumes.shape[:-3], coords.shape[:-4])
     except RuntimeError as exc:
         raise ValueError(
-            f"leading dims of volumes {tuple(volumes.shape[:-3])} and coords {tuple(coords.shape[:-4])} do not broadcast"
+            f"leading dims of volumes {tuple(volumes.shape[:-3])} and "
+            f"coords {tuple(coords.shape[:-4])} do not broadcast"
         ) from exc
     prob_flat = _scaled_softmax(volumes, inverse_temperature, volumes.ndim - 3)  # (..., N)
     coords_flat = coords.flatten(-4, -2).to(prob_flat.dtype)  # (..., N, 3)

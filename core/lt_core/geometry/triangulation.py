@@ -116,7 +116,9 @@ def _adjugate4(a: Tensor) -> Tensor:
     i22 = a3[0] * s[1, 3] - a3[1] * s[0, 3] + a3[3] * s[0, 1]
     i23 = -a2[0] * s[1, 3] + a2[1] * s[0, 3] - a2[3] * s[0, 1]
     i33 = a2[0] * s[1, 2] - a2[1] * s[0, 2] + a2[2] * s[0, 1]
-    return torch.stack([i00, i01, i02, i03, i01, i11, i12, i13, i02, i12, i22, i23, i03, i13, i23, i33]).view(4, 4, -1)
+    return torch.stack([i00, i01, i02, i03, i01, i11, i12, i13, i02, i12, i22, i23, i03, i13, i23, i33]).view(
+        4, 4, -1
+    )
 
 
 def _matvec4(a: Tensor, v: Tensor) -> Tensor:
@@ -318,7 +320,9 @@ class _NullVector(torch.autograd.Function):
 
 def _check_points_proj(points_2d: Tensor, proj: Tensor) -> None:
     if not isinstance(points_2d, Tensor) or points_2d.ndim < 2 or points_2d.shape[-1] != 2:
-        raise ValueError(f"points_2d must have shape (..., V, 2), got {tuple(getattr(points_2d, 'shape', ()))}")
+        raise ValueError(
+            f"points_2d must have shape (..., V, 2), got {tuple(getattr(points_2d, 'shape', ()))}"
+        )
     if not isinstance(proj, Tensor) or proj.ndim < 3 or proj.shape[-2:] != (3, 4):
         raise ValueError(f"proj must have shape (..., V, 3, 4), got {tuple(getattr(proj, 'shape', ()))}")
     if not (points_2d.is_floating_point() and proj.is_floating_point()):

@@ -84,7 +84,9 @@ def cube_coordinates(
     basis = torch.diag_embed(side.unsqueeze(-1).expand(batch, 3))  # (B, 3, 3), columns = axes
     if rotation is not None:
         if not isinstance(rotation, Tensor) or rotation.shape != (batch,):
-            raise ValueError(f"rotation must be a ({batch},) tensor of radians, got {getattr(rotation, 'shape', rotation)}")
+            raise ValueError(
+                f"rotation must be a ({batch},) tensor of radians, got {getattr(rotation, 'shape', rotation)}"
+            )
         basis = _vertical_rotation(rotation.to(center.dtype), vertical_axis) @ basis
     offsets = torch.einsum("bij,dhwj->bdhwi", basis, grid)
     return center.view(batch, 1, 1, 1, 3) + offsets
@@ -131,14 +133,20 @@ def unproject_features(
     if sampling not in SAMPLING_CONVENTIONS:
         raise ValueError(f"sampling must be one of {SAMPLING_CONVENTIONS}, got {sampling!r}")
     if not isinstance(features, Tensor) or features.ndim != 5:
-        raise ValueError(f"features must have shape (B, V, K, h, w), got {tuple(getattr(features, 'shape', ()))}")
+        raise ValueError(
+            f"features must have shape (B, V, K, h, w), got {tuple(getattr(features, 'shape', ()))}"
+        )
     b, v, k, h, w = features.shape
     if not isinstance(proj, Tensor) or proj.shape != (b, v, 3, 4):
         raise ValueError(f"proj must have shape ({b}, {v}, 3, 4), got {tuple(getattr(proj, 'shape', ()))}")
     if not isinstance(coords, Tensor) or coords.ndim != 5 or coords.shape[0] != b or coords.shape[-1] != 3:
-        raise ValueError(f"coords must have shape ({b}, D1, D2, D3, 3), got {tuple(getattr(coords, 'shape', ()))}")
+        raise ValueError(
+            f"coords must have shape ({b}, D1, D2, D3, 3), got {tuple(getattr(coords, 'shape', ()))}"
+        )
     if view_mask is not None and (view_mask.shape != (b, v) or view_mask.dtype != torch.bool):
-        raise ValueError(f"view_mask must be a ({b}, {v}) bool tensor, got {tuple(view_mask.shape)} {view_mask.dtype}")
+        raise ValueError(
+            f"view_mask must be a ({b}, {v}) bool tensor, got {tuple(view_mask.shape)} {view_mask.dtype}"
+        )
     grid_shape = coords.shape[1:4]
     dtype = features.dtype
     points = to_homogeneous(coords.reshape(b, 1, -1, 3).to(dtype))  # (B, 1, N, 4)
@@ -187,10 +195,14 @@ def aggregate_volumes(
     if method not in AGGREGATION_METHODS:
         raise ValueError(f"method must be one of {AGGREGATION_METHODS}, got {method!r}")
     if not isinstance(volumes, Tensor) or volumes.ndim != 6:
-        raise ValueError(f"volumes must have shape (B, V, K, D1, D2, D3), got {tuple(getattr(volumes, 'shape', ()))}")
+        raise ValueError(
+            f"volumes must have shape (B, V, K, D1, D2, D3), got {tuple(getattr(volumes, 'shape', ()))}"
+        )
     b, v, k = volumes.shape[:3]
     if view_mask is not None and (view_mask.shape != (b, v) or view_mask.dtype != torch.bool):
-        raise ValueError(f"view_mask must be a ({b}, {v}) bool tensor, got {tuple(view_mask.shape)} {view_mask.dtype}")
+        raise ValueError(
+            f"view_mask must be a ({b}, {v}) bool tensor, got {tuple(view_mask.shape)} {view_mask.dtype}"
+        )
     mask6 = None if view_mask is None else view_mask.view(b, v, 1, 1, 1, 1)
     zero = torch.zeros((), dtype=volumes.dtype, device=volumes.device)
     values = volumes if mask6 is None else torch.where(mask6, volumes, zero)
@@ -244,11 +256,15 @@ def volume_values_at(volumes: Tensor, coords: Tensor, points: Tensor) -> Tensor:
         (B, J) values, differentiable w.r.t. ``volumes``.
     """
     if not isinstance(volumes, Tensor) or volumes.ndim != 5:
-        raise ValueError(f"volumes must have shape (B, J, D1, D2, D3), got {tuple(getattr(volumes, 'shape', ()))}")
+        raise ValueError(
+            f"volumes must have shape (B, J, D1, D2, D3), got {tuple(getattr(volumes, 'shape', ()))}"
+        )
     b, j = volumes.shape[:2]
     grid = volumes.shape[2:]
     if not isinstance(coords, Tensor) or coords.shape != (b, *grid, 3):
-        raise ValueError(f"coords must have shape ({b}, {', '.join(map(str, grid))}, 3), got {tuple(coords.shape)}")
+        raise ValueError(
+            f"coords must have shape ({b}, {', '.join(map(str, grid))}, 3), got {tuple(coords.shape)}"
+        )
     if not isinstance(points, Tensor) or points.shape != (b, j, 3):
         raise ValueError(f"points must have shape ({b}, {j}, 3), got {tuple(getattr(points, 'shape', ()))}")
     if min(grid) < 2:
@@ -264,7 +280,9 @@ def volume_values_at(volumes: Tensor, coords: Tensor, points: Tensor) -> Tensor:
         ],
         dim=-1,
     )  # (B, 3, 3), columns are the per-index steps
-    frac = torch.linalg.solve(axes.unsqueeze(1), (points.to(dtype) - origin.unsqueeze(1)).unsqueeze(-1)).squeeze(-1)
+    frac = torch.linalg.solve(
+        axes.unsqueeze(1), (points.to(dtype) - origin.unsqueeze(1)).unsqueeze(-1)
+    ).squeeze(-1)
     # Non-finite points (e.g. missing ground truth) read voxel (0, 0, 0); mask them in the loss.
     frac = torch.nan_to_num(frac, nan=0.0)
     upper = frac.new_tensor([g - 1 for g in grid])

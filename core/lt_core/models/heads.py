@@ -8,7 +8,7 @@ output per volume channel.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn
@@ -43,7 +43,8 @@ class ConfidenceHead(nn.Module):
         super().__init__()
         if len(conv_channels) != 2 or len(fc_channels) != 2:
             raise ValueError(
-                f"conv_channels and fc_channels must have two widths each, got {tuple(conv_channels)}, {tuple(fc_channels)}"
+                f"conv_channels and fc_channels must have two widths each, "
+                f"got {tuple(conv_channels)}, {tuple(fc_channels)}"
             )
         c1, c2 = (int(c) for c in conv_channels)
         f1, f2 = (int(c) for c in fc_channels)
@@ -76,7 +77,7 @@ class ConfidenceHead(nn.Module):
 
 def normalize_view_confidences(
     confidences: Tensor,
-    view_mask: Optional[Tensor] = None,
+    view_mask: Tensor | None = None,
     eps: float = PUBLISHED_CONFIDENCE_EPS,
 ) -> Tensor:
     """Divide per-view confidences by their sum over views, then add ``eps`` (published recipe).

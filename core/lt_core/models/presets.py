@@ -10,18 +10,34 @@ tests and smoke runs. Measured speeds: ``python -m lt_core.benchmarks.models``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping, Union
+from typing import Any
 
 from torch import nn
 
 from ..skeleton import NUM_JOINTS, PELVIS
-from .resnet import RESNET_LAYOUTS
-from .v2v import PAPER_V2V_CHANNELS
+from .resnet import RESNET_LAYOUTS, PoseResNet
+from .triangulation_nets import AlgebraicTriangulationNet, RansacTriangulationNet, VolumetricTriangulationNet
+from .v2v import PAPER_V2V_CHANNELS, V2VNet
 
-__all__ = ["ModelConfig", "PRESETS", "get_config", "build_model", "list_presets", "METHODS", "AGGREGATIONS"]
+__all__ = [
+    "ModelConfig",
+    "PRESETS",
+    "get_config",
+    "build_model",
+    "list_presets",
+    "preset_family",
+    "resolve_preset",
+    "METHODS",
+    "METHOD_SPECS",
+    "MethodSpec",
+    "method_spec",
+    "AGGREGATIONS",
+]
 
-METHODS = ("algebraic", "volumetric", "ransac")
+# Every preset name is ``<family>_<suffix>`` with one of these suffixes.
+_PRESET_SUFFIXES = ("alg_noconf", "alg", "ransac", "vol_softmax", "vol_sum", "vol_conf")
 AGGREGATIONS = ("sum", "max", "softmax", "conf")
 PIXEL_CONVENTIONS = ("exact", "published")
 CHANNEL_ORDERS = ("RGB", "BGR")
@@ -82,13 +98,22 @@ class ModelConfig:
 
     def __post_init__(self):
         # Accept lists (YAML, JSON, CLI overrides) but store tuples so configs stay hashable.
-        for f in ("image_size", "confidence_conv_channels", "confidence_fc_channels", "v2v_channels", "input_mean", "input_std"):
+        for f in (
+            "image_size",
+            "confidence_conv_channels",
+            "confidence_fc_channels",
+            "v2v_channels",
+            "input_mean",
+            "input_std",
+        ):
             object.__setattr__(self, f, tuple(getattr(self, f)))
         self._validate()
 
     def _validate(self) -> None:
         def bad(field_name: str, why: str):
-            raise ValueError(f"ModelConfig {self.name!r}: {field_name} {why}, got {getattr(self, field_name)!r}")
+            raise ValueError(
+                f"ModelConfig {self.name!r}: {field_name} {why}, got {getattr(self, field_name)!r}"
+            )
 
         if self.method not in METHODS:
             bad("method", f"must be one of {METHODS}")
@@ -96,8 +121,11 @@ class ModelConfig:
             bad("backbone_depth", f"must be one of {sorted(RESNET_LAYOUTS)}")
         if not 0 <= self.num_deconv <= 5:
             bad("num_deconv", "must be in 0..5")
-        if isinstance(self.backbone_width, bool) or int(self.backbone_width) != self.backbone_width \
-                or self.backbone_width < 1:
+        if (
+            isinstance(self.backbone_width, bool)
+            or int(self.backbone_width) != self.backbone_width
+            or self.backbone_width < 1
+        ):
             bad("backbone_width", "must be a positive integer")
         if self.deconv_channels < 1 or self.num_joints < 1:
             bad("deconv_channels" if self.deconv_channels < 1 else "num_joints", "must be positive")
@@ -150,7 +178,7 @@ class ModelConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "ModelConfig":
+    def from_dict(cls, values: Mapping[str, Any]) -> ModelConfig:
         _check_fields(values)
         return cls(**values)
 
@@ -160,6 +188,110 @@ def _check_fields(values: Mapping[str, Any]) -> None:
     unknown = sorted(set(values) - names)
     if unknown:
         raise ValueError(f"unknown ModelConfig field(s) {unknown}; valid fields: {sorted(names)}")
+
+
+def _backbone(config: ModelConfig) -> PoseResNet:
+    return PoseResNet(
+        depth=config.backbone_depth,
+        num_joints=config.num_joints,
+        num_deconv=config.num_deconv,
+        deconv_channels=config.deconv_channels,
+        alg_confidence_outputs=config.num_joints if config.use_confidences else 0,
+        vol_confidence_outputs=(
+            config.volume_features
+            if method_spec(config.method).uses_cube and config.volume_aggregation == "conf"
+            else 0
+        ),
+        confidence_conv_channels=config.confidence_conv_channels,
+        confidence_fc_channels=config.confidence_fc_channels,
+        width=config.backbone_width,
+    )
+
+
+def _build_algebraic(config: ModelConfig) -> nn.Module:
+    return AlgebraicTriangulationNet(
+        _backbone(config),
+        inverse_temperature=config.inverse_temperature,
+        pixel_convention=config.pixel_convention,
+    )
+
+
+def _build_ransac(config: ModelConfig) -> nn.Module:
+    return RansacTriangulationNet(
+        _backbone(config),
+        inverse_temperature=config.inverse_temperature,
+        pixel_convention=config.pixel_convention,
+        inlier_threshold_px=config.ransac_inlier_threshold_px,
+        huber_delta_px=config.ransac_huber_delta_px,
+        refine_iterations=config.ransac_refine_iterations,
+    )
+
+
+def _build_volumetric(config: ModelConfig) -> nn.Module:
+    volume_net = V2VNet(
+        in_channels=config.volume_features,
+        out_channels=config.num_joints,
+        front_channels=config.v2v_front_channels,
+        channels=config.v2v_channels,
+        front_kernel=config.v2v_front_kernel,
+    )
+    return VolumetricTriangulationNet(
+        _backbone(config),
+        volume_net,
+        volume_features=config.volume_features,
+        volume_aggregation=config.volume_aggregation,
+        volume_size=config.volume_size,
+        cube_side=config.cube_side,
+        vertical_axis=config.vertical_axis,
+        pelvis_index=config.pelvis_index,
+        inverse_temperature=config.inverse_temperature,
+        volume_inverse_temperature=config.volume_inverse_temperature,
+        pixel_convention=config.pixel_convention,
+    )
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """Everything that differs between the triangulation methods, in one place.
+
+    Callers read a method's spec (or the net's own ``uses_cube``) instead of comparing method
+    names, so adding a method means adding one entry to :data:`METHOD_SPECS`.
+
+    Attributes:
+        net_class: the network (all share one ``forward`` signature, see ``triangulation_nets``).
+        build: ``ModelConfig -> net`` (randomly initialised).
+        training_loss: key of the 3D training loss in
+            ``lt_core.training.trainer.TRIANGULATION_LOSSES`` ("soft_mse": the algebraic soft MSE;
+            "l1_volume_ce": L1 + beta x cross-entropy of the volume at the true joints); None when
+            the method has nothing to train (the RANSAC baseline).
+        preset_suffix: the preset chosen within a family (``live``, ``tiny``, ``paper_h36m``).
+    """
+
+    net_class: type[nn.Module]
+    build: Callable[[ModelConfig], nn.Module]
+    training_loss: str | None
+    preset_suffix: str
+
+    @property
+    def uses_cube(self) -> bool:
+        """The net centres a cube on a pelvis (and takes ``cube_rotation`` augmentation)."""
+        return self.net_class.uses_cube
+
+
+METHOD_SPECS: dict[str, MethodSpec] = {
+    "algebraic": MethodSpec(AlgebraicTriangulationNet, _build_algebraic, "soft_mse", "alg"),
+    "volumetric": MethodSpec(VolumetricTriangulationNet, _build_volumetric, "l1_volume_ce", "vol_softmax"),
+    "ransac": MethodSpec(RansacTriangulationNet, _build_ransac, None, "ransac"),
+}
+METHODS = tuple(METHOD_SPECS)
+METHOD_SUFFIX = {method: spec.preset_suffix for method, spec in METHOD_SPECS.items()}
+
+
+def method_spec(method: str) -> MethodSpec:
+    """The :class:`MethodSpec` of ``method`` (ValueError for an unknown one)."""
+    if method not in METHOD_SPECS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return METHOD_SPECS[method]
 
 
 _PAPER = ModelConfig(name="paper", pixel_convention="published")
@@ -230,9 +362,23 @@ PRESETS: dict[str, ModelConfig] = {
     for c in (
         _named(_PAPER, "paper_h36m_alg"),
         _named(_PAPER, "paper_h36m_alg_noconf", use_confidences=False),
-        _named(_PAPER, "paper_h36m_vol_softmax", method="volumetric", use_confidences=False, volume_aggregation="softmax"),
-        _named(_PAPER, "paper_h36m_vol_sum", method="volumetric", use_confidences=False, volume_aggregation="sum"),
-        _named(_PAPER, "paper_h36m_vol_conf", method="volumetric", use_confidences=False, volume_aggregation="conf"),
+        _named(
+            _PAPER,
+            "paper_h36m_vol_softmax",
+            method="volumetric",
+            use_confidences=False,
+            volume_aggregation="softmax",
+        ),
+        _named(
+            _PAPER, "paper_h36m_vol_sum", method="volumetric", use_confidences=False, volume_aggregation="sum"
+        ),
+        _named(
+            _PAPER,
+            "paper_h36m_vol_conf",
+            method="volumetric",
+            use_confidences=False,
+            volume_aggregation="conf",
+        ),
         _named(_PAPER, "paper_h36m_ransac", method="ransac", use_confidences=False),
         _named(_LIVE, "live_alg"),
         _named(_LIVE, "live_alg_noconf", use_confidences=False),
@@ -254,7 +400,43 @@ def list_presets() -> list[str]:
     return list(PRESETS)
 
 
-def get_config(name: Union[str, ModelConfig], **overrides) -> ModelConfig:
+def preset_family(preset: str) -> str:
+    """``live_vol_sum`` -> ``live``; ``paper_h36m_alg`` -> ``paper_h36m``."""
+    for suffix in _PRESET_SUFFIXES:
+        if preset.endswith("_" + suffix):
+            return preset[: -len(suffix) - 1]
+    return preset
+
+
+def resolve_preset(model: str, method: str = "") -> str:
+    """The preset to run for a ``model`` preset and a ``method`` ('' = the preset's own).
+
+    Rule: ``method`` empty -> ``model`` itself. Otherwise, if ``model`` already uses that method
+    it is kept (so ``live_vol_sum`` + ``volumetric`` stays ``live_vol_sum``); else the preset of
+    the same family for the method: ``<family>_alg``, ``<family>_ransac`` or
+    ``<family>_vol_softmax`` (``live_vol_softmax`` + ``ransac`` -> ``live_ransac``).
+
+    Raises:
+        ValueError: unknown preset or method, or no preset of that family for the method.
+    """
+    if model not in PRESETS:
+        raise ValueError(f"model: unknown preset {model!r}; valid presets: {sorted(PRESETS)}")
+    if not method:
+        return model
+    if method not in METHODS:
+        raise ValueError(f"method must be '' (the preset's own) or one of {METHODS}, got {method!r}")
+    if PRESETS[model].method == method:
+        return model
+    candidate = f"{preset_family(model)}_{METHOD_SUFFIX[method]}"
+    if candidate not in PRESETS:
+        raise ValueError(
+            f"method {method!r}: the family of preset {model!r} has no {method} preset "
+            f"(looked for {candidate!r}); choose the model preset directly"
+        )
+    return candidate
+
+
+def get_config(name: str | ModelConfig, **overrides) -> ModelConfig:
     """The preset ``name`` (or a given config) with ``overrides`` applied.
 
     Raises ValueError for an unknown preset or field name (listing the valid ones) and for
@@ -272,62 +454,12 @@ def get_config(name: Union[str, ModelConfig], **overrides) -> ModelConfig:
     return config
 
 
-def build_model(name: Union[str, ModelConfig], **overrides) -> nn.Module:
+def build_model(name: str | ModelConfig, **overrides) -> nn.Module:
     """Build the network of a preset (randomly initialised; load weights with ``load_weights``).
 
     The returned module carries its :class:`ModelConfig` as ``model.config``.
     """
-    from .resnet import PoseResNet
-    from .triangulation_nets import AlgebraicTriangulationNet, RansacTriangulationNet, VolumetricTriangulationNet
-    from .v2v import V2VNet
-
     config = get_config(name, **overrides)
-    backbone = PoseResNet(
-        depth=config.backbone_depth,
-        num_joints=config.num_joints,
-        num_deconv=config.num_deconv,
-        deconv_channels=config.deconv_channels,
-        alg_confidence_outputs=config.num_joints if config.use_confidences else 0,
-        vol_confidence_outputs=(
-            config.volume_features if config.method == "volumetric" and config.volume_aggregation == "conf" else 0
-        ),
-        confidence_conv_channels=config.confidence_conv_channels,
-        confidence_fc_channels=config.confidence_fc_channels,
-        width=config.backbone_width,
-    )
-    if config.method == "algebraic":
-        model = AlgebraicTriangulationNet(
-            backbone, inverse_temperature=config.inverse_temperature, pixel_convention=config.pixel_convention
-        )
-    elif config.method == "ransac":
-        model = RansacTriangulationNet(
-            backbone,
-            inverse_temperature=config.inverse_temperature,
-            pixel_convention=config.pixel_convention,
-            inlier_threshold_px=config.ransac_inlier_threshold_px,
-            huber_delta_px=config.ransac_huber_delta_px,
-            refine_iterations=config.ransac_refine_iterations,
-        )
-    else:
-        volume_net = V2VNet(
-            in_channels=config.volume_features,
-            out_channels=config.num_joints,
-            front_channels=config.v2v_front_channels,
-            channels=config.v2v_channels,
-            front_kernel=config.v2v_front_kernel,
-        )
-        model = VolumetricTriangulationNet(
-            backbone,
-            volume_net,
-            volume_features=config.volume_features,
-            volume_aggregation=config.volume_aggregation,
-            volume_size=config.volume_size,
-            cube_side=config.cube_side,
-            vertical_axis=config.vertical_axis,
-            pelvis_index=config.pelvis_index,
-            inverse_temperature=config.inverse_temperature,
-            volume_inverse_temperature=config.volume_inverse_temperature,
-            pixel_convention=config.pixel_convention,
-        )
+    model = method_spec(config.method).build(config)
     model.config = config
     return model

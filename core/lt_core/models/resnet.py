@@ -11,11 +11,13 @@ their state dicts load unchanged under the ``backbone.`` prefix of the triangula
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
 
+from ..skeleton import NUM_JOINTS
 from .heads import ConfidenceHead
 
 __all__ = ["BasicBlock", "Bottleneck", "PoseResNet", "BackboneOutput", "RESNET_LAYOUTS"]
@@ -72,7 +74,7 @@ class Bottleneck(nn.Module):
         return self.relu(out + identity)
 
 
-def _shortcut(in_channels: int, out_channels: int, stride: int) -> Optional[nn.Sequential]:
+def _shortcut(in_channels: int, out_channels: int, stride: int) -> nn.Sequential | None:
     if stride == 1 and in_channels == out_channels:
         return None
     return nn.Sequential(
@@ -101,8 +103,8 @@ class BackboneOutput(NamedTuple):
 
     heatmaps: Tensor
     features: Tensor
-    alg_confidences: Optional[Tensor]
-    vol_confidences: Optional[Tensor]
+    alg_confidences: Tensor | None
+    vol_confidences: Tensor | None
 
 
 class PoseResNet(nn.Module):
@@ -127,7 +129,7 @@ class PoseResNet(nn.Module):
     def __init__(
         self,
         depth: int = 152,
-        num_joints: int = 17,
+        num_joints: int = NUM_JOINTS,
         num_deconv: int = 3,
         deconv_channels: int = 256,
         alg_confidence_outputs: int = 0,
@@ -144,7 +146,9 @@ class PoseResNet(nn.Module):
         if width < 1:
             raise ValueError(f"width must be positive, got {width!r}")
         if num_joints < 1 or deconv_channels < 1:
-            raise ValueError(f"num_joints and deconv_channels must be positive, got {num_joints}, {deconv_channels}")
+            raise ValueError(
+                f"num_joints and deconv_channels must be positive, got {num_joints}, {deconv_channels}"
+            )
         block, layout = RESNET_LAYOUTS[depth]
         self.depth = depth
         self.num_joints = num_joints

@@ -5,6 +5,16 @@ their config says, and the projection matrices ``proj_matrices`` (B, V, 3, 4) of
 (intrinsics already shifted and scaled to the crop), and return a :class:`TriangulationOutput`.
 World coordinates come out in the unit of the projection matrices (mm for the paper presets).
 
+They share one call signature, so that callers (pipeline, trainer, evaluation, benchmarks) never
+ask which net they hold::
+
+    out = model(images, proj_matrices, pelvis=None, view_mask=None, cube_rotation=None, generator=None)
+
+Everything after ``proj_matrices`` is keyword-only, and a net ignores the keywords it has no use
+for: ``pelvis`` and ``cube_rotation`` place the volumetric net's cube, ``generator`` seeds RANSAC's
+hypothesis sampling, ``view_mask`` applies to all. ``model.uses_cube`` says whether ``pelvis`` and
+``cube_rotation`` matter (e.g. whether cube rotation augmentation is worth drawing).
+
 Every view of every sample goes through the backbone in one pass (B*V images); views missing
 from a sample (``view_mask`` False) are left out of that pass, of the triangulation and of the
 volume aggregation, so their pixels (even NaN) cannot change the result nor, in training, the
@@ -18,7 +28,6 @@ of a heatmap pixel.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import torch
 from torch import Tensor, nn
@@ -27,6 +36,7 @@ from ..geometry.projection import PIXEL_CONVENTIONS, heatmap_coords_to_image, pi
 from ..geometry.soft_argmax import soft_argmax_2d, soft_argmax_3d
 from ..geometry.triangulation import triangulate_dlt, triangulate_ransac
 from ..geometry.volume import aggregate_volumes, cube_coordinates, unproject_features
+from ..skeleton import PELVIS
 from .heads import normalize_view_confidences
 from .resnet import BackboneOutput, PoseResNet
 from .v2v import V2VNet
@@ -59,13 +69,13 @@ class TriangulationOutput:
     keypoints_3d: Tensor
     keypoints_2d: Tensor
     heatmaps: Tensor
-    confidences: Optional[Tensor]
+    confidences: Tensor | None
     valid: Tensor
-    volumes: Optional[Tensor] = None
-    cube_coords: Optional[Tensor] = None
-    pelvis: Optional[Tensor] = None
-    vol_confidences: Optional[Tensor] = None
-    inliers: Optional[Tensor] = None
+    volumes: Tensor | None = None
+    cube_coords: Tensor | None = None
+    pelvis: Tensor | None = None
+    vol_confidences: Tensor | None = None
+    inliers: Tensor | None = None
 
 
 def _full_precision(x: Tensor) -> Tensor:
@@ -73,7 +83,13 @@ def _full_precision(x: Tensor) -> Tensor:
 
 
 class _MultiViewNet(nn.Module):
-    """Shared plumbing: input checks, one backbone pass over all views, heatmaps -> image pixels."""
+    """Shared plumbing: input checks, one backbone pass over all views, heatmaps -> image pixels.
+
+    Subclasses implement ``forward`` with exactly the module docstring's signature.
+    """
+
+    # Whether the net builds a cube around ``pelvis`` (and so reads ``pelvis``/``cube_rotation``).
+    uses_cube: bool = False
 
     def __init__(self, backbone: PoseResNet, inverse_temperature: float, pixel_convention: str):
         super().__init__()
@@ -89,7 +105,7 @@ class _MultiViewNet(nn.Module):
     def num_joints(self) -> int:
         return self.backbone.num_joints
 
-    def _check_inputs(self, images: Tensor, proj_matrices: Tensor, view_mask: Optional[Tensor]):
+    def _check_inputs(self, images: Tensor, proj_matrices: Tensor, view_mask: Tensor | None):
         if images.dim() != 5 or images.shape[2] != 3:
             raise ValueError(f"images must be (B, V, 3, H, W), got {tuple(images.shape)}")
         B, V, _, H, W = images.shape
@@ -97,15 +113,20 @@ class _MultiViewNet(nn.Module):
             # Otherwise the heatmap grid is not an exact 1/stride scaling of the image grid.
             raise ValueError(f"images: H and W must be multiples of 32, got {H}x{W}")
         if proj_matrices.shape != (B, V, 3, 4):
-            raise ValueError(f"proj_matrices must be (B, V, 3, 4) = {(B, V, 3, 4)}, got {tuple(proj_matrices.shape)}")
+            raise ValueError(
+                f"proj_matrices must be (B, V, 3, 4) = {(B, V, 3, 4)}, got {tuple(proj_matrices.shape)}"
+            )
         if view_mask is not None:
             if view_mask.shape != (B, V) or view_mask.dtype != torch.bool:
-                raise ValueError(f"view_mask must be a bool (B, V) = {(B, V)} tensor, got {view_mask.dtype} {tuple(view_mask.shape)}")
+                raise ValueError(
+                    f"view_mask must be a bool (B, V) = {(B, V)} tensor, "
+                    f"got {view_mask.dtype} {tuple(view_mask.shape)}"
+                )
             if bool(view_mask.all()):
                 view_mask = None  # the common case: no masking work at all
         return B, V, H, W, view_mask
 
-    def _run_backbone(self, images: Tensor, view_mask: Optional[Tensor]) -> BackboneOutput:
+    def _run_backbone(self, images: Tensor, view_mask: Tensor | None) -> BackboneOutput:
         """One backbone pass over the present views; outputs reshaped to (B, V, ...)."""
         B, V = images.shape[:2]
         flat = images.flatten(0, 1)
@@ -115,7 +136,7 @@ class _MultiViewNet(nn.Module):
         index = view_mask.flatten().nonzero().squeeze(1)
         out = self.backbone(flat.index_select(0, index))
 
-        def scatter(t: Optional[Tensor]) -> Optional[Tensor]:
+        def scatter(t: Tensor | None) -> Tensor | None:
             if t is None:
                 return None
             full = t.new_zeros((B * V,) + t.shape[1:])
@@ -130,7 +151,7 @@ class _MultiViewNet(nn.Module):
         return heatmap_coords_to_image(coords, image_hw[1] / w, image_hw[0] / h, self.pixel_convention)
 
     @staticmethod
-    def _triangulate(points_2d: Tensor, proj: Tensor, weights: Tensor, view_mask: Optional[Tensor]):
+    def _triangulate(points_2d: Tensor, proj: Tensor, weights: Tensor, view_mask: Tensor | None):
         """Weighted DLT of all joints, views and samples in one call.
 
         points_2d (B, V, J, 2), proj (B, V, 3, 4), weights (B, V, J) -> points (B, J, 3), valid (B, J).
@@ -148,7 +169,7 @@ class _MultiViewNet(nn.Module):
         result = triangulate_dlt(pts, P, weights=wts, view_mask=mask)
         return result.points, result.valid
 
-    def _view_weights(self, alg_confidences: Optional[Tensor], like: Tensor, view_mask: Optional[Tensor]) -> Tensor:
+    def _view_weights(self, alg_confidences: Tensor | None, like: Tensor, view_mask: Tensor | None) -> Tensor:
         """(B, V, J) DLT weights: normalised learned confidences, else 1 (0 for missing views)."""
         if alg_confidences is not None:
             return normalize_view_confidences(_full_precision(alg_confidences), view_mask)
@@ -158,10 +179,12 @@ class _MultiViewNet(nn.Module):
         return weights
 
     @staticmethod
-    def _nan_missing_views(keypoints_2d: Tensor, view_mask: Optional[Tensor]) -> Tensor:
+    def _nan_missing_views(keypoints_2d: Tensor, view_mask: Tensor | None) -> Tensor:
         if view_mask is None:
             return keypoints_2d
-        return torch.where(view_mask[..., None, None], keypoints_2d, torch.full_like(keypoints_2d, float("nan")))
+        return torch.where(
+            view_mask[..., None, None], keypoints_2d, torch.full_like(keypoints_2d, float("nan"))
+        )
 
 
 class AlgebraicTriangulationNet(_MultiViewNet):
@@ -178,15 +201,30 @@ class AlgebraicTriangulationNet(_MultiViewNet):
             released checkpoints were trained with) or "exact" (pixel centres).
     """
 
-    def __init__(self, backbone: PoseResNet, inverse_temperature: float = 100.0, pixel_convention: str = "exact"):
+    def __init__(
+        self, backbone: PoseResNet, inverse_temperature: float = 100.0, pixel_convention: str = "exact"
+    ):
         super().__init__(backbone, inverse_temperature, pixel_convention)
 
     @property
     def use_confidences(self) -> bool:
         return self.backbone.alg_confidences is not None
 
-    def forward(self, images: Tensor, proj_matrices: Tensor, view_mask: Optional[Tensor] = None) -> TriangulationOutput:
-        """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), view_mask (B, V) bool or None."""
+    def forward(
+        self,
+        images: Tensor,
+        proj_matrices: Tensor,
+        *,
+        pelvis: Tensor | None = None,
+        view_mask: Tensor | None = None,
+        cube_rotation: Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> TriangulationOutput:
+        """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), view_mask (B, V) bool or None.
+
+        ``pelvis``, ``cube_rotation`` and ``generator`` are accepted for the common signature and
+        ignored: the DLT needs no cube and draws nothing at random.
+        """
         B, V, H, W, view_mask = self._check_inputs(images, proj_matrices, view_mask)
         out = self._run_backbone(images, view_mask)
         with torch.autocast(images.device.type, enabled=False):
@@ -223,11 +261,14 @@ class VolumetricTriangulationNet(_MultiViewNet):
         volume_size: voxels per side (divisible by 2**volume_net.levels).
         cube_side: cube side in world units.
         vertical_axis: world axis of the training-time ``cube_rotation``.
-        pelvis_index: joint triangulated for the cube centre when ``pelvis`` is None.
+        pelvis_index: joint triangulated for the cube centre when ``pelvis`` is None
+            (default ``skeleton.PELVIS``).
         inverse_temperature: 2D soft-argmax multiplier (for keypoints_2d and that pelvis).
         volume_inverse_temperature: 3D soft-argmax multiplier (paper 1).
         pixel_convention: "published" or "exact".
     """
+
+    uses_cube = True
 
     def __init__(
         self,
@@ -238,22 +279,28 @@ class VolumetricTriangulationNet(_MultiViewNet):
         volume_size: int = 64,
         cube_side: float = 2500.0,
         vertical_axis: int = 2,
-        pelvis_index: int = 6,
+        pelvis_index: int = PELVIS,
         inverse_temperature: float = 100.0,
         volume_inverse_temperature: float = 1.0,
         pixel_convention: str = "exact",
     ):
         super().__init__(backbone, inverse_temperature, pixel_convention)
         if volume_aggregation not in ("sum", "max", "softmax", "conf"):
-            raise ValueError(f"volume_aggregation must be sum, max, softmax or conf, got {volume_aggregation!r}")
+            raise ValueError(
+                f"volume_aggregation must be sum, max, softmax or conf, got {volume_aggregation!r}"
+            )
         if volume_aggregation == "conf" and backbone.vol_confidences is None:
             raise ValueError("volume_aggregation 'conf' needs a backbone built with vol_confidence_outputs=K")
         if backbone.vol_confidences is not None and backbone.vol_confidences.num_outputs != volume_features:
             raise ValueError(
-                f"backbone.vol_confidences has {backbone.vol_confidences.num_outputs} outputs, volume_features is {volume_features}"
+                f"backbone.vol_confidences has {backbone.vol_confidences.num_outputs} outputs, "
+                f"volume_features is {volume_features}"
             )
         first = volume_net.front_layers[0].block[0]
-        if first.in_channels != volume_features or volume_net.output_layer.out_channels != backbone.num_joints:
+        if (
+            first.in_channels != volume_features
+            or volume_net.output_layer.out_channels != backbone.num_joints
+        ):
             raise ValueError(
                 f"volume_net must map volume_features={volume_features} to {backbone.num_joints} joints, "
                 f"it maps {first.in_channels} to {volume_net.output_layer.out_channels}"
@@ -276,12 +323,15 @@ class VolumetricTriangulationNet(_MultiViewNet):
         self,
         images: Tensor,
         proj_matrices: Tensor,
-        pelvis: Optional[Tensor] = None,
-        view_mask: Optional[Tensor] = None,
-        cube_rotation: Optional[Tensor] = None,
+        *,
+        pelvis: Tensor | None = None,
+        view_mask: Tensor | None = None,
+        cube_rotation: Tensor | None = None,
+        generator: torch.Generator | None = None,
     ) -> TriangulationOutput:
-        """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), pelvis (B, 3) or None,
-        view_mask (B, V) bool or None, cube_rotation (B,) radians about ``vertical_axis`` or None."""
+        """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), pelvis (B, 3) cube centres or None
+        (triangulated from this pass), view_mask (B, V) bool or None, cube_rotation (B,) radians
+        about ``vertical_axis`` or None. ``generator`` is ignored (nothing is drawn at random)."""
         B, V, H, W, view_mask = self._check_inputs(images, proj_matrices, view_mask)
         if pelvis is not None and pelvis.shape != (B, 3):
             raise ValueError(f"pelvis must be (B, 3) = {(B, 3)}, got {tuple(pelvis.shape)}")
@@ -319,9 +369,15 @@ class VolumetricTriangulationNet(_MultiViewNet):
             )
             proj_heatmap = scale @ proj_matrices
             if view_mask is not None:
-                proj_heatmap = torch.where(view_mask[..., None, None], proj_heatmap, torch.zeros_like(proj_heatmap))
+                proj_heatmap = torch.where(
+                    view_mask[..., None, None], proj_heatmap, torch.zeros_like(proj_heatmap)
+                )
             cube = cube_coordinates(
-                centre, self.cube_side, self.volume_size, rotation=cube_rotation, vertical_axis=self.vertical_axis
+                centre,
+                self.cube_side,
+                self.volume_size,
+                rotation=cube_rotation,
+                vertical_axis=self.vertical_axis,
             )
             view_volumes = unproject_features(
                 features, proj_heatmap.to(dtype), cube, view_mask, sampling=self.pixel_convention
@@ -382,11 +438,15 @@ class RansacTriangulationNet(_MultiViewNet):
         self,
         images: Tensor,
         proj_matrices: Tensor,
-        view_mask: Optional[Tensor] = None,
-        generator: Optional[torch.Generator] = None,
+        *,
+        pelvis: Tensor | None = None,
+        view_mask: Tensor | None = None,
+        cube_rotation: Tensor | None = None,
+        generator: torch.Generator | None = None,
     ) -> TriangulationOutput:
         """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), view_mask (B, V) bool or None;
-        ``generator`` seeds the hypothesis sampling when RANSAC has more hypotheses than it enumerates."""
+        ``generator`` seeds the hypothesis sampling when RANSAC has more hypotheses than it
+        enumerates. ``pelvis`` and ``cube_rotation`` are ignored (no cube)."""
         B, V, H, W, view_mask = self._check_inputs(images, proj_matrices, view_mask)
         out = self._run_backbone(images, view_mask)
         with torch.autocast(images.device.type, enabled=False):

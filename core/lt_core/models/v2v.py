@@ -8,12 +8,21 @@ so that the CPU presets can use a lighter network on a smaller cube.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn
 
-__all__ = ["Basic3DBlock", "Res3DBlock", "Upsample3DBlock", "EncoderDecoder3D", "V2VNet", "PAPER_V2V_CHANNELS"]
+from ..skeleton import NUM_JOINTS
+
+__all__ = [
+    "Basic3DBlock",
+    "Res3DBlock",
+    "Upsample3DBlock",
+    "EncoderDecoder3D",
+    "V2VNet",
+    "PAPER_V2V_CHANNELS",
+]
 
 # Channels at the input of each level of the paper's encoder-decoder and at its bottom:
 # 64^3x32 -> 32^3x64 -> 16^3x128 -> 8^3 -> 4^3 -> 2^3 (all 128).
@@ -40,7 +49,9 @@ class Conv3d(nn.Conv3d):
             and torch.backends.mkldnn.enabled
             and not torch.is_autocast_enabled("cpu")
         ):
-            return torch.mkldnn_convolution(x, self.weight, self.bias, self.padding, self.stride, self.dilation, self.groups)
+            return torch.mkldnn_convolution(
+                x, self.weight, self.bias, self.padding, self.stride, self.dilation, self.groups
+            )
         return super().forward(x)
 
 
@@ -164,7 +175,7 @@ class V2VNet(nn.Module):
     def __init__(
         self,
         in_channels: int = 32,
-        out_channels: int = 17,
+        out_channels: int = NUM_JOINTS,
         front_channels: int = 16,
         channels: Sequence[int] = PAPER_V2V_CHANNELS,
         front_kernel: int = 7,

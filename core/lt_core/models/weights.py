@@ -25,22 +25,39 @@ import pickle
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
-__all__ = ["load_weights", "save_weights", "read_checkpoint", "WeightsMismatchError", "BACKBONE_PREFIX",
-           "default_weights_path", "export_weights", "DEFAULT_WEIGHTS_DIR"]
+__all__ = [
+    "load_weights",
+    "save_weights",
+    "read_checkpoint",
+    "WeightsMismatchError",
+    "BACKBONE_PREFIX",
+    "default_weights_path",
+    "export_weights",
+    "DEFAULT_WEIGHTS_DIR",
+]
 
 log = logging.getLogger(__name__)
 
 BACKBONE_PREFIX = "backbone."
 _WRAPPER_KEYS = ("state_dict", "model")
-_BACKBONE_TOP_LEVEL = ("conv1.", "bn1.", "layer1.", "layer2.", "layer3.", "layer4.", "deconv_layers.", "final_layer.")
+_BACKBONE_TOP_LEVEL = (
+    "conv1.",
+    "bn1.",
+    "layer1.",
+    "layer2.",
+    "layer3.",
+    "layer4.",
+    "deconv_layers.",
+    "final_layer.",
+)
 _SHOW = 5  # keys listed per category in error messages
 
-PathOrStateDict = Union[str, os.PathLike, Mapping[str, Any]]
+PathOrStateDict = str | os.PathLike | Mapping[str, Any]
 
 
 class WeightsMismatchError(ValueError):
@@ -55,9 +72,13 @@ class WeightsMismatchError(ValueError):
         if self.missing:
             parts.append(f"{len(self.missing)} missing key(s) (e.g. {', '.join(self.missing[:_SHOW])})")
         if self.unexpected:
-            parts.append(f"{len(self.unexpected)} unexpected key(s) (e.g. {', '.join(self.unexpected[:_SHOW])})")
+            parts.append(
+                f"{len(self.unexpected)} unexpected key(s) (e.g. {', '.join(self.unexpected[:_SHOW])})"
+            )
         if self.mismatched:
-            shown = ", ".join(f"{k}: file {tuple(a)} vs model {tuple(b)}" for k, a, b in self.mismatched[:_SHOW])
+            shown = ", ".join(
+                f"{k}: file {tuple(a)} vs model {tuple(b)}" for k, a, b in self.mismatched[:_SHOW]
+            )
             parts.append(f"{len(self.mismatched)} shape mismatch(es) (e.g. {shown})")
         message = f"weights {source} do not match the model: " + "; ".join(parts)
         if note:
@@ -70,7 +91,9 @@ def _model_label(model: nn.Module) -> str:
     return f"preset {config.name!r}" if config is not None else type(model).__name__
 
 
-def read_checkpoint(source: PathOrStateDict, map_location="cpu") -> tuple[dict[str, Tensor], dict[str, Any], str]:
+def read_checkpoint(
+    source: PathOrStateDict, map_location="cpu"
+) -> tuple[dict[str, Tensor], dict[str, Any], str]:
     """(state dict with wrappers and ``module.`` prefixes removed, metadata, source label)."""
     meta: dict[str, Any] = {}
     if isinstance(source, Mapping):
@@ -79,7 +102,9 @@ def read_checkpoint(source: PathOrStateDict, map_location="cpu") -> tuple[dict[s
         path = Path(source)
         label = f"file '{path}'"
         if not path.is_file():
-            raise FileNotFoundError(f"weights file not found: '{path}'" + (" (it is a directory)" if path.is_dir() else ""))
+            raise FileNotFoundError(
+                f"weights file not found: '{path}'" + (" (it is a directory)" if path.is_dir() else "")
+            )
         try:
             # weights_only: a checkpoint is data; refusing arbitrary pickled objects keeps loading a
             # downloaded file from running code.
@@ -87,9 +112,10 @@ def read_checkpoint(source: PathOrStateDict, map_location="cpu") -> tuple[dict[s
         except pickle.UnpicklingError as e:
             if "weights only" in str(e).lower() or "weights_only" in str(e):
                 raise ValueError(
-                    f"weights {label} holds Python objects other than tensors and plain containers, so it is "
-                    f"not loaded automatically; if you trust it, pass torch.load(path, weights_only=False) (or "
-                    f"its state-dict entry) to load_weights instead. torch said: {e}"
+                    f"weights {label} holds Python objects other than tensors and plain containers, so "
+                    f"it is not loaded automatically; if you trust it, pass "
+                    f"torch.load(path, weights_only=False) (or its state-dict entry) to load_weights "
+                    f"instead. torch said: {e}"
                 ) from e
             raise ValueError(f"weights {label} is not a PyTorch checkpoint: {e}") from e
         except (RuntimeError, EOFError) as e:
@@ -118,13 +144,19 @@ def _is_backbone_only(state: Mapping[str, Tensor], model: nn.Module) -> bool:
     """The published backbone file: backbone keys at the top level, and a model with a backbone."""
     if not isinstance(getattr(model, "backbone", None), nn.Module):
         return False
-    return all(k.startswith(_BACKBONE_TOP_LEVEL) for k in state) and any(k.startswith("final_layer.") for k in state)
+    return all(k.startswith(_BACKBONE_TOP_LEVEL) for k in state) and any(
+        k.startswith("final_layer.") for k in state
+    )
 
 
 def _compare(state: Mapping[str, Tensor], target: Mapping[str, Tensor]):
     missing = [k for k in target if k not in state]
     unexpected = [k for k in state if k not in target]
-    mismatched = [(k, state[k].shape, target[k].shape) for k in state if k in target and state[k].shape != target[k].shape]
+    mismatched = [
+        (k, state[k].shape, target[k].shape)
+        for k in state
+        if k in target and state[k].shape != target[k].shape
+    ]
     return missing, unexpected, mismatched
 
 
@@ -139,7 +171,9 @@ def _cast_like(state: Mapping[str, Tensor], target: Mapping[str, Tensor]) -> dic
     return out
 
 
-def load_weights(model: nn.Module, source: PathOrStateDict, *, strict: bool = True, map_location="cpu") -> nn.Module:
+def load_weights(
+    model: nn.Module, source: PathOrStateDict, *, strict: bool = True, map_location="cpu"
+) -> nn.Module:
     """Load ``source`` (a path or a state dict) into ``model`` in place and return ``model``.
 
     Args:
@@ -175,9 +209,13 @@ def load_weights(model: nn.Module, source: PathOrStateDict, *, strict: bool = Tr
         config = getattr(model, "config", None)
         if meta.get("preset") and (config is None or meta["preset"] != config.name):
             note = f"The file was saved from preset {meta['preset']!r}"
-        elif any(k.startswith(BACKBONE_PREFIX) for k in target) and not any(k.startswith(BACKBONE_PREFIX) for k in state):
+        elif any(k.startswith(BACKBONE_PREFIX) for k in target) and not any(
+            k.startswith(BACKBONE_PREFIX) for k in state
+        ):
             note = "The file's keys have no 'backbone.' prefix but are not a backbone-only file either"
-        raise WeightsMismatchError(f"{label} for {_model_label(model)}", missing, unexpected, mismatched, note)
+        raise WeightsMismatchError(
+            f"{label} for {_model_label(model)}", missing, unexpected, mismatched, note
+        )
     model.load_state_dict(_cast_like(state, target), strict=strict)
     return model
 
@@ -200,7 +238,10 @@ def _load_backbone_only(model: nn.Module, state: dict[str, Tensor], label: str, 
     unexpected = [k for k in unexpected if k not in target]
     if mismatched or (strict and (missing or unexpected)):
         raise WeightsMismatchError(
-            f"{label} (backbone-only) for the backbone of {_model_label(model)}", missing, unexpected, mismatched
+            f"{label} (backbone-only) for the backbone of {_model_label(model)}",
+            missing,
+            unexpected,
+            mismatched,
         )
     backbone.load_state_dict(_cast_like(state, target), strict=False)
     log.info(
@@ -213,10 +254,10 @@ def _load_backbone_only(model: nn.Module, state: dict[str, Tensor], label: str, 
 
 def save_weights(
     model: nn.Module,
-    path: Union[str, os.PathLike],
+    path: str | os.PathLike,
     *,
     half: bool = False,
-    metadata: Optional[Mapping[str, Any]] = None,
+    metadata: Mapping[str, Any] | None = None,
     overwrite: bool = False,
 ) -> Path:
     """Write ``{"state_dict": ..., "meta": {...}}`` to ``path`` (loadable by :func:`load_weights`).
@@ -266,8 +307,10 @@ def default_weights_path(preset: str) -> Path:
     path = DEFAULT_WEIGHTS_DIR / f"{preset}.pth"
     if not path.is_file():
         shipped = sorted(p.stem for p in DEFAULT_WEIGHTS_DIR.glob("*.pth"))
-        raise FileNotFoundError(f"no shipped weights for preset {preset!r} (shipped: {shipped}); "
-                                f"pass a weights file trained with lt-train")
+        raise FileNotFoundError(
+            f"no shipped weights for preset {preset!r} (shipped: {shipped}); "
+            f"pass a weights file trained with lt-train"
+        )
     return path
 
 
@@ -288,8 +331,10 @@ def export_weights(source, destination, *, half: bool = True, overwrite: bool = 
 def main(argv=None) -> int:
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m lt_core.models.weights",
-                                     description="Re-save weights for shipping (strict load, optional fp16).")
+    parser = argparse.ArgumentParser(
+        prog="python -m lt_core.models.weights",
+        description="Re-save weights for shipping (strict load, optional fp16).",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     export = sub.add_parser("export", help="SRC -> DST, loaded strictly into the preset recorded in SRC")
     export.add_argument("source")

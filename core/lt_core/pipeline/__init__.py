@@ -1,7 +1,15 @@
 """Inference pipeline: synchronised images + cameras -> 3D skeleton (see pipeline.py)."""
 
-from .pipeline import PipelineConfig, PoseResult, PosePipeline
-from .preprocess import box_around_points, boxes_from_3d, crop_view, full_image_box, normalize_patches, square_box
+from .pipeline import PipelineConfig, PosePipeline, PoseResult
+from .preprocess import (
+    box_around_points,
+    boxes_from_3d,
+    crop_view,
+    full_image_box,
+    normalize_patches,
+    square_box,
+)
+from .status import ViewStatus
 
 __all__ = [
     "PipelineConfig",
@@ -13,4 +21,5 @@ __all__ = [
     "full_image_box",
     "normalize_patches",
     "square_box",
+    "ViewStatus",
 ]

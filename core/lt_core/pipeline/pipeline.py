@@ -9,37 +9,48 @@ Per frame:
    where tracking is lost.
 2. Crop + resize (+ undistortion, one remap) of every usable view to the model's input size; the
    cameras are updated to the crops.
-3. One batched model call over all views (under ``torch.inference_mode()``, optionally bf16
-   autocast). Volumetric models take the cube centre from the previous frame's pelvis while
-   tracking, otherwise they triangulate it from their own heatmaps (same backbone pass).
+3. One batched model call over all views (under ``torch.inference_mode()``, bf16 autocast where
+   the precision says so: ``"auto"`` picks bf16 only where the device computes it natively, see
+   :mod:`lt_core.precision`). While tracking, the previous frame's pelvis goes to the model: the
+   volumetric model centres its cube on it, the others ignore it; without it the volumetric model
+   triangulates the centre from its own heatmaps (same backbone pass).
 4. Per-joint confidence from multi-view agreement: for each joint, the mean over used views of
    exp(-e^2 / (2 sigma^2)), e being the distance (pixels of the original image) between the
    reprojected 3D joint and that view's 2D detection, sigma a fraction of the view's box size.
    This is method independent, so RANSAC, algebraic and volumetric results read the same way.
 
-Missing views (``None`` images), images whose size does not match their camera, and cameras that
-cannot see the person are excluded and reported; fewer than ``min_views`` usable views gives an
-all-invalid result with a reason, never an exception.
+Missing views (``None`` images), views without a camera (``None``), images whose size does not
+match their camera, and cameras that cannot see the person are excluded and reported per view as a
+:class:`ViewStatus`, so callers pass all N views and get all N back; fewer than ``min_views``
+usable views gives an all-invalid result with a reason, never an exception.
 """
 
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
+import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
 from ..camera import Camera, check_camera_list
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
+from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
 from ..skeleton import JOINT_NAMES, PELVIS
-from .preprocess import (as_three_channel_uint8, box_around_points, boxes_from_3d, crop_view, full_image_box,
-                         normalize_patches, square_box)
-
-PRECISIONS = ("fp32", "bf16")
+from .preprocess import (
+    as_three_channel_uint8,
+    box_around_points,
+    boxes_from_3d,
+    crop_view,
+    full_image_box,
+    normalize_patches,
+    square_box,
+)
+from .status import ViewStatus
 
 
 @dataclass
@@ -50,7 +61,8 @@ class PipelineConfig:
     model_overrides: dict = field(default_factory=dict)
     weights: str | None = None  # None: randomly initialised (for timing and tests only)
     device: str = "cpu"
-    precision: str = "fp32"  # "bf16": autocast on CPUs with bf16 units / on CUDA
+    # "auto": bf16 autocast where the device computes bf16 natively, else fp32 (lt_core.precision).
+    precision: str = "auto"
     min_views: int = 2
     box_margin: float = 1.25  # box side = margin x the extent of the reprojected joints
     min_box_size: float = 32.0  # pixels of the original image
@@ -63,7 +75,7 @@ class PipelineConfig:
     max_threads: int | None = None  # torch intra-op threads (None: leave torch's default)
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "PipelineConfig":
+    def from_mapping(cls, values: Mapping[str, Any]) -> PipelineConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -73,7 +85,7 @@ class PipelineConfig:
         return cfg
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "PipelineConfig":
+    def from_yaml(cls, path: str | Path) -> PipelineConfig:
         import yaml
 
         path = Path(path)
@@ -111,7 +123,7 @@ class PoseResult:
     valid: np.ndarray  # (J,) bool
     keypoints_2d: np.ndarray  # (N, J, 2) per input view, original (raw) image pixels; NaN if unused
     view_used: np.ndarray  # (N,) bool, per input view
-    view_status: list[str]  # (N,) "ok" | "missing" | "bad_image" | "no_person" | "not_used"
+    view_status: list[ViewStatus]  # (N,) per input view
     reprojection_errors: np.ndarray  # (N,) mean pixels over valid joints; NaN if unused
     boxes: np.ndarray  # (N, 4) pinhole-plane boxes used (left, top, right, bottom); NaN if none
     box_source: str  # "given" | "tracking" | "coarse"
@@ -132,7 +144,12 @@ class PoseResult:
 
 
 class PosePipeline:
-    """Stateful (tracking) multi-view 3D pose estimation over a fixed camera set."""
+    """Stateful (tracking) multi-view 3D pose estimation over a fixed camera set.
+
+    ``precision`` is the resolved precision the model runs in ("fp32" or "bf16"): the config's
+    ``"auto"`` is decided once here, for ``device``. Forcing "bf16" where it is emulated works but
+    warns (it can be many times slower than fp32).
+    """
 
     def __init__(self, config: PipelineConfig | None = None, model: torch.nn.Module | None = None):
         self.config = config or PipelineConfig()
@@ -141,6 +158,10 @@ class PosePipeline:
             torch.set_num_threads(self.config.max_threads)
         self.model_config = get_config(self.config.model, **self.config.model_overrides)
         self.device = torch.device(self.config.device)
+        self.precision = resolve_precision(self.config.precision, self.device)
+        warning = precision_warning(self.config.precision, self.device)
+        if warning:
+            warnings.warn(warning, RuntimeWarning, stacklevel=2)
         if model is None:
             model = build_model(self.config.model, **self.config.model_overrides)
             if self.config.weights:
@@ -171,7 +192,7 @@ class PosePipeline:
     def process(
         self,
         images: Sequence[np.ndarray | None],
-        cameras: Sequence[Camera],
+        cameras: Sequence[Camera | None],
         boxes: Sequence[Sequence[float] | None] | None = None,
         color_order: str = "rgb",
     ) -> PoseResult:
@@ -179,7 +200,8 @@ class PosePipeline:
 
         Args:
             images: N images, uint8 (H, W, 3) in ``color_order`` or (H, W) grey; None = missing.
-            cameras: N cameras of those images (raw, with their distortion), world in one unit.
+            cameras: N cameras of those images (raw, with their distortion), world in one unit;
+                None = no usable calibration for that view (reported ``bad_calibration``).
             boxes: optional N person boxes (left, top, right, bottom) in pinhole-plane pixels,
                 squared about their centre (side = the longer side) as in training; None or an
                 empty box: that view has no person.
@@ -191,23 +213,23 @@ class PosePipeline:
             raise ValueError(f"got {n} images but {len(cameras)} cameras")
         if boxes is not None and len(boxes) != n:
             raise ValueError(f"got {n} images but {len(boxes)} boxes")
-        unit = check_camera_list(cameras)[0].unit if n else self.model_config.unit
+        known = [c for c in cameras if c is not None]
+        unit = check_camera_list(known)[0].unit if known else self.model_config.unit
 
-        status = ["ok"] * n
+        status = [ViewStatus.OK] * n
         rgb: list[np.ndarray | None] = [None] * n
         for i, (image, camera) in enumerate(zip(images, cameras)):
             if image is None:
-                status[i] = "missing"
-                continue
-            try:
-                img = as_three_channel_uint8(image)
-            except ValueError:
-                status[i] = "bad_image"
-                continue
-            if img.shape[0] != camera.height or img.shape[1] != camera.width:
-                status[i] = "bad_image"
-                continue
-            rgb[i] = img
+                status[i] = ViewStatus.MISSING
+            elif camera is None:
+                status[i] = ViewStatus.BAD_CALIBRATION
+            elif image.shape[:2] != (camera.height, camera.width):
+                status[i] = ViewStatus.BAD_CALIBRATION  # the calibration is of another image size
+            else:
+                try:
+                    rgb[i] = as_three_channel_uint8(image)
+                except ValueError:
+                    status[i] = ViewStatus.BAD_IMAGE
 
         view_boxes = np.full((n, 4), np.nan)
         if boxes is not None:
@@ -223,7 +245,9 @@ class PosePipeline:
         elif self._trusted(self._previous):
             box_source = "tracking"
             prev = self._previous
-            view_boxes = boxes_from_3d(prev.keypoints_3d[prev.valid], cameras, self.config.box_margin, self.config.min_box_size)
+            view_boxes = boxes_from_3d(
+                prev.keypoints_3d[prev.valid], cameras, self.config.box_margin, self.config.min_box_size
+            )
         else:
             box_source = "coarse"
         if box_source == "coarse" and self.config.coarse_pass:
@@ -231,12 +255,14 @@ class PosePipeline:
             view_boxes = self._coarse_boxes(rgb, cameras, color_order)
             timings["coarse_pass"] = _ms(t0)
         elif box_source == "coarse":
-            view_boxes = np.stack([full_image_box(c) for c in cameras]) if n else view_boxes
+            for i in range(n):
+                if rgb[i] is not None:
+                    view_boxes[i] = full_image_box(cameras[i])
 
         for i in range(n):
-            if status[i] == "ok" and not np.isfinite(view_boxes[i]).all():
-                status[i] = "no_person"
-        usable = [i for i in range(n) if status[i] == "ok"]
+            if status[i] == ViewStatus.OK and not np.isfinite(view_boxes[i]).all():
+                status[i] = ViewStatus.NO_PERSON
+        usable = [i for i in range(n) if status[i] == ViewStatus.OK]
         pelvis = None
         if box_source == "tracking" and self._previous is not None and self._previous.valid[PELVIS]:
             pelvis = self._previous.keypoints_3d[PELVIS]
@@ -251,30 +277,28 @@ class PosePipeline:
     def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None):
         cfg = self.model_config
         images = normalize_patches(
-            patches, color_order, cfg.input_channel_order.lower(), cfg.input_mean, cfg.input_std, self.device,
+            patches,
+            color_order,
+            cfg.input_channel_order.lower(),
+            cfg.input_mean,
+            cfg.input_std,
+            self.device,
             max_value=cfg.input_max_value,
         )
         proj_t = torch.as_tensor(proj, dtype=torch.float32, device=self.device)[None]
-        autocast = (
-            torch.autocast(self.device.type, dtype=torch.bfloat16)
-            if self.config.precision == "bf16"
-            else nullcontext()
-        )
-        with torch.inference_mode(), autocast:
-            if cfg.method == "volumetric":
-                pelvis_t = None
-                if pelvis is not None:
-                    pelvis_t = torch.as_tensor(pelvis, dtype=torch.float32, device=self.device)[None]
-                out = self.model(images[None], proj_t, pelvis_t)
-            else:
-                out = self.model(images[None], proj_t)
-        return out
+        pelvis_t = None
+        if pelvis is not None:
+            pelvis_t = torch.as_tensor(pelvis, dtype=torch.float32, device=self.device)[None]
+        with torch.inference_mode(), autocast(self.precision, self.device):
+            return self.model(images[None], proj_t, pelvis=pelvis_t)
 
     def _crop_all(self, rgb, cameras, view_boxes, views):
         size = tuple(self.model_config.image_size)
         patches, patch_cameras = [], []
         for i in views:
-            patch, patch_cam = crop_view(rgb[i], cameras[i], view_boxes[i], size, self.model_config.pixel_convention)
+            patch, patch_cam = crop_view(
+                rgb[i], cameras[i], view_boxes[i], size, self.model_config.pixel_convention
+            )
             patches.append(patch)
             patch_cameras.append(patch_cam)
         return np.stack(patches), patch_cameras
@@ -300,7 +324,9 @@ class PosePipeline:
                 boxes[i] = box
         return boxes
 
-    def _fine_pass(self, rgb, cameras, view_boxes, usable, status, color_order, pelvis, unit, timings) -> PoseResult:
+    def _fine_pass(
+        self, rgb, cameras, view_boxes, usable, status, color_order, pelvis, unit, timings
+    ) -> PoseResult:
         cfg = self.model_config
         n, j = len(cameras), cfg.num_joints
         kp2d_all = np.full((n, j, 2), np.nan)
@@ -343,7 +369,9 @@ class PosePipeline:
         errors = np.full((len(usable), j), np.nan)
         for k, i in enumerate(usable):
             detected = _patch_to_pinhole(kp2d_patch[k], patch_cams[k], cameras[i])
-            kp2d_all[i] = cameras[i].distort_points(detected) if cameras[i].distortion_model != "none" else detected
+            kp2d_all[i] = (
+                cameras[i].distort_points(detected) if cameras[i].distortion_model != "none" else detected
+            )
             with np.errstate(invalid="ignore"):
                 projected = cameras[i].project(np.where(valid[:, None], points, 0.0), distort=False)
             errors[k] = np.linalg.norm(projected - detected, axis=1)

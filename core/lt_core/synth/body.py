@@ -20,9 +20,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import skeleton as sk
-from .render import Capsule, Ellipsoid, Item, Material, Sphere, cross3
+from .primitives import Capsule, Ellipsoid, Sphere, cross3
+from .shading import Item, Material
 
-__all__ = ["Appearance", "BodyShape", "body_items", "body_frame", "random_appearance", "random_body_shape"]
+__all__ = [
+    "BODY_SHAPE_RANGES",
+    "Appearance",
+    "BodyShape",
+    "BodyShapeRanges",
+    "body_frame",
+    "body_items",
+    "random_appearance",
+    "random_body_shape",
+]
 
 J = sk.JOINT_NAMES.index
 R_ANKLE, R_KNEE, R_HIP, L_HIP, L_KNEE, L_ANKLE = (J(n) for n in sk.JOINT_NAMES[:6])
@@ -55,20 +65,59 @@ class BodyShape:
     hips: tuple = (150.0, 110.0)
 
 
-def random_body_shape(rng: np.random.Generator) -> BodyShape:
-    """Proportions of an adult, drawn from ranges of real body sizes (a slimmer or stockier build
-    scales the trunk and limb girths together, with independent variation per part)."""
-    build = rng.uniform(0.85, 1.2)
+@dataclass(frozen=True)
+class BodyShapeRanges:
+    """Uniform (lo, hi) ranges in mm of the ``BodyShape`` fields, from real adult body sizes.
 
-    def u(lo, hi):
-        return float(build * rng.uniform(lo, hi))
+    ``build`` scales the trunk and limb girths together (a slimmer or stockier person); the
+    hands, feet and head are drawn without it.
+    """
 
+    build: tuple = (0.85, 1.2)
+    thigh: tuple = (60.0, 78.0)
+    shin: tuple = (42.0, 54.0)
+    upper_arm: tuple = (36.0, 48.0)
+    forearm: tuple = (29.0, 39.0)
+    hand: tuple = (36.0, 46.0)
+    foot: tuple = (30.0, 40.0)
+    foot_length: tuple = (135.0, 165.0)
+    neck: tuple = (42.0, 55.0)
+    shoulder: tuple = (44.0, 58.0)
+    head: tuple = ((72.0, 86.0), (88.0, 102.0), (104.0, 120.0))
+    chest: tuple = ((135.0, 165.0), (95.0, 125.0))
+    waist: tuple = ((115.0, 150.0), (90.0, 125.0))
+    hips: tuple = ((130.0, 160.0), (95.0, 120.0))
+
+
+BODY_SHAPE_RANGES = BodyShapeRanges()
+
+
+def random_body_shape(rng: np.random.Generator, ranges: BodyShapeRanges = BODY_SHAPE_RANGES) -> BodyShape:
+    """Proportions of an adult drawn from ``ranges`` (a slimmer or stockier build scales the trunk
+    and limb girths together, with independent variation per part)."""
+    build = rng.uniform(*ranges.build)
+
+    def girth(lo_hi):
+        return float(build * rng.uniform(*lo_hi))
+
+    def size(lo_hi):
+        return float(rng.uniform(*lo_hi))
+
+    # Keyword arguments are drawn in the order written: the order is part of what a seed means.
     return BodyShape(
-        thigh=u(60, 78), shin=u(42, 54), upper_arm=u(36, 48), forearm=u(29, 39), hand=float(rng.uniform(36, 46)),
-        foot=float(rng.uniform(30, 40)), foot_length=float(rng.uniform(135, 165)), neck=u(42, 55),
-        shoulder=u(44, 58),
-        head=(float(rng.uniform(72, 86)), float(rng.uniform(88, 102)), float(rng.uniform(104, 120))),
-        chest=(u(135, 165), u(95, 125)), waist=(u(115, 150), u(90, 125)), hips=(u(130, 160), u(95, 120)),
+        thigh=girth(ranges.thigh),
+        shin=girth(ranges.shin),
+        upper_arm=girth(ranges.upper_arm),
+        forearm=girth(ranges.forearm),
+        hand=size(ranges.hand),
+        foot=size(ranges.foot),
+        foot_length=size(ranges.foot_length),
+        neck=girth(ranges.neck),
+        shoulder=girth(ranges.shoulder),
+        head=tuple(size(r) for r in ranges.head),
+        chest=tuple(girth(r) for r in ranges.chest),
+        waist=tuple(girth(r) for r in ranges.waist),
+        hips=tuple(girth(r) for r in ranges.hips),
     )
 
 
@@ -97,26 +146,61 @@ def _hsv(h_deg, s, v) -> tuple:
     return tuple(colorsys.hsv_to_rgb((h_deg % 360.0) / 360.0, s, v))
 
 
+# Colours as (hue in degrees, saturation, value): a (lo, hi) pair is drawn uniformly, a number
+# is fixed (and draws nothing).
+SKIN_TONE_ENDS = ((0.36, 0.23, 0.16), (0.96, 0.8, 0.69))  # RGB of the darkest and lightest skin
+SKIN_JITTER = 0.03  # per RGB channel, off the line between the ends
+HAIR_COLOURS = (  # (colour, share of people)
+    (((15.0, 40.0), (0.3, 0.8), (0.05, 0.35)), 0.7),  # black to brown
+    (((35.0, 50.0), (0.4, 0.7), (0.6, 0.85)), 0.15),  # blond
+    ((0.0, 0.0, (0.5, 0.8)), 0.15),  # grey
+)
+CLOTH_COLOUR = ((0.0, 360.0), (0.0, 0.9), (0.12, 0.95))
+SHOE_COLOUR = ((0.0, 360.0), (0.0, 0.6), (0.05, 0.6))
+LEFT_TINT = (LEFT_HUES, (0.7, 1.0), (0.75, 1.0))
+RIGHT_TINT = (RIGHT_HUES, (0.7, 1.0), (0.75, 1.0))
+TINT_WEIGHT = (0.45, 0.7)  # share of the side tint in a limb's colour
+BAND_PERIOD_MM = (45.0, 90.0)  # of the bands across left limbs
+BAND_DUTY = (0.3, 0.5)
+SHORT_SLEEVES_SHARE = 0.35
+SHORTS_SHARE = 0.2
+TOP_STRIPES_SHARE = 0.3
+TOP_STRIPE_PERIOD_MM = (40.0, 120.0)
+
+
+def _random_hsv(rng: np.random.Generator, colour) -> tuple:
+    """RGB of a (hue, saturation, value) colour whose ranges are drawn in that order."""
+    h, s, v = (c if isinstance(c, (int, float)) else rng.uniform(*c) for c in colour)
+    return _hsv(h, s, v)
+
+
 def random_appearance(rng: np.random.Generator) -> Appearance:
     """Clothing, skin and hair colours, and the side tints within their fixed hue ranges."""
-    dark, light = np.array([0.36, 0.23, 0.16]), np.array([0.96, 0.8, 0.69])
-    skin = dark + (light - dark) * rng.uniform(0, 1) + rng.uniform(-0.03, 0.03, 3)
-    hair = [_hsv(rng.uniform(15, 40), rng.uniform(0.3, 0.8), rng.uniform(0.05, 0.35)),  # black-brown
-            _hsv(rng.uniform(35, 50), rng.uniform(0.4, 0.7), rng.uniform(0.6, 0.85)),  # blond
-            _hsv(0, 0, rng.uniform(0.5, 0.8))][int(rng.choice(3, p=[0.7, 0.15, 0.15]))]  # grey
+    dark, light = (np.array(end) for end in SKIN_TONE_ENDS)
+    skin = dark + (light - dark) * rng.uniform(0, 1) + rng.uniform(-SKIN_JITTER, SKIN_JITTER, 3)
+    # Every hair colour is drawn, then one is picked (the seed's meaning).
+    hair_options = [_random_hsv(rng, colour) for colour, _ in HAIR_COLOURS]
+    hair = hair_options[int(rng.choice(len(HAIR_COLOURS), p=[share for _, share in HAIR_COLOURS]))]
 
     def cloth():
-        return _hsv(rng.uniform(0, 360), rng.uniform(0.0, 0.9), rng.uniform(0.12, 0.95))
+        return _random_hsv(rng, CLOTH_COLOUR)
 
     return Appearance(
-        skin=tuple(np.clip(skin, 0, 1).tolist()), hair=hair, top=cloth(), bottom=cloth(),
-        shoes=_hsv(rng.uniform(0, 360), rng.uniform(0, 0.6), rng.uniform(0.05, 0.6)),
-        left_tint=_hsv(rng.uniform(*LEFT_HUES), rng.uniform(0.7, 1.0), rng.uniform(0.75, 1.0)),
-        right_tint=_hsv(rng.uniform(*RIGHT_HUES), rng.uniform(0.7, 1.0), rng.uniform(0.75, 1.0)),
-        tint_weight=float(rng.uniform(0.45, 0.7)), band_period=float(rng.uniform(45, 90)),
-        band_duty=float(rng.uniform(0.3, 0.5)), short_sleeves=bool(rng.random() < 0.35),
-        shorts=bool(rng.random() < 0.2), top_stripes=bool(rng.random() < 0.3), top_stripe_colour=cloth(),
-        top_stripe_period=float(rng.uniform(40, 120)),
+        skin=tuple(np.clip(skin, 0, 1).tolist()),
+        hair=hair,
+        top=cloth(),
+        bottom=cloth(),
+        shoes=_random_hsv(rng, SHOE_COLOUR),
+        left_tint=_random_hsv(rng, LEFT_TINT),
+        right_tint=_random_hsv(rng, RIGHT_TINT),
+        tint_weight=float(rng.uniform(*TINT_WEIGHT)),
+        band_period=float(rng.uniform(*BAND_PERIOD_MM)),
+        band_duty=float(rng.uniform(*BAND_DUTY)),
+        short_sleeves=bool(rng.random() < SHORT_SLEEVES_SHARE),
+        shorts=bool(rng.random() < SHORTS_SHARE),
+        top_stripes=bool(rng.random() < TOP_STRIPES_SHARE),
+        top_stripe_colour=cloth(),
+        top_stripe_period=float(rng.uniform(*TOP_STRIPE_PERIOD_MM)),
     )
 
 
@@ -137,8 +221,10 @@ def body_frame(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     up = _normalise(joints[THORAX] - joints[PELVIS], np.array([0.0, 0.0, 1.0]))
     right = (joints[R_SHOULDER] - joints[L_SHOULDER]) + (joints[R_HIP] - joints[L_HIP])
-    right = _normalise(right - (right @ up) * up, _normalise(cross3(np.array([0.0, 1.0, 0.0]), up),
-                                                              np.array([1.0, 0.0, 0.0])))
+    right = _normalise(
+        right - (right @ up) * up,
+        _normalise(cross3(np.array([0.0, 1.0, 0.0]), up), np.array([1.0, 0.0, 0.0])),
+    )
     forward = cross3(up, right)
     return right, forward, up
 
@@ -168,12 +254,21 @@ def body_items(joints, shape: BodyShape = BodyShape(), look: Appearance = Appear
     def add(name, prim, material):
         items.append(Item(prim, material, True, name))
 
-    top_mat = Material(look.top, look.top_stripe_colour, "bands" if look.top_stripes else "solid",
-                       look.top_stripe_period, 0.5)
+    top_mat = Material(
+        look.top,
+        look.top_stripe_colour,
+        "bands" if look.top_stripes else "solid",
+        look.top_stripe_period,
+        0.5,
+    )
     bottom_mat = Material(look.bottom)
 
     # Trunk: hips, abdomen, chest, shoulders.
-    add("hips", _trunk_ellipsoid(j[PELVIS] - 60 * up, j[PELVIS] + 60 * up, right, *shape.hips, 40.0), bottom_mat)
+    add(
+        "hips",
+        _trunk_ellipsoid(j[PELVIS] - 60 * up, j[PELVIS] + 60 * up, right, *shape.hips, 40.0),
+        bottom_mat,
+    )
     add("waist", _trunk_ellipsoid(j[PELVIS], j[SPINE], right, *shape.waist, 50.0), top_mat)
     add("chest", _trunk_ellipsoid(j[SPINE], j[THORAX], right, *shape.chest, 40.0, shift=-10.0), top_mat)
     add("shoulders", Capsule(j[L_SHOULDER], j[R_SHOULDER], shape.shoulder), top_mat)
@@ -186,8 +281,11 @@ def body_items(joints, shape: BodyShape = BodyShape(), look: Appearance = Appear
     head_right = cross3(head_fwd, head_up)
     lateral, depth, vertical = shape.head
     centre = j[HEAD_TOP] - (vertical - 8.0) * head_up + 12.0 * head_fwd
-    add("head", Ellipsoid(centre, np.stack([head_right, head_fwd, head_up], axis=1), shape.head),
-        Material(look.skin, look.hair, "hair"))
+    add(
+        "head",
+        Ellipsoid(centre, np.stack([head_right, head_fwd, head_up], axis=1), shape.head),
+        Material(look.skin, look.hair, "hair"),
+    )
 
     def limb(name: str, side: str, colour, a, b, radius):
         tint = look.left_tint if side == "left" else look.right_tint
@@ -198,7 +296,10 @@ def body_items(joints, shape: BodyShape = BodyShape(), look: Appearance = Appear
             mat = Material(base)
         add(f"{side}_{name}", Capsule(a, b, radius), mat)
 
-    for side, (sh, el, wr) in (("left", (L_SHOULDER, L_ELBOW, L_WRIST)), ("right", (R_SHOULDER, R_ELBOW, R_WRIST))):
+    for side, (sh, el, wr) in (
+        ("left", (L_SHOULDER, L_ELBOW, L_WRIST)),
+        ("right", (R_SHOULDER, R_ELBOW, R_WRIST)),
+    ):
         limb("upper_arm", side, look.top, j[sh], j[el], shape.upper_arm)
         limb("forearm", side, look.skin if look.short_sleeves else look.top, j[el], j[wr], shape.forearm)
         fore = _normalise(j[wr] - j[el], -up)
@@ -216,5 +317,9 @@ def body_items(joints, shape: BodyShape = BodyShape(), look: Appearance = Appear
         heel = j[an] + 0.33 * shape.foot_length * down - 0.2 * shape.foot_length * toe_dir
         toe = heel + shape.foot_length * toe_dir + 0.1 * shape.foot_length * down
         tint = look.left_tint if side == "left" else look.right_tint
-        add(f"{side}_foot", Capsule(heel, toe, shape.foot), Material(_mix(look.shoes, tint, 0.5 * look.tint_weight)))
+        add(
+            f"{side}_foot",
+            Capsule(heel, toe, shape.foot),
+            Material(_mix(look.shoes, tint, 0.5 * look.tint_weight)),
+        )
     return items

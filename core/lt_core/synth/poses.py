@@ -55,9 +55,16 @@ def _subtree(root: str) -> tuple[int, ...]:
 PIVOTS: tuple[tuple[int, tuple[int, ...], float], ...] = tuple(
     (_J[pivot], _subtree(pivot), share)
     for pivot, share in (
-        ("spine", 0.5), ("thorax", 0.6),
-        ("right_shoulder", 5.0), ("left_shoulder", 5.0), ("right_elbow", 1.5), ("left_elbow", 1.5),
-        ("right_hip", 0.8), ("left_hip", 0.8), ("right_knee", 1.0), ("left_knee", 1.0),
+        ("spine", 0.5),
+        ("thorax", 0.6),
+        ("right_shoulder", 5.0),
+        ("left_shoulder", 5.0),
+        ("right_elbow", 1.5),
+        ("left_elbow", 1.5),
+        ("right_hip", 0.8),
+        ("left_hip", 0.8),
+        ("right_knee", 1.0),
+        ("left_knee", 1.0),
     )
 )
 
@@ -102,8 +109,10 @@ def perturb_pose(joints, rng: np.random.Generator, sigma_deg: float) -> np.ndarr
     single = pose.ndim == 2
     pose = pose[None] if single else pose
     if pose.ndim != 3 or pose.shape[1:] != (skeleton.NUM_JOINTS, 3):
-        raise ValueError(f"joints must have shape (F, {skeleton.NUM_JOINTS}, 3) or ({skeleton.NUM_JOINTS}, 3), "
-                         f"got {np.shape(joints)}")
+        raise ValueError(
+            f"joints must have shape (F, {skeleton.NUM_JOINTS}, 3) or ({skeleton.NUM_JOINTS}, 3), "
+            f"got {np.shape(joints)}"
+        )
     if not (np.isfinite(sigma_deg) and sigma_deg >= 0):
         raise ValueError(f"sigma_deg must be a non-negative number, got {sigma_deg!r}")
     if sigma_deg == 0:
@@ -112,7 +121,7 @@ def perturb_pose(joints, rng: np.random.Generator, sigma_deg: float) -> np.ndarr
     num = pose.shape[0]
     for pivot, moved, share in PIVOTS:
         rot = random_rotations(rng, num, np.deg2rad(sigma_deg * share))
-        centre = pose[:, pivot:pivot + 1]
+        centre = pose[:, pivot : pivot + 1]
         pose[:, moved] = np.einsum("fab,fjb->fja", rot, pose[:, moved] - centre) + centre
     pose[..., 2] += np.maximum(0.0, lowest - pose[..., 2].min(axis=1))[:, None]
     return pose[0] if single else pose
@@ -131,13 +140,15 @@ def mirror_pose(joints) -> np.ndarray:
     """
     pose = np.asarray(joints, dtype=np.float64)
     if pose.shape[-2:] != (skeleton.NUM_JOINTS, 3) or pose.ndim not in (2, 3):
-        raise ValueError(f"joints must have shape (F, {skeleton.NUM_JOINTS}, 3) or ({skeleton.NUM_JOINTS}, 3), "
-                         f"got {pose.shape}")
+        raise ValueError(
+            f"joints must have shape (F, {skeleton.NUM_JOINTS}, 3) or ({skeleton.NUM_JOINTS}, 3), "
+            f"got {pose.shape}"
+        )
     lateral = pose[..., _J["left_hip"], :] - pose[..., _J["right_hip"], :]
     lateral[..., 2] = 0.0
     norm = np.linalg.norm(lateral, axis=-1, keepdims=True)
     # A degenerate hip axis (hips above each other) falls back to the world x axis.
     normal = np.where(norm > 1e-9, lateral / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0]))[..., None, :]
-    offset = pose - pose[..., skeleton.PELVIS:skeleton.PELVIS + 1, :]
+    offset = pose - pose[..., skeleton.PELVIS : skeleton.PELVIS + 1, :]
     reflected = pose - 2.0 * np.sum(offset * normal, axis=-1, keepdims=True) * normal
     return reflected[..., list(skeleton.MIRROR), :]

@@ -59,7 +59,8 @@ def pinhole_views(cameras, detections):
     """Undistort (F, V, J, 2) raw detections: (F, J, V, 2) points and (F, J, V, 3, 4) projections."""
     f, v, j, _ = detections.shape
     und = np.stack(
-        [cameras[k].undistort_points(detections[:, k].reshape(-1, 2)).reshape(f, j, 2) for k in range(v)], axis=2
+        [cameras[k].undistort_points(detections[:, k].reshape(-1, 2)).reshape(f, j, 2) for k in range(v)],
+        axis=2,
     )
     proj = torch.as_tensor(np.stack([c.projection_matrix for c in cameras]), dtype=torch.float64)
     return torch.as_tensor(und, dtype=torch.float64), proj.expand(f, j, v, 3, 4)
@@ -92,9 +93,8 @@ def triangulation_table(cameras, joints, detections, confidences):
 
 def pipeline_timing(cameras, repeats=3):
     """Run the live preset through the whole pipeline on four full-size frames."""
-    from ..pipeline import PipelineConfig, PosePipeline
-
     from ..models.weights import default_weights_path
+    from ..pipeline import PipelineConfig, PosePipeline
 
     try:
         weights = str(default_weights_path("live_vol_softmax"))
@@ -166,7 +166,8 @@ def main(argv=None) -> int:
     lines = [
         "# lt_core demo",
         "",
-        f"Held-out CMU motion {clip.name}: {len(joints)} frames at 50 Hz, Human3.6M cameras of S9 (with distortion).",
+        f"Held-out CMU motion {clip.name}: {len(joints)} frames at 50 Hz, "
+        "Human3.6M cameras of S9 (with distortion).",
         f"Simulated detector: 3 px noise, {outliers.mean():.0%} of detections grossly wrong (40-160 px).",
         "",
         "| triangulation | MPJPE abs (mm) | MPJPE rel. pelvis (mm) | time, all frames (ms) |",

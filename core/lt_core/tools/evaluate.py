@@ -37,7 +37,7 @@ OUTPUTS = ("results.md", "results.json", "per_joint.png", "camera_sweep.png")
 
 
 def parse_method(text: str) -> tuple[str, str, str | None]:
-    """"NAME=PRESET[:WEIGHTS]" -> (name, preset, weights or None)."""
+    """ "NAME=PRESET[:WEIGHTS]" -> (name, preset, weights or None)."""
     name, sep, rest = text.partition("=")
     if not sep or not name or not rest:
         raise ValueError(f"--method must be NAME=PRESET[:WEIGHTS], got {text!r}")
@@ -51,15 +51,31 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="lt-eval", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="dataset root (Human3.6M as prepared, or lt-synth output)")
     p.add_argument("--labels", default=None, help=f"labels file (default: ROOT/{LABELS_FILENAME})")
-    p.add_argument("--subjects", nargs="+", default=None, help="subjects to evaluate (default: all in the labels)")
-    p.add_argument("--method", action="append", required=True, metavar="NAME=PRESET[:WEIGHTS]",
-                   help="a model to evaluate (repeatable), e.g. algebraic=live_alg:runs/live_alg/weights.pth")
-    p.add_argument("--every-nth", type=int, default=5, help="evaluate every n-th frame (default 5, the paper's)")
+    p.add_argument(
+        "--subjects", nargs="+", default=None, help="subjects to evaluate (default: all in the labels)"
+    )
+    p.add_argument(
+        "--method",
+        action="append",
+        required=True,
+        metavar="NAME=PRESET[:WEIGHTS]",
+        help="a model to evaluate (repeatable), e.g. algebraic=live_alg:runs/live_alg/weights.pth",
+    )
+    p.add_argument(
+        "--every-nth", type=int, default=5, help="evaluate every n-th frame (default 5, the paper's)"
+    )
     p.add_argument("--undistorted", action="store_true", help="read the imageSequence-undistorted folders")
-    p.add_argument("--pelvis", choices=PELVIS_SOURCES, default="model",
-                   help="volumetric cube centre: the model's own estimate (default, the paper's) or the GT pelvis")
-    p.add_argument("--include-damaged", action="store_true",
-                   help="keep the damaged S9 trials in the absolute error too (default: excluded)")
+    p.add_argument(
+        "--pelvis",
+        choices=PELVIS_SOURCES,
+        default="model",
+        help="volumetric cube centre: the model's own estimate (default, the paper's) or the GT pelvis",
+    )
+    p.add_argument(
+        "--include-damaged",
+        action="store_true",
+        help="keep the damaged S9 trials in the absolute error too (default: excluded)",
+    )
     p.add_argument("--sweep", action="store_true", help="also run the camera-count sweep")
     p.add_argument("--subsets-per-count", type=int, default=5, help="camera subsets per count in the sweep")
     p.add_argument("--seed", type=int, default=0, help="seed of the sweep's subset draw")
@@ -86,7 +102,9 @@ def main(argv=None) -> int:
     if existing and not args.overwrite:
         print(f"lt-eval: outputs exist: {existing}; pass --overwrite to replace them", file=sys.stderr)
         return 1
-    device = torch.device(("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device)
+    device = torch.device(
+        ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    )
     labels = args.labels or os.path.join(args.data, LABELS_FILENAME)
 
     models, datasets = {}, {}
@@ -96,23 +114,45 @@ def main(argv=None) -> int:
         if weights:
             load_weights(model, weights, map_location="cpu")
         models[name] = model.to(device).eval()
-        datasets[name] = Human36MMultiView(args.data, labels, args.subjects, config=config,
-                                           every_nth_frame=args.every_nth, undistorted=args.undistorted)
-    common = dict(batch_size=args.batch_size, device=device, pelvis=args.pelvis,
-                  exclude_damaged=not args.include_damaged)
+        datasets[name] = Human36MMultiView(
+            args.data,
+            labels,
+            args.subjects,
+            config=config,
+            every_nth_frame=args.every_nth,
+            undistorted=args.undistorted,
+        )
+    common = dict(
+        batch_size=args.batch_size,
+        device=device,
+        pelvis=args.pelvis,
+        exclude_damaged=not args.include_damaged,
+    )
     results = evaluate_methods(models, datasets, **common)
-    results["meta"] = {"data": str(args.data), "subjects": args.subjects, "every_nth_frame": args.every_nth,
-                       "pelvis": args.pelvis, "methods": {n: {"preset": p, "weights": w} for n, p, w in specs},
-                       "num_frames": len(next(iter(datasets.values())))}
+    results["meta"] = {
+        "data": str(args.data),
+        "subjects": args.subjects,
+        "every_nth_frame": args.every_nth,
+        "pelvis": args.pelvis,
+        "methods": {n: {"preset": p, "weights": w} for n, p, w in specs},
+        "num_frames": len(next(iter(datasets.values()))),
+    }
     if args.sweep:
         results["camera_sweep"] = {
-            name: camera_sweep(models[name], datasets[name], subsets_per_count=args.subsets_per_count,
-                               seed=args.seed, **common)
+            name: camera_sweep(
+                models[name],
+                datasets[name],
+                subsets_per_count=args.subsets_per_count,
+                seed=args.seed,
+                **common,
+            )
             for name in models
         }
-    written = [write_markdown(results, out / "results.md", overwrite=args.overwrite),
-               write_json(results, out / "results.json", overwrite=args.overwrite),
-               plot_per_joint(results, out / "per_joint.png", overwrite=args.overwrite)]
+    written = [
+        write_markdown(results, out / "results.md", overwrite=args.overwrite),
+        write_json(results, out / "results.json", overwrite=args.overwrite),
+        plot_per_joint(results, out / "per_joint.png", overwrite=args.overwrite),
+    ]
     if args.sweep:
         written.append(plot_camera_sweep(results, out / "camera_sweep.png", overwrite=args.overwrite))
     for name, table in results["methods"].items():

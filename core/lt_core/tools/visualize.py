@@ -6,8 +6,8 @@ arrays in the cameras' world unit (mm for the Human3.6M-format data); nothing he
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -20,15 +20,25 @@ ESTIMATE_RGB = (255, 140, 0)
 _LEFT = tuple(i for i, name in enumerate(JOINT_NAMES) if name.startswith("left_"))
 
 
-def draw_skeleton(image: np.ndarray, uv: np.ndarray, valid: np.ndarray | None = None, *,
-                  color=ESTIMATE_RGB, thickness: int = 2) -> np.ndarray:
+def draw_skeleton(
+    image: np.ndarray,
+    uv: np.ndarray,
+    valid: np.ndarray | None = None,
+    *,
+    color=ESTIMATE_RGB,
+    thickness: int = 2,
+) -> np.ndarray:
     """Draw the bones and joints of one skeleton on an RGB ``image`` (H, W, 3) uint8, in place.
 
     uv: (J, 2) pixel coordinates; valid: (J,) bool (bones with an invalid or non-finite end are
     skipped). Left-side joints are drawn filled, right-side ones hollow, so sides can be told apart.
     """
     uv = np.asarray(uv, dtype=np.float64)
-    ok = np.isfinite(uv).all(axis=1) if valid is None else (np.asarray(valid, bool) & np.isfinite(uv).all(axis=1))
+    ok = (
+        np.isfinite(uv).all(axis=1)
+        if valid is None
+        else (np.asarray(valid, bool) & np.isfinite(uv).all(axis=1))
+    )
     limit = 4 * max(image.shape[:2])  # keep OpenCV's integer coordinates sane for wild points
     pts = np.clip(np.nan_to_num(uv), -limit, limit).round().astype(np.int32)
     for a, b in BONES:
@@ -40,9 +50,16 @@ def draw_skeleton(image: np.ndarray, uv: np.ndarray, valid: np.ndarray | None = 
     return image
 
 
-def overlay_views(images: Sequence[np.ndarray], cameras, estimate: np.ndarray | None,
-                  truth: np.ndarray | None = None, *, valid: np.ndarray | None = None,
-                  tile_width: int = 320, labels: Sequence[str] | None = None) -> np.ndarray:
+def overlay_views(
+    images: Sequence[np.ndarray],
+    cameras,
+    estimate: np.ndarray | None,
+    truth: np.ndarray | None = None,
+    *,
+    valid: np.ndarray | None = None,
+    tile_width: int = 320,
+    labels: Sequence[str] | None = None,
+) -> np.ndarray:
     """The skeleton(s) reprojected onto each view, views tiled in a grid (2 columns from 4 views).
 
     images: per camera RGB (H, W, 3) uint8; cameras: lt_core Cameras (with distortion) of those
@@ -56,12 +73,15 @@ def overlay_views(images: Sequence[np.ndarray], cameras, estimate: np.ndarray | 
         if truth is not None:
             draw_skeleton(canvas, cam.project(np.asarray(truth, float)), color=TRUTH_RGB, thickness=thick + 2)
         if estimate is not None:
-            draw_skeleton(canvas, cam.project(np.asarray(estimate, float)), valid, color=ESTIMATE_RGB,
-                          thickness=thick)
+            draw_skeleton(
+                canvas, cam.project(np.asarray(estimate, float)), valid, color=ESTIMATE_RGB, thickness=thick
+            )
         scale = tile_width / canvas.shape[1]
         tile = cv2.resize(canvas, (tile_width, round(canvas.shape[0] * scale)), interpolation=cv2.INTER_AREA)
         if labels is not None:
-            cv2.putText(tile, str(labels[k]), (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.putText(
+                tile, str(labels[k]), (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA
+            )
         tiles.append(tile)
     if not tiles:
         raise ValueError("overlay_views needs at least one image")
@@ -70,7 +90,9 @@ def overlay_views(images: Sequence[np.ndarray], cameras, estimate: np.ndarray | 
     cols = 2 if len(tiles) in (2, 4) else min(len(tiles), 3)
     rows = -(-len(tiles) // cols)
     tiles += [np.zeros_like(tiles[0])] * (rows * cols - len(tiles))
-    return np.concatenate([np.concatenate(tiles[r * cols:(r + 1) * cols], axis=1) for r in range(rows)], axis=0)
+    return np.concatenate(
+        [np.concatenate(tiles[r * cols : (r + 1) * cols], axis=1) for r in range(rows)], axis=0
+    )
 
 
 def save_gif(frames: Sequence[np.ndarray], path, fps: float = 10.0) -> Path:
@@ -80,14 +102,27 @@ def save_gif(frames: Sequence[np.ndarray], path, fps: float = 10.0) -> Path:
     if not frames:
         raise ValueError("save_gif needs at least one frame")
     path = Path(path)
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)).convert("P", palette=Image.Palette.ADAPTIVE, colors=128)
-              for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0, optimize=True)
+    images = [
+        Image.fromarray(np.asarray(f, dtype=np.uint8)).convert(
+            "P", palette=Image.Palette.ADAPTIVE, colors=128
+        )
+        for f in frames
+    ]
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0, optimize=True
+    )
     return path
 
 
-def save_figure(path, views: np.ndarray, estimate: np.ndarray | None, truth: np.ndarray | None, *,
-                title: str = "", valid: np.ndarray | None = None) -> Path:
+def save_figure(
+    path,
+    views: np.ndarray,
+    estimate: np.ndarray | None,
+    truth: np.ndarray | None,
+    *,
+    title: str = "",
+    valid: np.ndarray | None = None,
+) -> Path:
     """A PNG with the tiled camera views (``overlay_views``) beside a 3D view of both skeletons."""
     import matplotlib
 
@@ -103,8 +138,9 @@ def save_figure(path, views: np.ndarray, estimate: np.ndarray | None, truth: np.
         if pose is None:
             continue
         pose = np.asarray(pose, float)
-        ok = np.isfinite(pose).all(axis=1) & (np.ones(len(pose), bool) if valid is None or name == "truth"
-                                              else np.asarray(valid, bool))
+        ok = np.isfinite(pose).all(axis=1) & (
+            np.ones(len(pose), bool) if valid is None or name == "truth" else np.asarray(valid, bool)
+        )
         for a, b in BONES:
             if ok[a] and ok[b]:
                 ax3.plot(*pose[[a, b]].T, color=color, lw=width)

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..models import get_config
 
-AMP_MODES = ("none", "bf16", "fp16")
+# "auto": bf16 where the device computes it natively (lt_core.precision), else none.
+AMP_MODES = ("none", "auto", "bf16", "fp16")
 PELVIS_SOURCES = ("gt", "model")
 LR_SCHEDULES = ("constant", "cosine")
 
@@ -31,7 +33,7 @@ class DataConfig:
     exclude_damaged_val: bool = True
     num_workers: int = 0
     # Augmentation (training only): random view subsets and counts, box jitter, whole frames,
-    # cube rotation about the vertical axis (volumetric).
+    # cube rotation about the vertical axis (nets that use a cube: the volumetric one).
     min_views: int = 2
     max_views: int | None = None
     box_jitter: bool = True
@@ -49,7 +51,7 @@ class TrainConfig:
     out_dir: str = "runs/run"
     seed: int = 0
     device: str = "auto"  # "auto": CUDA when present
-    amp: str = "none"  # "bf16" (CPU with AMX / CUDA) or "fp16" (CUDA)
+    amp: str = "none"  # "auto", "bf16" (CPU with AMX / CUDA) or "fp16" (CUDA)
     batch_size: int = 8
     epochs: int = 1
     max_steps: int | None = None  # stop early after this many optimiser steps
@@ -73,7 +75,7 @@ class TrainConfig:
     val_max_samples: int | None = None
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "TrainConfig":
+    def from_mapping(cls, values: Mapping[str, Any]) -> TrainConfig:
         values = dict(values)
         data = values.pop("data", {}) or {}
         _check_keys(values, cls, "training config")
@@ -83,7 +85,7 @@ class TrainConfig:
         return cfg
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "TrainConfig":
+    def from_yaml(cls, path: str | Path) -> TrainConfig:
         import yaml
 
         path = Path(path)

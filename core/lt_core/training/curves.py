@@ -60,7 +60,14 @@ def plot_learning_curves(logs: dict, out, *, title: str = "", window: int = 9) -
         color = f"C{k}"
         if log["train"]:
             steps, _, err = (np.array(v, dtype=float) for v in zip(*log["train"]))
-            ax.plot(steps, _smooth(err, window), color=color, lw=1, alpha=0.7, label=f"{name}: train (running median)")
+            ax.plot(
+                steps,
+                _smooth(err, window),
+                color=color,
+                lw=1,
+                alpha=0.7,
+                label=f"{name}: train (running median)",
+            )
         if log["val"]:
             steps, err = (np.array(v, dtype=float) for v in zip(*log["val"]))
             ax.plot(steps, err, "o-", color=color, lw=2, label=f"{name}: held-out motion")
@@ -81,11 +88,17 @@ def plot_learning_curves(logs: dict, out, *, title: str = "", window: int = 9) -
 def _run_name(path) -> str:
     """runs/<name>/train_log.jsonl or <name>.train_log.jsonl -> <name>."""
     path = Path(path)
-    return path.parent.name if path.name == "train_log.jsonl" else path.name.removesuffix(".jsonl").removesuffix(".train_log")
+    return (
+        path.parent.name
+        if path.name == "train_log.jsonl"
+        else path.name.removesuffix(".jsonl").removesuffix(".train_log")
+    )
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lt_core.training.curves", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m lt_core.training.curves", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("logs", nargs="+", help="train_log.jsonl files (the run name is the parent folder's)")
     parser.add_argument("--out", required=True, help="PNG to write")
     parser.add_argument("--title", default="")

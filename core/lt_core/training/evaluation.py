@@ -17,12 +17,11 @@ Results layout (what ``evaluate_methods`` returns and the writers read)::
 
 from __future__ import annotations
 
-import inspect
 import itertools
 import json
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -43,33 +42,32 @@ from ..skeleton import PELVIS
 PELVIS_SOURCES = ("model", "gt")
 
 
-def _is_volumetric(model) -> bool:
-    """A model whose forward takes a ``pelvis`` argument centres a cube (the volumetric net)."""
-    try:
-        return "pelvis" in inspect.signature(model.forward).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 @torch.no_grad()
-def predict(model, dataset, *, batch_size: int = 4, device="cpu", view_subset: Sequence[int] | None = None,
-            pelvis: str = "model", num_workers: int = 0):
+def predict(
+    model,
+    dataset,
+    *,
+    batch_size: int = 4,
+    device="cpu",
+    view_subset: Sequence[int] | None = None,
+    pelvis: str = "model",
+    num_workers: int = 0,
+):
     """Run ``model`` over every sample of ``dataset`` in order.
 
     Args:
-        model: a triangulation model (``build_model``): called as
-            ``model(images, proj_matrices, view_mask=...)``, or, when its forward takes ``pelvis``
-            (volumetric), ``model(images, proj_matrices, pelvis, view_mask=...)``; must return an
-            object with ``keypoints_3d`` (B, J, 3).
+        model: a triangulation model (``build_model``), called with the nets' common signature
+            ``model(images, proj_matrices, pelvis=..., view_mask=...)``; must return an object
+            with ``keypoints_3d`` (B, J, 3).
         dataset: Human3.6M-format multi-view dataset (samples as in ``datasets.multiview``).
         batch_size: samples per forward pass.
         device: torch device for the model's inputs (the model is not moved).
         view_subset: indices into each sample's views (the dataset's camera order) to keep;
             default all. A sample with none of those views present gets NaN predictions.
-        pelvis: volumetric models only: "model" (default) passes ``pelvis=None`` so the model
-            centres its cube on its own estimate (the paper's evaluation: the algebraic model's
-            pelvis); "gt" centres it on the ground-truth pelvis (an upper bound, not the paper's
-            protocol).
+        pelvis: the cube centre of models that use one (the others ignore it): "model"
+            (default) passes ``pelvis=None`` so the model centres its cube on its own estimate
+            (the paper's evaluation: the algebraic model's pelvis); "gt" centres it on the
+            ground-truth pelvis (an upper bound, not the paper's protocol).
     Returns:
         pred (N, J, 3), gt (N, J, 3) float64 numpy (gt NaN where not valid), valid (N, J) bool.
     """
@@ -82,19 +80,21 @@ def predict(model, dataset, *, batch_size: int = 4, device="cpu", view_subset: S
         if not view_subset or len(set(view_subset)) != len(view_subset) or min(view_subset) < 0:
             raise ValueError(f"view_subset must be distinct non-negative view indices, got {view_subset}")
     device = torch.device(device)
-    volumetric = _is_volumetric(model)
     was_training = getattr(model, "training", False)
     if hasattr(model, "eval"):
         model.eval()
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_multiview,
-                        num_workers=num_workers)
+    loader = DataLoader(
+        dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_multiview, num_workers=num_workers
+    )
     preds, gts, valids = [], [], []
     try:
         for batch in loader:
             images, proj, mask = batch["images"], batch["proj_matrices"], batch["view_mask"]
             if view_subset is not None:
                 if max(view_subset) >= images.shape[1]:
-                    raise ValueError(f"view_subset {view_subset} out of range for samples with {images.shape[1]} views")
+                    raise ValueError(
+                        f"view_subset {view_subset} out of range for samples with {images.shape[1]} views"
+                    )
                 idx = torch.tensor(view_subset)
                 images, proj, mask = images[:, idx], proj[:, idx], mask[:, idx]
             valid = batch["keypoints_valid"].bool()
@@ -103,10 +103,13 @@ def predict(model, dataset, *, batch_size: int = 4, device="cpu", view_subset: S
             has_view = mask.any(dim=1)
             if has_view.any():
                 sel = has_view.nonzero()[:, 0]
-                args = [images[sel].to(device), proj[sel].to(device)]
-                if volumetric:
-                    args.append(batch["pelvis"][sel].to(device) if pelvis == "gt" else None)
-                out = model(*args, view_mask=mask[sel].to(device))
+                centre = batch["pelvis"][sel].to(device) if pelvis == "gt" else None
+                out = model(
+                    images[sel].to(device),
+                    proj[sel].to(device),
+                    pelvis=centre,
+                    view_mask=mask[sel].to(device),
+                )
                 pred[sel] = out.keypoints_3d.detach().double().cpu()
             gt = torch.where(valid[..., None], batch["keypoints_3d"].double(), torch.nan)
             preds.append(pred)
@@ -124,8 +127,9 @@ def _nan_to_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
-def evaluation_table(pred, gt, valid, actions, damaged=None, *, root: int = PELVIS,
-                     joint_names: Sequence[str] | None = None) -> dict:
+def evaluation_table(
+    pred, gt, valid, actions, damaged=None, *, root: int = PELVIS, joint_names: Sequence[str] | None = None
+) -> dict:
     """The paper's table for one method.
 
     Args:
@@ -163,8 +167,16 @@ def evaluation_table(pred, gt, valid, actions, damaged=None, *, root: int = PELV
     keep = ~damaged
     names = _joint_names(pred.shape[1], joint_names)
     J = pred.shape[1]
-    base = np.ones((n, J), bool) if valid is None else np.nan_to_num(
-        np.asarray(valid.detach().cpu() if hasattr(valid, "detach") else valid, dtype=np.float64).reshape(n, J)) != 0
+    base = (
+        np.ones((n, J), bool)
+        if valid is None
+        else np.nan_to_num(
+            np.asarray(valid.detach().cpu() if hasattr(valid, "detach") else valid, dtype=np.float64).reshape(
+                n, J
+            )
+        )
+        != 0
+    )
     valid_abs = base & keep[:, None]
     return {
         "num_frames": int(n),
@@ -175,10 +187,13 @@ def evaluation_table(pred, gt, valid, actions, damaged=None, *, root: int = PELV
         "mean_of_action_means_relative": rel_actions[MEAN_OF_ACTIONS_KEY],
         "per_action": {a: e for a, e in abs_actions.items() if a not in summary},
         "per_action_relative": {a: e for a, e in rel_actions.items() if a not in summary},
-        "per_action_frames": {a: {"absolute": abs_counts[a]["frames"], "relative": rel_counts[a]["frames"]}
-                              for a in rel_counts},
+        "per_action_frames": {
+            a: {"absolute": abs_counts[a]["frames"], "relative": rel_counts[a]["frames"]} for a in rel_counts
+        },
         "per_joint": dict(zip(names, per_joint_mpjpe(pred, gt, valid_abs).tolist())),
-        "per_joint_relative": dict(zip(names, per_joint_mpjpe(pred, gt, valid, relative=True, root=root).tolist())),
+        "per_joint_relative": dict(
+            zip(names, per_joint_mpjpe(pred, gt, valid, relative=True, root=root).tolist())
+        ),
         "counts": count_failures(pred, gt, valid_abs),
         "counts_relative": count_failures(pred, gt, valid, relative=True, root=root),
     }
@@ -187,13 +202,21 @@ def evaluation_table(pred, gt, valid, actions, damaged=None, *, root: int = PELV
 def _dataset_meta(dataset):
     actions = getattr(dataset, "actions", None)
     if actions is None:
-        raise ValueError("dataset must have an 'actions' attribute (one trial name per sample), "
-                         "e.g. Human36MMultiView")
+        raise ValueError(
+            "dataset must have an 'actions' attribute (one trial name per sample), e.g. Human36MMultiView"
+        )
     return list(actions), getattr(dataset, "damaged", None)
 
 
-def evaluate_methods(methods: Mapping[str, torch.nn.Module], dataset, *, batch_size: int = 4, device="cpu",
-                     pelvis: str = "model", exclude_damaged: bool = True) -> dict:
+def evaluate_methods(
+    methods: Mapping[str, torch.nn.Module],
+    dataset,
+    *,
+    batch_size: int = 4,
+    device="cpu",
+    pelvis: str = "model",
+    exclude_damaged: bool = True,
+) -> dict:
     """``evaluation_table`` of each model on ``dataset``.
 
     Args:
@@ -214,8 +237,18 @@ def evaluate_methods(methods: Mapping[str, torch.nn.Module], dataset, *, batch_s
     return {"methods": tables}
 
 
-def camera_sweep(model, dataset, views: Sequence[int] | None = None, subsets_per_count: int = 5, seed: int = 0,
-                 *, batch_size: int = 4, device="cpu", pelvis: str = "model", exclude_damaged: bool = True) -> dict:
+def camera_sweep(
+    model,
+    dataset,
+    views: Sequence[int] | None = None,
+    subsets_per_count: int = 5,
+    seed: int = 0,
+    *,
+    batch_size: int = 4,
+    device="cpu",
+    pelvis: str = "model",
+    exclude_damaged: bool = True,
+) -> dict:
     """MPJPE against the number of cameras, as in the paper's camera-scaling figure.
 
     For each count k in ``views`` (default 1..V, V = ``len(dataset.camera_names)``), up to
@@ -251,21 +284,28 @@ def camera_sweep(model, dataset, views: Sequence[int] | None = None, subsets_per
         subsets = [list(combos[i]) for i in sorted(chosen)]
         absolute, relative, failed = [], [], 0
         for subset in subsets:
-            pred, gt, valid = predict(model, dataset, batch_size=batch_size, device=device, view_subset=subset,
-                                      pelvis=pelvis)
+            pred, gt, valid = predict(
+                model, dataset, batch_size=batch_size, device=device, view_subset=subset, pelvis=pelvis
+            )
             table = evaluation_table(pred, gt, valid, actions, damaged if exclude_damaged else None)
             absolute.append(table["mpjpe"])
             relative.append(table["mpjpe_relative"])
             failed += table["counts_relative"]["failed_joints"]
         result[k] = {
-            "mpjpe_mean": float(np.mean(absolute)), "mpjpe_std": float(np.std(absolute)),
-            "mpjpe_relative_mean": float(np.mean(relative)), "mpjpe_relative_std": float(np.std(relative)),
-            "subsets": subsets, "mpjpe": absolute, "mpjpe_relative": relative, "failed_joints": int(failed),
+            "mpjpe_mean": float(np.mean(absolute)),
+            "mpjpe_std": float(np.std(absolute)),
+            "mpjpe_relative_mean": float(np.mean(relative)),
+            "mpjpe_relative_std": float(np.std(relative)),
+            "subsets": subsets,
+            "mpjpe": absolute,
+            "mpjpe_relative": relative,
+            "failed_joints": int(failed),
         }
     return result
 
 
 # ----------------------------------------------------------------------------------------- writers
+
 
 def _target(path, overwrite: bool) -> Path:
     path = Path(path)
@@ -276,7 +316,11 @@ def _target(path, overwrite: bool) -> Path:
 
 
 def _check_results(results) -> dict:
-    if not isinstance(results, Mapping) or not isinstance(results.get("methods"), Mapping) or not results["methods"]:
+    if (
+        not isinstance(results, Mapping)
+        or not isinstance(results.get("methods"), Mapping)
+        or not results["methods"]
+    ):
         raise ValueError("results must be a dict with a non-empty 'methods' mapping (see evaluate_methods)")
     return results["methods"]
 
@@ -291,10 +335,16 @@ def write_markdown(results: dict, path, *, overwrite: bool = False) -> Path:
     path = _target(path, overwrite)
     actions = sorted({a for t in methods.values() for a in t["per_action_relative"]})
     lines = ["# Evaluation", ""]
-    for title, key, avg in (("MPJPE relative to the pelvis (mm)", "per_action_relative", "mpjpe_relative"),
-                            ("MPJPE absolute, damaged frames excluded (mm)", "per_action", "mpjpe")):
-        lines += [f"## {title}", "", "| Method | " + " | ".join(actions) + " | Avg |",
-                  "|---" * (len(actions) + 2) + "|"]
+    for title, key, avg in (
+        ("MPJPE relative to the pelvis (mm)", "per_action_relative", "mpjpe_relative"),
+        ("MPJPE absolute, damaged frames excluded (mm)", "per_action", "mpjpe"),
+    ):
+        lines += [
+            f"## {title}",
+            "",
+            "| Method | " + " | ".join(actions) + " | Avg |",
+            "|---" * (len(actions) + 2) + "|",
+        ]
         for name, t in methods.items():
             cells = [_fmt(t[key].get(a)) for a in actions]
             lines.append(f"| {name} | " + " | ".join(cells) + f" | {_fmt(t[avg])} |")
@@ -302,21 +352,38 @@ def write_markdown(results: dict, path, *, overwrite: bool = False) -> Path:
     lines.append("Avg: frame-weighted over all evaluated frames; trials of an action merged.")
     lines.append("")
     joints = list(next(iter(methods.values()))["per_joint_relative"])
-    lines += ["## Per joint, relative (mm)", "", "| Joint | " + " | ".join(methods) + " |",
-              "|---" * (len(methods) + 1) + "|"]
+    lines += [
+        "## Per joint, relative (mm)",
+        "",
+        "| Joint | " + " | ".join(methods) + " |",
+        "|---" * (len(methods) + 1) + "|",
+    ]
     for j in joints:
-        lines.append(f"| {j} | " + " | ".join(_fmt(t["per_joint_relative"].get(j)) for t in methods.values()) + " |")
+        lines.append(
+            f"| {j} | " + " | ".join(_fmt(t["per_joint_relative"].get(j)) for t in methods.values()) + " |"
+        )
     lines.append("")
     sweep = results.get("camera_sweep") or {}
     if sweep:
-        lines += ["## Camera sweep (mean ± std over camera subsets, mm)", "",
-                  "| Method | Cameras | Subsets | Relative | Absolute | Failed joints |", "|---|---|---|---|---|---|"]
+        lines += [
+            "## Camera sweep (mean ± std over camera subsets, mm)",
+            "",
+            "| Method | Cameras | Subsets | Relative | Absolute | Failed joints |",
+            "|---|---|---|---|---|---|",
+        ]
         for name, by_count in sweep.items():
             for k, r in by_count.items():
-                lines.append(f"| {name} | {k} | {len(r['subsets'])} | {_fmt(r['mpjpe_relative_mean'])} ± "
-                             f"{_fmt(r['mpjpe_relative_std'])} | {_fmt(r['mpjpe_mean'])} ± {_fmt(r['mpjpe_std'])} | {r.get('failed_joints', 0)} |")
-        lines += ["", "With one camera only the relative error is meaningful (absolute depth is not observable); "
-                  "'-': no joint evaluated (e.g. a triangulation that needs two views).", ""]
+                lines.append(
+                    f"| {name} | {k} | {len(r['subsets'])} | {_fmt(r['mpjpe_relative_mean'])} ± "
+                    f"{_fmt(r['mpjpe_relative_std'])} | {_fmt(r['mpjpe_mean'])} ± {_fmt(r['mpjpe_std'])} | "
+                    f"{r.get('failed_joints', 0)} |"
+                )
+        lines += [
+            "",
+            "With one camera only the relative error is meaningful (absolute depth is not observable); "
+            "'-': no joint evaluated (e.g. a triangulation that needs two views).",
+            "",
+        ]
     path.write_text("\n".join(lines))
     return path
 
@@ -387,7 +454,9 @@ def plot_per_joint(results: dict, path, *, overwrite: bool = False) -> Path:
     fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(joints)), 4))
     width = 0.8 / len(methods)
     for i, (name, t) in enumerate(methods.items()):
-        values = [np.nan if t["per_joint_relative"].get(j) is None else t["per_joint_relative"][j] for j in joints]
+        values = [
+            np.nan if t["per_joint_relative"].get(j) is None else t["per_joint_relative"][j] for j in joints
+        ]
         ax.bar(np.arange(len(joints)) + i * width, values, width, label=name)
     ax.set_xticks(np.arange(len(joints)) + 0.4 - width / 2)
     ax.set_xticklabels(joints, rotation=60, ha="right", fontsize=7)

@@ -14,8 +14,10 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
         ("share/" + package_name + "/rviz", glob("rviz/*.rviz")),
         # The node's defaults live with the project's other YAML in the repository's config/.
-        ("share/" + package_name + "/config", ["../../../config/triangulation_node.yaml",
-                                                "../../../config/fastdds_profile.xml"]),
+        (
+            "share/" + package_name + "/config",
+            ["../../../config/triangulation_node.yaml", "../../../config/fastdds_profile.xml"],
+        ),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

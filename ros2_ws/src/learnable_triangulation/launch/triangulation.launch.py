@@ -28,33 +28,39 @@ def generate_launch_description() -> LaunchDescription:
     rviz = LaunchConfiguration("rviz")
     log_level = LaunchConfiguration("log_level")
 
-    return LaunchDescription([
-        DeclareLaunchArgument(
-            "params_file",
-            default_value=PathJoinSubstitution([share, "config", "triangulation_node.yaml"]),
-            description="Parameter file of triangulation_node",
-        ),
-        DeclareLaunchArgument("namespace", default_value="", description="Namespace of the node"),
-        DeclareLaunchArgument("use_sim_time", default_value="false", description="Use /clock (bag replay)"),
-        DeclareLaunchArgument("rviz", default_value="false", description="Start RViz2 with the package's config"),
-        DeclareLaunchArgument("log_level", default_value="info", description="Log level of the node"),
-        Node(
-            package="learnable_triangulation",
-            executable="triangulation_node",
-            name="triangulation_node",
-            namespace=namespace,
-            parameters=[params_file, {"use_sim_time": use_sim_time}],
-            arguments=["--ros-args", "--log-level", log_level],
-            output="screen",
-            emulate_tty=True,
-        ),
-        Node(
-            package="rviz2",
-            executable="rviz2",
-            name="rviz2",
-            arguments=["-d", PathJoinSubstitution([share, "rviz", "triangulation.rviz"])],
-            parameters=[{"use_sim_time": use_sim_time}],
-            condition=IfCondition(rviz),
-            output="screen",
-        ),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "params_file",
+                default_value=PathJoinSubstitution([share, "config", "triangulation_node.yaml"]),
+                description="Parameter file of triangulation_node",
+            ),
+            DeclareLaunchArgument("namespace", default_value="", description="Namespace of the node"),
+            DeclareLaunchArgument(
+                "use_sim_time", default_value="false", description="Use /clock (bag replay)"
+            ),
+            DeclareLaunchArgument(
+                "rviz", default_value="false", description="Start RViz2 with the package's config"
+            ),
+            DeclareLaunchArgument("log_level", default_value="info", description="Log level of the node"),
+            Node(
+                package="learnable_triangulation",
+                executable="triangulation_node",
+                name="triangulation_node",
+                namespace=namespace,
+                parameters=[params_file, {"use_sim_time": use_sim_time}],
+                arguments=["--ros-args", "--log-level", log_level],
+                output="screen",
+                emulate_tty=True,
+            ),
+            Node(
+                package="rviz2",
+                executable="rviz2",
+                name="rviz2",
+                arguments=["-d", PathJoinSubstitution([share, "rviz", "triangulation.rviz"])],
+                parameters=[{"use_sim_time": use_sim_time}],
+                condition=IfCondition(rviz),
+                output="screen",
+            ),
+        ]
+    )

@@ -4,11 +4,19 @@ Subcommands
     from-h36m       write one subject/action of a Human3.6M-format dataset (the prepared real
                     data or ``lt-synth`` output) as a bag: per camera ``/<camera>/image_raw``
                     (``sensor_msgs/Image`` rgb8; a camera name starting with a digit gets a
-                    ``cam_`` prefix, in topics and in the rig, since ROS names cannot start so, or ``/<camera>/image_raw/compressed`` with the
+                    ``cam_`` prefix, in topics and in the rig, since ROS names cannot start so,
+                    or ``/<camera>/image_raw/compressed`` with the
                     stored JPEG bytes) and ``/<camera>/camera_info``, ``/camera_rig``
                     (``lt_msgs/CameraRig``, metres, world frame) and ``/ground_truth/skeleton``
                     (``lt_msgs/Skeleton3D``, metres); stamps ``frame_idx / rate``.
     from-synthetic  the same with defaults for an ``lt-synth`` folder (first subject and action).
+    from-video      N synchronised video files + a calibration (.toml, .yaml, .qca.txt) -> per
+                    camera images (rgb8, or JPEG with ``--compressed``) and ``camera_info``, the
+                    rig on ``/camera_rig`` (metres); stamps ``frame / fps`` (or ``--rate``). A
+                    video a few pixels smaller than calibrated (1080 vs 1088: an encoder's crop)
+                    is padded back with black on the right / bottom, a uniformly resized one
+                    gets scaled intrinsics (both with a warning); another aspect ratio is an
+                    error (``fit_video_to_camera``).
     play            publish a bag's serialised messages with rclpy in real time x ``--rate``.
     record          subscribe (raw) to topics and write their CDR to a bag.
     eval            MPJPE (mm) of the skeletons of one topic against the ground truth topic,
@@ -46,6 +54,7 @@ class BagToolError(RuntimeError):
 
 # --- types ------------------------------------------------------------------------------------
 
+
 def _lt_msgs_dir() -> Path:
     """The folder with lt_msgs' .msg files (source tree, or the installed share folder)."""
     here = Path(__file__).resolve()
@@ -55,6 +64,7 @@ def _lt_msgs_dir() -> Path:
                 return parent / rel
     try:
         from ament_index_python.packages import get_package_share_directory
+
         share = Path(get_package_share_directory("lt_msgs")) / "msg"
         if share.is_dir():
             return share
@@ -93,12 +103,51 @@ def bag_qos(topic: str, msgtype: str):
         rel, dur, depth = QosReliability.BEST_EFFORT, QosDurability.VOLATILE, 5
     else:
         rel, dur, depth = QosReliability.RELIABLE, QosDurability.VOLATILE, 10
-    return Qos(history=QosHistory.KEEP_LAST, depth=depth, reliability=rel, durability=dur, deadline=zero,
-               lifespan=zero, liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=zero,
-               avoid_ros_namespace_conventions=False)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=depth,
+        reliability=rel,
+        durability=dur,
+        deadline=zero,
+        lifespan=zero,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=zero,
+        avoid_ros_namespace_conventions=False,
+    )
 
 
 # --- from-h36m --------------------------------------------------------------------------------
+
+
+def _connector(writer, typestore):
+    """``conn(topic, msgtype)``: a bag connection with the QoS a live publisher would offer."""
+
+    def conn(topic: str, msgtype: str):
+        return writer.add_connection(
+            topic, msgtype, typestore=typestore, offered_qos_profiles=[bag_qos(topic, msgtype)]
+        )
+
+    return conn
+
+
+def _camera_connections(conn, topic_names: dict, compressed: bool) -> tuple[dict, dict]:
+    """Image and CameraInfo connections per camera: key -> ``/<topic name>/image_raw``
+    (``.../compressed`` with JPEG) and ``/<topic name>/camera_info``."""
+    img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    img_suffix = "/image_raw/compressed" if compressed else "/image_raw"
+    images = {key: conn(f"/{name}{img_suffix}", img_type) for key, name in topic_names.items()}
+    infos = {
+        key: conn(f"/{name}/camera_info", "sensor_msgs/msg/CameraInfo") for key, name in topic_names.items()
+    }
+    return images, infos
+
+
+def _stamp(ns: int):
+    """Integer nanoseconds -> ``builtin_interfaces/Time``."""
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
 
 def ros_camera_name(name: str, prefix: str = "cam_") -> str:
     """The camera's name in topics and in the rig: ROS name tokens must not start with a digit, so
@@ -117,29 +166,47 @@ def _cameras_of_subject(labels, subject_idx: int, sizes: dict, undistorted: bool
         rec = labels["cameras"][subject_idx, c]
         width, height = sizes[name]
         dist = np.zeros(5) if undistorted else np.asarray(rec["dist"], dtype=np.float64)
-        cams[name] = Camera(name=ros_camera_name(name), K=rec["K"], R=rec["R"], t=np.asarray(rec["t"]).reshape(3),
-                            dist=dist, distortion_model="plumb_bob", width=width, height=height,
-                            unit="mm").with_unit("m")
+        cams[name] = Camera(
+            name=ros_camera_name(name),
+            K=rec["K"],
+            R=rec["R"],
+            t=np.asarray(rec["t"]).reshape(3),
+            dist=dist,
+            distortion_model="plumb_bob",
+            width=width,
+            height=height,
+            unit="mm",
+        ).with_unit("m")
     return cams
 
 
-def write_h36m_bag(root, subject: str, action: str, out, *, labels_path=None, compressed: bool = False,
-                   rate: float = 50.0, undistorted: bool = False, progress: bool = True) -> dict:
+def write_h36m_bag(
+    root,
+    subject: str,
+    action: str,
+    out,
+    *,
+    labels_path=None,
+    compressed: bool = False,
+    rate: float = 50.0,
+    undistorted: bool = False,
+    progress: bool = True,
+) -> dict:
     """Write one subject/action of a Human3.6M-format dataset as an MCAP rosbag2 bag at ``out``.
 
     Returns a summary dict (frames, cameras, topics, path).
     """
     import cv2
-    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Point
-    from lt_core.datasets import h36m_format as fmt
-    from lt_core.skeleton import JOINT_NAMES
-    from lt_msgs.msg import Skeleton3D
     from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import StoragePlugin, Writer
     from sensor_msgs.msg import CompressedImage
     from std_msgs.msg import Header
     from tqdm import tqdm
+
+    from lt_core.datasets import h36m_format as fmt
+    from lt_core.skeleton import JOINT_NAMES
+    from lt_msgs.msg import Skeleton3D
 
     from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
 
@@ -174,7 +241,7 @@ def write_h36m_bag(root, subject: str, action: str, out, *, labels_path=None, co
 
     # Image sizes from the first existing image of each camera.
     sizes = {}
-    for c, cam in enumerate(camera_names):
+    for _c, cam in enumerate(camera_names):
         for row in rows:
             p = img_path(cam, row["frame_idx"])
             if p.is_file():
@@ -184,35 +251,33 @@ def write_h36m_bag(root, subject: str, action: str, out, *, labels_path=None, co
                 sizes[cam] = (img.shape[1], img.shape[0])
                 break
         else:
-            raise BagToolError(f"no images of camera {cam} found (first expected at {img_path(cam, rows[0]['frame_idx'])})")
+            raise BagToolError(
+                f"no images of camera {cam} found (first expected at {img_path(cam, rows[0]['frame_idx'])})"
+            )
     cameras = _cameras_of_subject(labels, s_idx, sizes, undistorted)
 
     ts = make_typestore()
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        def conn(topic, msgtype):
-            return writer.add_connection(topic, msgtype, typestore=ts,
-                                         offered_qos_profiles=[bag_qos(topic, msgtype)])
-
-        img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
-        img_suffix = "/image_raw/compressed" if compressed else "/image_raw"
-        img_conns = {cam: conn(f"/{ros_camera_name(cam)}{img_suffix}", img_type) for cam in camera_names}
-        info_conns = {cam: conn(f"/{ros_camera_name(cam)}/camera_info", "sensor_msgs/msg/CameraInfo")
-                      for cam in camera_names}
+        conn = _connector(writer, ts)
+        img_conns, info_conns = _camera_connections(
+            conn, {cam: ros_camera_name(cam) for cam in camera_names}, compressed
+        )
         rig_conn = conn(RIG_TOPIC, "lt_msgs/msg/CameraRig")
         gt_conn = conn(GT_TOPIC, "lt_msgs/msg/Skeleton3D")
-
-        def stamp(ns):
-            return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+        stamp = _stamp
 
         first_ns = int(round(int(rows[0]["frame_idx"]) / rate * NS_PER_S))
-        rig = cameras_to_rig({cameras[c].name: cameras[c] for c in camera_names}, Header(stamp=stamp(first_ns), frame_id=WORLD_FRAME))
+        rig = cameras_to_rig(
+            {cameras[c].name: cameras[c] for c in camera_names},
+            Header(stamp=stamp(first_ns), frame_id=WORLD_FRAME),
+        )
         writer.write(rig_conn, first_ns, serialize_message(rig))
         infos = {cam: camera_to_camera_info(cameras[cam]) for cam in camera_names}
         skipped = 0
         for row in tqdm(rows, desc=f"{subject} {action}", unit="frame", disable=not progress):
             frame_idx = int(row["frame_idx"])
             ns = int(round(frame_idx / rate * NS_PER_S))
-            for c, cam in enumerate(camera_names):
+            for _c, cam in enumerate(camera_names):
                 p = img_path(cam, frame_idx)
                 if not p.is_file():
                     skipped += 1
@@ -239,11 +304,234 @@ def write_h36m_bag(root, subject: str, action: str, out, *, labels_path=None, co
             sk.method = "ground_truth"
             sk.model = ""
             writer.write(gt_conn, ns, serialize_message(sk))
-    return {"path": str(out), "frames": int(len(rows)), "cameras": [ros_camera_name(c) for c in camera_names],
-            "missing_images": skipped}
+    return {
+        "path": str(out),
+        "frames": int(len(rows)),
+        "cameras": [ros_camera_name(c) for c in camera_names],
+        "missing_images": skipped,
+    }
+
+
+# --- from-video -------------------------------------------------------------------------------
+
+# A video up to this many pixels narrower / shorter than its calibration is taken as cropped on
+# the right / bottom by the encoder (H.264 codes 16-pixel macroblocks: 1080 is stored as 1088 and
+# cropped back, or not, depending on the tool that wrote the file) and padded back.
+MAX_PAD_PX = 16
+
+
+def _ros_name(name: str) -> str:
+    """A camera name usable as a ROS name token: characters other than [A-Za-z0-9_] become ``_``
+    and a leading digit gets the ``cam_`` prefix (``ros_camera_name``)."""
+    cleaned = "".join(ch if (ch.isascii() and (ch.isalnum() or ch == "_")) else "_" for ch in str(name))
+    return ros_camera_name(cleaned)
+
+
+def fit_video_to_camera(camera, width: int, height: int):
+    """How a (width, height) video is made to match its calibrated ``camera``.
+
+    Returns ``(mode, camera, (pad_right, pad_bottom))``:
+
+    - ``"same"``: sizes match.
+    - ``"pad"``: the video is at most ``MAX_PAD_PX`` narrower and/or shorter than calibrated: it
+      is the calibrated frame cropped on the right / bottom, so it is padded back with black
+      there and the calibration is used as it is (pixel coordinates are unchanged). Checked on
+      Pose2Sim's demo, whose 1080-wide videos are calibrated at 1088: the OpenPose 2D of those
+      views reprojects best unchanged (balancing trial median 12.34 px, against 12.69 px with x
+      scaled by 1088/1080 and 12.82 px with a centred crop; static trial 11.71 / 12.66 /
+      13.26 px), and the 1088-wide videos carry image content in their last 8 columns.
+    - ``"scale"``: the video is the calibrated frame resized with the same aspect ratio (e.g.
+      half size): the intrinsics are scaled (``Camera.resized``).
+
+    Anything else (a different aspect ratio beyond the padding allowance, a larger video) raises
+    ``BagToolError``: no geometric reading of it is safe.
+    """
+    W, H = camera.width, camera.height
+    if (width, height) == (W, H):
+        return "same", camera, (0, 0)
+    if 0 <= W - width <= MAX_PAD_PX and 0 <= H - height <= MAX_PAD_PX:
+        return "pad", camera, (W - width, H - height)
+    if width * H == height * W:
+        return "scale", camera.resized(width, height), (0, 0)
+    raise BagToolError(
+        f"camera {camera.name!r}: the video is {width}x{height} but the calibration is {W}x{H}: a "
+        f"different aspect ratio ({width / height:.4f} vs {W / H:.4f}) that is not a crop of at most "
+        f"{MAX_PAD_PX} px on the right / bottom; recalibrate at the video's size"
+    )
+
+
+def write_video_bag(
+    videos,
+    calibration,
+    out,
+    *,
+    camera_names=None,
+    compressed: bool = False,
+    rate: float | None = None,
+    jpeg_quality: int = 90,
+    max_frames: int | None = None,
+    progress: bool = True,
+) -> dict:
+    """Write N synchronised videos and their calibration as an MCAP rosbag2 bag at ``out``.
+
+    Args:
+        videos: N video files (anything OpenCV reads), frame i of each taken at the same instant.
+        calibration: ``.toml`` (anipose / Pose2Sim), ``.yaml`` / ``.yml`` or ``.qca.txt``
+            (Qualisys) file (``lt_core.camera.load_rig``). Pose2Sim TOML is in metres, the other
+            formats in their own unit; the bag is in metres.
+        camera_names: the calibration camera of each video (default: the calibration's cameras
+            in order, which must then be N).
+        compressed: JPEG ``CompressedImage`` on ``/<camera>/image_raw/compressed`` instead of
+            rgb8 ``Image`` on ``/<camera>/image_raw``.
+        rate: frame rate of the stamps (Hz); default the videos' own (which must agree).
+        max_frames: write at most this many frames.
+
+    Topics: per camera the image and ``/<camera>/camera_info``, and ``/camera_rig``
+    (``lt_msgs/CameraRig``, metres) once at the first stamp. Frame i is stamped ``i / rate``.
+    Videos whose size differs from the calibration are handled by ``fit_video_to_camera``
+    (padded or with scaled intrinsics, with a warning on stderr). Returns a summary dict.
+    """
+    import cv2
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from sensor_msgs.msg import CompressedImage
+    from std_msgs.msg import Header
+    from tqdm import tqdm
+
+    from lt_core.camera import CalibrationFileError, load_rig
+    from lt_core.datasets.video import VideoFileError, VideoReader
+
+    from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
+
+    videos = [Path(v) for v in videos]
+    if not videos:
+        raise BagToolError("give at least one video")
+    out = Path(out)
+    if out.exists():
+        raise BagToolError(f"output {out} exists already")
+    if rate is not None and not rate > 0:
+        raise BagToolError(f"--rate must be positive, got {rate}")
+    if max_frames is not None and max_frames < 1:
+        raise BagToolError(f"--max-frames must be at least 1, got {max_frames}")
+    calibration = Path(calibration)
+    # Pose2Sim writes its TOML translations in metres without saying so.
+    kwargs = {"unit": "m"} if calibration.suffix.lower() == ".toml" else {}
+    try:
+        rig = load_rig(calibration, **kwargs)
+    except CalibrationFileError as exc:
+        raise BagToolError(str(exc)) from None
+    by_name = {c.name: c for c in rig}
+    if camera_names is None:
+        if len(rig) != len(videos):
+            raise BagToolError(
+                f"{len(videos)} videos but the calibration has {len(rig)} cameras "
+                f"({', '.join(by_name)}): pass --cameras to say which camera each video is"
+            )
+        chosen = list(rig)
+    else:
+        if len(camera_names) != len(videos):
+            raise BagToolError(f"{len(videos)} videos but {len(camera_names)} --cameras")
+        unknown = [n for n in camera_names if n not in by_name]
+        if unknown:
+            raise BagToolError(f"cameras {unknown} are not in {calibration} (it has: {', '.join(by_name)})")
+        chosen = [by_name[n] for n in camera_names]
+    names = [_ros_name(c.name) for c in chosen]
+    if len(set(names)) != len(names):
+        raise BagToolError(f"camera names must be distinct, got {names}")
+
+    readers = []
+    try:
+        for v in videos:
+            try:
+                readers.append(VideoReader(v))
+            except VideoFileError as exc:
+                raise BagToolError(str(exc)) from None
+        fps = [r.fps for r in readers]
+        if rate is None:
+            if not all(f > 0 for f in fps):
+                raise BagToolError("a video reports no frame rate: pass --rate")
+            if max(fps) - min(fps) > 1e-3 * max(fps):
+                raise BagToolError(f"the videos' frame rates differ ({fps}): pass --rate to choose one")
+            rate = fps[0]
+        counts = [r.frame_count for r in readers]
+        if len(set(counts)) > 1:
+            print(
+                f"lt-bag: warning: the videos have {counts} frames: writing the first {min(counts)}",
+                file=sys.stderr,
+            )
+        num_frames = min(counts)
+        if max_frames is not None:
+            num_frames = min(num_frames, max_frames)
+        cameras, pads, modes = [], [], []
+        for cam, reader, name in zip(chosen, readers, names, strict=True):
+            mode, fitted, pad = fit_video_to_camera(cam, reader.width, reader.height)
+            if mode != "same":
+                what = (
+                    f"padded with {pad[0]} black columns on the right and {pad[1]} rows at the bottom"
+                    if mode == "pad"
+                    else f"intrinsics scaled to {reader.width}x{reader.height}"
+                )
+                print(
+                    f"lt-bag: warning: {reader.path.name} is {reader.width}x{reader.height}, camera "
+                    f"{cam.name} is calibrated at {cam.width}x{cam.height}: {what}",
+                    file=sys.stderr,
+                )
+            cameras.append(fitted.replace(name=name).with_unit("m"))
+            pads.append(pad)
+            modes.append(mode)
+
+        ts = make_typestore()
+        written = 0
+        short = []
+        with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            conn = _connector(writer, ts)
+            img_by_name, info_by_name = _camera_connections(conn, {n: n for n in names}, compressed)
+            img_conns = [img_by_name[n] for n in names]
+            info_conns = [info_by_name[n] for n in names]
+            rig_conn = conn(RIG_TOPIC, "lt_msgs/msg/CameraRig")
+            stamp = _stamp
+
+            rig_msg = cameras_to_rig(cameras, Header(stamp=stamp(0), frame_id=WORLD_FRAME))
+            writer.write(rig_conn, 0, serialize_message(rig_msg))
+            infos = [camera_to_camera_info(c) for c in cameras]
+            for i in tqdm(range(num_frames), desc="frames", unit="frame", disable=not progress):
+                frames = [r.read() for r in readers]
+                if any(f is None for f in frames):
+                    short = [r.path.name for r, f in zip(readers, frames, strict=True) if f is None]
+                    break
+                ns = int(round(i / rate * NS_PER_S))
+                for c, (bgr, pad, name) in enumerate(zip(frames, pads, names, strict=True)):
+                    if pad != (0, 0):
+                        bgr = cv2.copyMakeBorder(bgr, 0, pad[1], 0, pad[0], cv2.BORDER_CONSTANT, value=0)
+                    header = Header(stamp=stamp(ns), frame_id=f"{name}_optical_frame")
+                    if compressed:
+                        ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+                        if not ok:
+                            raise BagToolError(f"JPEG encoding failed for frame {i} of {videos[c]}")
+                        msg = CompressedImage(header=header, format="jpeg", data=data.tobytes())
+                    else:
+                        msg = numpy_to_image(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "rgb8", header)
+                    writer.write(img_conns[c], ns, serialize_message(msg))
+                    info = infos[c]
+                    info.header = header
+                    writer.write(info_conns[c], ns, serialize_message(info))
+                written += 1
+    finally:
+        for r in readers:
+            r.close()
+    if short:
+        print(f"lt-bag: warning: {', '.join(short)} ended after {written} frames", file=sys.stderr)
+    return {
+        "path": str(out),
+        "frames": written,
+        "cameras": names,
+        "rate": float(rate),
+        "size_fits": dict(zip(names, modes, strict=True)),
+    }
 
 
 # --- play -------------------------------------------------------------------------------------
+
 
 def _restamp(raw: bytes, ns: int) -> bytes:
     """``raw`` CDR of a message that starts with a std_msgs/Header, with the stamp set to ``ns``."""
@@ -268,14 +556,23 @@ def _qos_for(topic: str, msgtype: str):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
     if topic == RIG_TOPIC or msgtype == "lt_msgs/msg/CameraRig":
-        return QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        return QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+        )
     if msgtype.startswith("sensor_msgs/msg/"):
         return qos_profile_sensor_data
     return QoSProfile(depth=10)
 
 
-def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float = 0.0, restamp: bool = False,
-             wait_subscribers: float = 0.0) -> int:
+def play_bag(
+    bag,
+    *,
+    rate: float = 1.0,
+    loop: bool = False,
+    start_offset: float = 0.0,
+    restamp: bool = False,
+    wait_subscribers: float = 0.0,
+) -> int:
     """Publish the bag's messages; returns the number published."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -297,7 +594,9 @@ def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float 
                 pubs[c.id] = node.create_publisher(cls, c.topic, _qos_for(c.topic, c.msgtype))
                 header_of[c.id] = _has_header(cls)
             deadline = time.monotonic() + wait_subscribers
-            while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs.values()):
+            while time.monotonic() < deadline and not all(
+                p.get_subscription_count() > 0 for p in pubs.values()
+            ):
                 time.sleep(0.05)
             t0 = reader.start_time + int(start_offset * NS_PER_S)
             last_stamp = 0
@@ -347,6 +646,7 @@ def play_bag(bag, *, rate: float = 1.0, loop: bool = False, start_offset: float 
 
 # --- record -----------------------------------------------------------------------------------
 
+
 def record_bag(out, topics, *, duration: float | None = None, discovery_timeout: float = 10.0) -> dict:
     """Record ``topics`` (raw CDR) into a bag until SIGINT or ``duration`` seconds; returns counts."""
     import rclpy
@@ -376,17 +676,24 @@ def record_bag(out, topics, *, duration: float | None = None, discovery_timeout:
         if missing:
             raise BagToolError(f"no publisher of {', '.join(missing)} found within {discovery_timeout} s")
         with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            conns = {t: writer.add_connection(t, types[t], typestore=ts, offered_qos_profiles=[bag_qos(t, types[t])])
-                     for t in topics}
+            conns = {
+                t: writer.add_connection(
+                    t, types[t], typestore=ts, offered_qos_profiles=[bag_qos(t, types[t])]
+                )
+                for t in topics
+            }
 
             def callback(topic):
                 def cb(raw):
                     writer.write(conns[topic], node.get_clock().now().nanoseconds, bytes(raw))
                     counts[topic] += 1
+
                 return cb
 
             for t in topics:
-                node.create_subscription(rclpy_type(types[t]), t, callback(t), _qos_for(t, types[t]), raw=True)
+                node.create_subscription(
+                    rclpy_type(types[t]), t, callback(t), _qos_for(t, types[t]), raw=True
+                )
             end = time.monotonic() + duration if duration else None
             while not stop["flag"] and rclpy.ok() and (end is None or time.monotonic() < end):
                 executor.spin_once(timeout_sec=0.05)
@@ -401,6 +708,7 @@ def record_bag(out, topics, *, duration: float | None = None, discovery_timeout:
 
 
 # --- eval -------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class RecordedSkeleton:
@@ -422,10 +730,15 @@ def read_skeletons(reader, ts, topic: str) -> list[RecordedSkeleton]:
         valid = np.asarray(msg.valid, dtype=bool)
         if valid.size != len(pos):  # a producer that leaves valid empty means all valid
             valid = np.ones(len(pos), dtype=bool)
-        out.append(RecordedSkeleton(
-            stamp_ns=msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec, received_ns=int(t),
-            positions_m=pos, valid=valid & np.isfinite(pos).all(axis=1),
-            latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9))
+        out.append(
+            RecordedSkeleton(
+                stamp_ns=msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec,
+                received_ns=int(t),
+                positions_m=pos,
+                valid=valid & np.isfinite(pos).all(axis=1),
+                latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9,
+            )
+        )
     return out
 
 
@@ -471,11 +784,17 @@ def evaluate_bag(bag, *, gt_topic: str = GT_TOPIC, topic: str = PRED_TOPIC) -> d
         gt, pred = read_skeletons(reader, ts, gt_topic), read_skeletons(reader, ts, topic)
     errors, matched, _ = joint_errors_mm(pred, gt)
     mpjpe = float(np.mean(errors)) if errors.size else float("nan")
-    return {"mpjpe_mm": mpjpe, "matched": matched, "predictions": len(pred), "ground_truth": len(gt),
-            "joints": int(errors.size)}
+    return {
+        "mpjpe_mm": mpjpe,
+        "matched": matched,
+        "predictions": len(pred),
+        "ground_truth": len(gt),
+        "joints": int(errors.size),
+    }
 
 
 # --- CLI --------------------------------------------------------------------------------------
+
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="lt-bag", description=__doc__.split("\n")[0])
@@ -483,33 +802,70 @@ def _parser() -> argparse.ArgumentParser:
 
     def add_convert(p, synthetic):
         p.add_argument("--root", required=True, help="dataset folder (with the labels file)")
-        p.add_argument("--labels", help="labels file (default: <root>/human36m-multiview-labels-GTbboxes.npy)")
-        p.add_argument("--subject", required=not synthetic, help="subject, e.g. S9" + (" (default: the first)" if synthetic else ""))
-        p.add_argument("--action", required=not synthetic, help="action folder, e.g. Directions-1" + (" (default: the first)" if synthetic else ""))
+        p.add_argument(
+            "--labels", help="labels file (default: <root>/human36m-multiview-labels-GTbboxes.npy)"
+        )
+        p.add_argument(
+            "--subject",
+            required=not synthetic,
+            help="subject, e.g. S9" + (" (default: the first)" if synthetic else ""),
+        )
+        p.add_argument(
+            "--action",
+            required=not synthetic,
+            help="action folder, e.g. Directions-1" + (" (default: the first)" if synthetic else ""),
+        )
         p.add_argument("--out", required=True, help="output bag folder (must not exist)")
         p.add_argument("--compressed", action="store_true", help="write the JPEG bytes as CompressedImage")
         p.add_argument("--rate", type=float, default=50.0, help="frame rate of frame_idx (Hz, default 50)")
-        p.add_argument("--undistorted", action="store_true", help="use imageSequence-undistorted, zero distortion")
+        p.add_argument(
+            "--undistorted", action="store_true", help="use imageSequence-undistorted, zero distortion"
+        )
         p.add_argument("--no-progress", action="store_true")
 
     add_convert(sub.add_parser("from-h36m", help="Human3.6M-format subject/action -> bag"), False)
     add_convert(sub.add_parser("from-synthetic", help="lt-synth folder -> bag"), True)
+    p = sub.add_parser("from-video", help="synchronised video files + a calibration -> bag")
+    p.add_argument("--videos", nargs="+", required=True, help="one video file per camera")
+    p.add_argument(
+        "--calibration", required=True, help="calibration file: .toml (Pose2Sim/anipose), .yaml, .qca.txt"
+    )
+    p.add_argument(
+        "--cameras", nargs="+", help="the calibration camera of each video (default: calibration order)"
+    )
+    p.add_argument("--out", required=True, help="output bag folder (must not exist)")
+    p.add_argument("--compressed", action="store_true", help="JPEG CompressedImage instead of rgb8 Image")
+    p.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality with --compressed (default 90)")
+    p.add_argument("--rate", type=float, help="frame rate of the stamps (Hz, default: the videos')")
+    p.add_argument("--max-frames", type=int, help="write at most this many frames")
+    p.add_argument("--no-progress", action="store_true")
     p = sub.add_parser("play", help="publish a bag")
     p.add_argument("--bag", required=True)
     p.add_argument("--rate", type=float, default=1.0, help="speed factor")
     p.add_argument("--loop", action="store_true")
     p.add_argument("--start-offset", type=float, default=0.0, help="seconds into the bag to start at")
-    p.add_argument("--restamp", action="store_true",
-                   help="stamp each frame with the clock when it is published (messages sharing a stamp keep "
-                        "sharing one)")
-    p.add_argument("--wait-subscribers", type=float, default=0.0,
-                   help="wait up to this many seconds for a subscriber on every topic before playing")
+    p.add_argument(
+        "--restamp",
+        action="store_true",
+        help="stamp each frame with the clock when it is published (messages sharing a stamp keep "
+        "sharing one)",
+    )
+    p.add_argument(
+        "--wait-subscribers",
+        type=float,
+        default=0.0,
+        help="wait up to this many seconds for a subscriber on every topic before playing",
+    )
     p = sub.add_parser("record", help="record topics to a bag")
     p.add_argument("--out", required=True)
     p.add_argument("--topics", nargs="+", required=True)
     p.add_argument("--duration", type=float, help="seconds (default: until Ctrl-C)")
-    p.add_argument("--discovery-timeout", type=float, default=10.0,
-                   help="seconds to wait for a publisher of every topic (default 10)")
+    p.add_argument(
+        "--discovery-timeout",
+        type=float,
+        default=10.0,
+        help="seconds to wait for a publisher of every topic (default 10)",
+    )
     p = sub.add_parser("eval", help="MPJPE of recorded skeletons vs ground truth")
     p.add_argument("--bag", required=True)
     p.add_argument("--gt-topic", default=GT_TOPIC)
@@ -524,6 +880,7 @@ def main(argv=None) -> int:
             subject, action = args.subject, args.action
             if args.command == "from-synthetic" and (subject is None or action is None):
                 from lt_core.datasets import h36m_format as fmt
+
                 labels_path = Path(args.labels) if args.labels else Path(args.root) / fmt.LABELS_FILENAME
                 if not Path(args.root).is_dir():
                     raise BagToolError(f"dataset root {args.root} does not exist or is not a folder")
@@ -533,23 +890,57 @@ def main(argv=None) -> int:
                     raise BagToolError(str(exc)) from None
                 subject = subject or labels["subject_names"][0]
                 action = action or labels["action_names"][0]
-            s = write_h36m_bag(args.root, subject, action, args.out, labels_path=args.labels,
-                               compressed=args.compressed, rate=args.rate, undistorted=args.undistorted,
-                               progress=not args.no_progress)
-            print(f"wrote {s['path']}: {s['frames']} frames x {len(s['cameras'])} cameras"
-                  + (f" ({s['missing_images']} images missing)" if s["missing_images"] else ""))
+            s = write_h36m_bag(
+                args.root,
+                subject,
+                action,
+                args.out,
+                labels_path=args.labels,
+                compressed=args.compressed,
+                rate=args.rate,
+                undistorted=args.undistorted,
+                progress=not args.no_progress,
+            )
+            print(
+                f"wrote {s['path']}: {s['frames']} frames x {len(s['cameras'])} cameras"
+                + (f" ({s['missing_images']} images missing)" if s["missing_images"] else "")
+            )
+        elif args.command == "from-video":
+            s = write_video_bag(
+                args.videos,
+                args.calibration,
+                args.out,
+                camera_names=args.cameras,
+                compressed=args.compressed,
+                rate=args.rate,
+                jpeg_quality=args.jpeg_quality,
+                max_frames=args.max_frames,
+                progress=not args.no_progress,
+            )
+            print(
+                f"wrote {s['path']}: {s['frames']} frames x {len(s['cameras'])} cameras at {s['rate']:g} Hz"
+            )
         elif args.command == "play":
-            n = play_bag(args.bag, rate=args.rate, loop=args.loop, start_offset=args.start_offset,
-                         restamp=args.restamp, wait_subscribers=args.wait_subscribers)
+            n = play_bag(
+                args.bag,
+                rate=args.rate,
+                loop=args.loop,
+                start_offset=args.start_offset,
+                restamp=args.restamp,
+                wait_subscribers=args.wait_subscribers,
+            )
             print(f"published {n} messages")
         elif args.command == "record":
-            counts = record_bag(args.out, args.topics, duration=args.duration,
-                                discovery_timeout=args.discovery_timeout)
+            counts = record_bag(
+                args.out, args.topics, duration=args.duration, discovery_timeout=args.discovery_timeout
+            )
             print("recorded " + ", ".join(f"{t}: {n}" for t, n in counts.items()))
         elif args.command == "eval":
             r = evaluate_bag(args.bag, gt_topic=args.gt_topic, topic=args.topic)
-            print(f"MPJPE {r['mpjpe_mm']:.2f} mm over {r['matched']} matched skeletons "
-                  f"({r['predictions']} predictions, {r['ground_truth']} ground truth, {r['joints']} joints)")
+            print(
+                f"MPJPE {r['mpjpe_mm']:.2f} mm over {r['matched']} matched skeletons "
+                f"({r['predictions']} predictions, {r['ground_truth']} ground truth, {r['joints']} joints)"
+            )
     except BagToolError as exc:
         print(f"lt-bag: error: {exc}", file=sys.stderr)
         return 2

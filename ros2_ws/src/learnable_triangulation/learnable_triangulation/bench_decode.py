@@ -72,11 +72,17 @@ def time_decoding(sets: list[list], threads: int, repeats: int) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bench_decode", description=__doc__.split("\n")[0])
-    ap.add_argument("--bag", type=Path, help="bag with image topics (default: the demo's JPEG bag, made if needed)")
-    ap.add_argument("--out", type=Path, default=Path("out/demo"), help="the demo's folder, for the default bag")
+    ap.add_argument(
+        "--bag", type=Path, help="bag with image topics (default: the demo's JPEG bag, made if needed)"
+    )
+    ap.add_argument(
+        "--out", type=Path, default=Path("out/demo"), help="the demo's folder, for the default bag"
+    )
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2, 4], help="pool sizes (default 1 2 4)")
     ap.add_argument("--sets", type=int, default=20, help="image sets timed (default 20)")
-    ap.add_argument("--repeats", type=int, default=7, help="passes over the sets (default 7; the median is reported)")
+    ap.add_argument(
+        "--repeats", type=int, default=7, help="passes over the sets (default 7; the median is reported)"
+    )
     args = ap.parse_args(argv)
     if min(args.threads) < 1 or args.sets < 1 or args.repeats < 1:
         ap.error("--threads, --sets and --repeats must be positive")

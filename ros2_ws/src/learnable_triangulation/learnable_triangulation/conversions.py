@@ -1,8 +1,12 @@
 """Conversions between ROS messages and lt_core / numpy types (the package's ROS boundary).
 
-This module is the one place where lengths change unit: lt_core works in the unit of its cameras
-(often millimetres), every message this package publishes is in metres (REP-103). All unit
-changes go through ``lt_core.units`` here; nothing else in the package scales coordinates.
+Units are converted once, at this boundary: lt_core works in the model's unit (millimetres for
+every preset), messages are in metres (REP-103). Cameras from CameraInfo and rigs are converted
+to the model's unit when the node builds them (``Camera.with_unit``); results to metres only
+here, in the functions that build messages. All unit changes go through ``lt_core.units``.
+
+Per-view statuses (``lt_core.pipeline.ViewStatus``) map to CameraContribution states and
+diagnostic levels in one table, ``VIEW_STATUS_ROS``.
 
 Images
     ``image_to_numpy`` decodes ``sensor_msgs/Image`` without cv_bridge (absent from pip-based
@@ -28,26 +32,33 @@ import math
 import numbers
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Executor
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
-from lt_core.camera.model import Camera, CameraError
-from lt_core.skeleton import BONES
-from lt_core.sync import NS_PER_S, stamp_ns
-from lt_core.units import from_metres, to_metres
-from lt_msgs.msg import CameraCalibration, CameraContribution, CameraRig, Skeleton3D
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from learnable_triangulation.set_processor import View
+from lt_core.camera.model import Camera, CameraError
+from lt_core.pipeline import ViewStatus
+from lt_core.skeleton import BONES
+from lt_core.sync import NS_PER_S, stamp_ns
+from lt_core.units import from_metres, to_metres
+from lt_msgs.msg import CameraCalibration, CameraContribution, CameraRig, Skeleton3D
+
 __all__ = [
     "ImageConversionError",
     "SUPPORTED_ENCODINGS",
-    "VIEW_STATES",
+    "VIEW_STATUS_ROS",
     "image_to_numpy",
     "compressed_image_to_numpy",
+    "decode_images",
+    "decode_views",
     "numpy_to_image",
     "numpy_to_compressed",
     "camera_info_to_dict",
@@ -112,7 +123,9 @@ def _byte_view(data) -> np.ndarray:
 
 
 def _unsupported(encoding) -> ImageConversionError:
-    return ImageConversionError(f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
+    return ImageConversionError(
+        f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})"
+    )
 
 
 def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
@@ -138,8 +151,9 @@ def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
         raise ImageConversionError(f"{encoding} image has zero size ({width}x{height})")
     row = width * bpp
     if step < row:
-        raise ImageConversionError(f"{encoding} image {width}x{height}: step {step} is less than "
-                                   f"width * {bpp} = {row} bytes")
+        raise ImageConversionError(
+            f"{encoding} image {width}x{height}: step {step} is less than width * {bpp} = {row} bytes"
+        )
     if bpp == 2 and width % 2:
         # 4:2:2 shares one chroma pair between two horizontal pixels.
         raise ImageConversionError(f"{encoding} image has odd width {width}: YUV 4:2:2 needs an even width")
@@ -147,8 +161,10 @@ def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
     expected = step * height
     if data.size != expected:
         what = "truncated" if data.size < expected else "too long"
-        raise ImageConversionError(f"{encoding} image {width}x{height}, step {step}: data is {what}, "
-                                   f"{data.size} bytes instead of step * height = {expected}")
+        raise ImageConversionError(
+            f"{encoding} image {width}x{height}, step {step}: data is {what}, "
+            f"{data.size} bytes instead of step * height = {expected}"
+        )
     rows = data.reshape(height, step)[:, :row]
     if bpp == 1:
         img = rows
@@ -183,11 +199,14 @@ def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
         # ANYCOLOR keeps grey images single-channel; without ANYDEPTH the result is 8 bit.
         img = cv2.imdecode(data, cv2.IMREAD_ANYCOLOR)
     except cv2.error as exc:
-        raise ImageConversionError(f"compressed image (format {msg.format!r}, {data.size} bytes) "
-                                   f"could not be decoded: {exc}") from None
+        raise ImageConversionError(
+            f"compressed image (format {msg.format!r}, {data.size} bytes) could not be decoded: {exc}"
+        ) from None
     if img is None or img.size == 0:
-        raise ImageConversionError(f"compressed image (format {msg.format!r}, {data.size} bytes) "
-                                   "could not be decoded: corrupt or unsupported data")
+        raise ImageConversionError(
+            f"compressed image (format {msg.format!r}, {data.size} bytes) "
+            "could not be decoded: corrupt or unsupported data"
+        )
     if img.ndim == 2:
         return img, "mono"
     if img.shape[2] == 4:
@@ -197,8 +216,9 @@ def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
     raise ImageConversionError(f"compressed image (format {msg.format!r}) decoded to {img.shape[2]} channels")
 
 
-def decode_images(msgs: Sequence[Image | CompressedImage],
-                  pool: Executor | None = None) -> list[tuple[np.ndarray, str] | ImageConversionError]:
+def decode_images(
+    msgs: Sequence[Image | CompressedImage], pool: Executor | None = None
+) -> list[tuple[np.ndarray, str] | ImageConversionError]:
     """Decode a set's images, side by side on ``pool`` (a ``concurrent.futures`` executor) if given.
 
     Returns, per message in order, ``(image, channel order)`` as ``image_to_numpy`` /
@@ -213,6 +233,40 @@ def _decode_or_error(msg: Image | CompressedImage) -> tuple[np.ndarray, str] | I
         return compressed_image_to_numpy(msg) if isinstance(msg, CompressedImage) else image_to_numpy(msg)
     except ImageConversionError as exc:
         return exc
+
+
+def decode_views(
+    msgs: Sequence[Image | CompressedImage | None],
+    cameras: Sequence[Camera | None],
+    absent: Sequence[ViewStatus],
+    pool: Executor | None = None,
+) -> list[View]:
+    """A set's ``set_processor.View``s, one per camera: its decoded image and camera.
+
+    Args:
+        msgs: per camera its image message, None where the set has none.
+        cameras: per camera its calibration, None where it has no usable one: such an image is
+            not decoded (nothing could use it) and the view is bad_calibration.
+        absent: per camera the status of a view without message (missing or stale).
+        pool: decodes the images side by side (see ``decode_images``).
+
+    An image that cannot be decoded gives a bad_image view whose reason is the error.
+    """
+    views: list[View | None] = [None] * len(msgs)
+    wanted = []
+    for i, (msg, camera) in enumerate(zip(msgs, cameras, strict=True)):
+        if msg is None:
+            views[i] = View.unusable(absent[i], camera=camera)
+        elif camera is None:
+            views[i] = View.unusable(ViewStatus.BAD_CALIBRATION)
+        else:
+            wanted.append(i)
+    for i, out in zip(wanted, decode_images([msgs[i] for i in wanted], pool)):
+        if isinstance(out, ImageConversionError):
+            views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(out), camera=cameras[i])
+        else:
+            views[i] = View(image=out[0], camera=cameras[i], order=out[1])
+    return views
 
 
 def _header(header: Header | None) -> Header:
@@ -235,8 +289,9 @@ def numpy_to_image(array: np.ndarray, encoding: str, header: Header | None = Non
         raise ImageConversionError(f"numpy_to_image needs a uint8 array, got {array.dtype}")
     if bpp == 2 and array.ndim == 3 and array.shape[2] == 3:
         if array.shape[1] % 2:
-            raise ImageConversionError(f"{encoding} image has odd width {array.shape[1]}: "
-                                       "YUV 4:2:2 needs an even width")
+            raise ImageConversionError(
+                f"{encoding} image has odd width {array.shape[1]}: YUV 4:2:2 needs an even width"
+            )
         array = cv2.cvtColor(np.ascontiguousarray(array), _RGB_TO_YUV[encoding])
     expected = "(H, W)" if bpp == 1 else f"(H, W, {bpp})"
     shape_ok = array.ndim == 2 if bpp == 1 else (array.ndim == 3 and array.shape[2] == bpp)
@@ -254,8 +309,9 @@ def numpy_to_image(array: np.ndarray, encoding: str, header: Header | None = Non
     return msg
 
 
-def numpy_to_compressed(array_bgr: np.ndarray, format: str = "jpeg", quality: int = 90,
-                        header: Header | None = None) -> CompressedImage:
+def numpy_to_compressed(
+    array_bgr: np.ndarray, format: str = "jpeg", quality: int = 90, header: Header | None = None
+) -> CompressedImage:
     """Encode a uint8 (H, W, 3) BGR or (H, W) grey array as a ``sensor_msgs/CompressedImage``.
 
     ``format``: "jpeg" (``quality`` 0..100) or "png" (``quality`` ignored); written into the
@@ -271,8 +327,10 @@ def numpy_to_compressed(array_bgr: np.ndarray, format: str = "jpeg", quality: in
     array_bgr = np.asarray(array_bgr)
     grey_or_bgr = array_bgr.ndim == 2 or (array_bgr.ndim == 3 and array_bgr.shape[2] == 3)
     if array_bgr.dtype != np.uint8 or not grey_or_bgr or array_bgr.size == 0:
-        raise ImageConversionError(f"numpy_to_compressed needs a non-empty uint8 (H, W, 3) or (H, W) array, "
-                                   f"got {array_bgr.dtype} {array_bgr.shape}")
+        raise ImageConversionError(
+            f"numpy_to_compressed needs a non-empty uint8 (H, W, 3) or (H, W) array, "
+            f"got {array_bgr.dtype} {array_bgr.shape}"
+        )
     ok, buf = cv2.imencode(ext, array_bgr, params)
     if not ok:
         raise ImageConversionError(f"OpenCV could not encode a {array_bgr.shape} image as {format}")
@@ -309,15 +367,17 @@ def camera_info_to_dict(msg: CameraInfo) -> dict:
     }
 
 
-def camera_from_camera_info(msg: CameraInfo, *, name: str = "", R=None, t=None, unit: str = "m",
-                            use_rectified: bool = False) -> Camera:
+def camera_from_camera_info(
+    msg: CameraInfo, *, name: str = "", R=None, t=None, unit: str = "m", use_rectified: bool = False
+) -> Camera:
     """lt_core ``Camera`` of the images that come with ``msg``.
 
     ``R``, ``t``: world-to-camera pose of the raw optical frame, ``t`` in ``unit`` (default: the
     world is the optical frame). Invalid calibrations raise lt_core's ``CameraError``.
     """
-    return Camera.from_camera_info(camera_info_to_dict(msg), R=R, t=t, name=name, unit=unit,
-                                   use_rectified=use_rectified)
+    return Camera.from_camera_info(
+        camera_info_to_dict(msg), R=R, t=t, name=name, unit=unit, use_rectified=use_rectified
+    )
 
 
 def camera_to_camera_info(camera: Camera, header: Header | None = None) -> CameraInfo:
@@ -379,13 +439,17 @@ def quaternion_to_rotation(x: float, y: float, z: float, w: float) -> np.ndarray
     q = np.array([x, y, z, w], dtype=np.float64)
     n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else float("nan")
     if not math.isfinite(n) or abs(n - 1.0) > _QUATERNION_NORM_TOL:
-        raise CameraError(f"orientation quaternion (x, y, z, w) = {q.tolist()} is not a unit quaternion (norm {n})")
+        raise CameraError(
+            f"orientation quaternion (x, y, z, w) = {q.tolist()} is not a unit quaternion (norm {n})"
+        )
     x, y, z, w = q / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def rig_to_cameras(msg: CameraRig, unit: str = "m") -> dict[str, Camera]:
@@ -412,8 +476,11 @@ def rig_to_cameras(msg: CameraRig, unit: str = "m") -> dict[str, Camera]:
     return cameras
 
 
-def cameras_to_rig(cameras: Mapping[str, Camera] | Iterable[Camera], header: Header,
-                   optical_frame: str = "{name}_optical_frame") -> CameraRig:
+def cameras_to_rig(
+    cameras: Mapping[str, Camera] | Iterable[Camera],
+    header: Header,
+    optical_frame: str = "{name}_optical_frame",
+) -> CameraRig:
     """``lt_msgs/CameraRig`` of cameras (a name -> Camera mapping, or Cameras named by ``.name``).
 
     ``header.frame_id`` is the world frame the cameras' poses are given in; each
@@ -476,16 +543,25 @@ def ns_to_duration(ns: int) -> Duration:
 
 # --- pose results -----------------------------------------------------------------------------
 
-# PoseResult.view_status -> CameraContribution.state. "no_person" and "not_used" describe a
-# healthy camera whose image just did not contribute: STATE_OK with used = False.
-VIEW_STATES: dict[str, int] = {
-    "ok": CameraContribution.STATE_OK,
-    "missing": CameraContribution.STATE_MISSING,
-    "bad_image": CameraContribution.STATE_BAD_IMAGE,
-    "no_person": CameraContribution.STATE_OK,
-    "not_used": CameraContribution.STATE_OK,
-    "stale": CameraContribution.STATE_STALE,
-    "bad_calibration": CameraContribution.STATE_BAD_CALIBRATION,
+
+class ViewStatusRos(NamedTuple):
+    """How one ``ViewStatus`` shows in ROS messages."""
+
+    state: int  # lt_msgs/CameraContribution STATE_* of the view in a Skeleton3D
+    level: bytes  # diagnostic_msgs/DiagnosticStatus level of a camera in that state
+
+
+# The one table from lt_core's ViewStatus to the ROS side (a camera that cannot deliver, or
+# whose calibration is unusable, is an error; one whose images are late or broken a warning).
+VIEW_STATUS_ROS: dict[ViewStatus, ViewStatusRos] = {
+    ViewStatus.OK: ViewStatusRos(CameraContribution.STATE_OK, DiagnosticStatus.OK),
+    ViewStatus.MISSING: ViewStatusRos(CameraContribution.STATE_MISSING, DiagnosticStatus.ERROR),
+    ViewStatus.STALE: ViewStatusRos(CameraContribution.STATE_STALE, DiagnosticStatus.WARN),
+    ViewStatus.BAD_CALIBRATION: ViewStatusRos(
+        CameraContribution.STATE_BAD_CALIBRATION, DiagnosticStatus.ERROR
+    ),
+    ViewStatus.BAD_IMAGE: ViewStatusRos(CameraContribution.STATE_BAD_IMAGE, DiagnosticStatus.WARN),
+    ViewStatus.NO_PERSON: ViewStatusRos(CameraContribution.STATE_NO_PERSON, DiagnosticStatus.OK),
 }
 
 
@@ -526,16 +602,22 @@ def pose_result_to_pose_array(result, header: Header) -> PoseArray:
     return msg
 
 
-def pose_result_to_skeleton(result, header: Header, camera_names: Sequence[str], model_name: str | None = None,
-                            latency_ns: int = 0, states: Mapping[str, int] | None = None) -> Skeleton3D:
+def pose_result_to_skeleton(
+    result,
+    header: Header,
+    camera_names: Sequence[str],
+    model_name: str | None = None,
+    latency_ns: int = 0,
+    states: Mapping[str, int] | None = None,
+) -> Skeleton3D:
     """``lt_msgs/Skeleton3D`` of a ``PoseResult``.
 
     Args:
         camera_names: one name per view of the result, in view order.
         model_name: preset name for the ``model`` field (default ``result.model``).
         latency_ns: from the input stamp to publication.
-        states: optional per-camera STATE_* overrides for what only the node knows
-            (e.g. STATE_BAD_CALIBRATION, STATE_STALE).
+        states: optional per-camera STATE_* overrides of the ones ``VIEW_STATUS_ROS`` gives
+            ``result.view_status``.
     """
     names = list(camera_names)
     statuses = list(result.view_status)
@@ -548,7 +630,9 @@ def pose_result_to_skeleton(result, header: Header, camera_names: Sequence[str],
     used = np.asarray(result.view_used, dtype=bool).reshape(-1)
     errors = np.asarray(result.reprojection_errors, dtype=np.float64).reshape(-1)
     if used.shape[0] != len(names) or errors.shape[0] != len(names):
-        raise ValueError(f"result.view_used / reprojection_errors do not have one entry per view ({len(names)})")
+        raise ValueError(
+            f"result.view_used / reprojection_errors do not have one entry per view ({len(names)})"
+        )
     msg = Skeleton3D()
     msg.header = header
     msg.joint_names = joint_names
@@ -561,14 +645,21 @@ def pose_result_to_skeleton(result, header: Header, camera_names: Sequence[str],
     for i, name in enumerate(names):
         if name in overrides:
             state = int(overrides[name])
-        elif statuses[i] in VIEW_STATES:
-            state = VIEW_STATES[statuses[i]]
+        elif statuses[i] in VIEW_STATUS_ROS:
+            state = VIEW_STATUS_ROS[ViewStatus(statuses[i])].state
         else:
-            raise ValueError(f"camera {name!r}: unknown view status {statuses[i]!r} (known: {sorted(VIEW_STATES)})")
-        msg.cameras.append(CameraContribution(
-            name=name, used=bool(used[i]), state=state,
-            mean_reprojection_error=float(errors[i]) if used[i] else float("nan"),
-        ))
+            raise ValueError(
+                f"camera {name!r}: unknown view status {statuses[i]!r} "
+                f"(known: {[str(s) for s in VIEW_STATUS_ROS]})"
+            )
+        msg.cameras.append(
+            CameraContribution(
+                name=name,
+                used=bool(used[i]),
+                state=state,
+                mean_reprojection_error=float(errors[i]) if used[i] else float("nan"),
+            )
+        )
     msg.latency = ns_to_duration(int(latency_ns))
     return msg
 
@@ -579,9 +670,16 @@ def confidence_color(confidence: float, alpha: float = 1.0) -> ColorRGBA:
     return ColorRGBA(r=min(1.0, 2.0 * (1.0 - c)), g=min(1.0, 2.0 * c), b=0.0, a=float(alpha))
 
 
-def pose_result_to_markers(result, header: Header, *, lifetime_s: float = 0.5, namespace: str = "skeleton",
-                           bones: Sequence[tuple[int, int]] = BONES, line_width: float = 0.02,
-                           joint_diameter: float = 0.05) -> MarkerArray:
+def pose_result_to_markers(
+    result,
+    header: Header,
+    *,
+    lifetime_s: float = 0.5,
+    namespace: str = "skeleton",
+    bones: Sequence[tuple[int, int]] = BONES,
+    line_width: float = 0.02,
+    joint_diameter: float = 0.05,
+) -> MarkerArray:
     """RViz markers of a skeleton, metres: id 0 a LINE_LIST of the bones whose two joints are
     valid, id 1 a SPHERE_LIST of the valid joints, per-point colours from the joint confidences
     (a bone's ends take their joints' colours).

@@ -42,12 +42,15 @@ PACKAGE = "learnable_triangulation"
 SKELETON_TOPIC = bag_tools.PRED_TOPIC
 DIAGNOSTICS_TOPIC = "/diagnostics"
 DEFAULT_DOMAIN_ID = 73  # not 0: the demo must not talk to a robot's cameras on the default domain
-DEFAULT_TRANSPORT = "compressed"  # JPEG: 10x fewer bytes through DDS; the node decodes only the sets it processes
+DEFAULT_TRANSPORT = (
+    "compressed"  # JPEG: 10x fewer bytes through DDS; the node decodes only the sets it processes
+)
 DEFAULT_THREADS = 1  # the node's torch threads in the demo: the player and DDS need the other core
 DEFAULT_DECODE_THREADS = 1  # decoding in the worker thread (see the README benchmarks)
 
 
 # --- files the demo needs (repository checkout or installed package) -----------------------
+
 
 def config_file(name: str) -> Path:
     """``config/<name>`` of the repository (source or --symlink-install), else the package share."""
@@ -69,14 +72,21 @@ def config_file(name: str) -> Path:
 
 # --- processes ------------------------------------------------------------------------------
 
+
 class ManagedProcess:
     """A child process in its own session, output to a log file, stopped like Ctrl-C would."""
 
     def __init__(self, name: str, args: list[str], log_path: Path, env: dict):
         self.name, self.log_path = name, log_path
         self._log = open(log_path, "wb")
-        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, env=env,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        self.proc = subprocess.Popen(
+            args,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
 
     @property
     def pid(self) -> int:
@@ -119,20 +129,12 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
-def default_precision() -> str:
-    """bf16 where the CPU computes it natively (AVX512-BF16 / AMX: about 2x faster here), else fp32."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return "fp32"
-    return "bf16" if ("avx512_bf16" in flags or "amx_bf16" in flags) else "fp32"
-
-
 class DemoError(RuntimeError):
     """A step of the demo failed; the message says which and where its log is."""
 
 
 # --- data -----------------------------------------------------------------------------------
+
 
 def prepare_data(out: Path, frames: int, seed: int, progress: bool = True) -> Path:
     """The rendered held-out clip (reused when a previous run made the same one)."""
@@ -143,8 +145,17 @@ def prepare_data(out: Path, frames: int, seed: int, progress: bool = True) -> Pa
     if manifest.is_file():
         return root
     print(f"[demo] rendering {frames} frames of the held-out motion 01_03 in the Human3.6M rig -> {root}")
-    generate_dataset(root, motion="01_03", frames=frames, every_nth=2, rig="h36m", num_rigs=1, seed=seed,
-                     overwrite=root.exists(), progress=progress)
+    generate_dataset(
+        root,
+        motion="01_03",
+        frames=frames,
+        every_nth=2,
+        rig="h36m",
+        num_rigs=1,
+        seed=seed,
+        overwrite=root.exists(),
+        progress=progress,
+    )
     return root
 
 
@@ -163,12 +174,20 @@ def prepare_bag(root: Path, progress: bool = True, transport: str = "raw") -> tu
 
             shutil.rmtree(bag)
         print(f"[demo] writing the bag {bag}")
-        bag_tools.write_h36m_bag(root, labels["subject_names"][0], labels["action_names"][0], bag, rate=50.0,
-                                 compressed=transport == "compressed", progress=progress)
+        bag_tools.write_h36m_bag(
+            root,
+            labels["subject_names"][0],
+            labels["action_names"][0],
+            bag,
+            rate=50.0,
+            compressed=transport == "compressed",
+            progress=progress,
+        )
     return bag, cameras
 
 
 # --- the ROS session ------------------------------------------------------------------------
+
 
 @dataclass
 class Session:
@@ -182,38 +201,76 @@ class Session:
 
 def ros_env(run_dir: Path, domain_id: int) -> dict:
     env = dict(os.environ)
-    env.update({
-        "ROS_DOMAIN_ID": str(domain_id),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "ROS_LOG_DIR": str(run_dir / "ros_log"),
-        "RCUTILS_COLORIZED_OUTPUT": "0",
-        "PYTHONUNBUFFERED": "1",
-    })
+    env.update(
+        {
+            "ROS_DOMAIN_ID": str(domain_id),
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "ROS_LOG_DIR": str(run_dir / "ros_log"),
+            "RCUTILS_COLORIZED_OUTPUT": "0",
+            "PYTHONUNBUFFERED": "1",
+        }
+    )
     env.pop("ROS_STATIC_PEERS", None)
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_profile.xml")))
     return env
 
 
-def write_node_params(path: Path, cameras: list[str], model: str, precision: str, weights: str,
-                      num_threads: int = 0, transport: str = "raw", decode_threads: int = 1) -> Path:
+def write_node_params(
+    path: Path,
+    cameras: list[str],
+    model: str,
+    precision: str,
+    weights: str,
+    num_threads: int = 0,
+    transport: str = "raw",
+    decode_threads: int = 1,
+) -> Path:
     import yaml
 
-    params = {"cameras": cameras, "model": model, "precision": precision, "weights": weights,
-              "num_threads": num_threads, "decode_threads": decode_threads, "image_transport": transport,
-              "rig_topic": bag_tools.RIG_TOPIC, "rig_file": ""}
+    params = {
+        "cameras": cameras,
+        "model": model,
+        "precision": precision,
+        "weights": weights,
+        "num_threads": num_threads,
+        "decode_threads": decode_threads,
+        "image_transport": transport,
+        "rig_topic": bag_tools.RIG_TOPIC,
+        "rig_file": "",
+    }
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
     return path
 
 
-def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, precision: str, weights: str,
-                domain_id: int, duration: float | None, rate: float = 1.0, num_threads: int = 0,
-                transport: str = "raw", decode_threads: int = 1) -> Session:
+def run_session(
+    bag: Path,
+    cameras: list[str],
+    run_dir: Path,
+    *,
+    model: str,
+    precision: str,
+    weights: str,
+    domain_id: int,
+    duration: float | None,
+    rate: float = 1.0,
+    num_threads: int = 0,
+    transport: str = "raw",
+    decode_threads: int = 1,
+) -> Session:
     """Node + recorder + player as separate processes; every process is stopped on the way out."""
     env = ros_env(run_dir, domain_id)
     py = sys.executable
-    params = write_node_params(run_dir / "node_params.yaml", cameras, model, precision, weights, num_threads,
-                               transport, decode_threads)
+    params = write_node_params(
+        run_dir / "node_params.yaml",
+        cameras,
+        model,
+        precision,
+        weights,
+        num_threads,
+        transport,
+        decode_threads,
+    )
     session = Session(run_dir=run_dir, recorded=run_dir / "recorded", duration=duration)
     procs: dict[str, ManagedProcess] = {}
 
@@ -225,19 +282,57 @@ def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, pre
         for name in names:
             p = procs[name]
             if not p.running():
-                raise DemoError(f"{name} exited with code {p.proc.returncode}; its log ({p.log_path}) ends with:\n"
-                                f"{p.tail()}")
+                raise DemoError(
+                    f"{name} exited with code {p.proc.returncode}; its log ({p.log_path}) ends with:\n"
+                    f"{p.tail()}"
+                )
 
     try:
-        node = start("node", ["-m", f"{PACKAGE}.node", "--ros-args", "--params-file",
-                              str(config_file("triangulation_node.yaml")), "--params-file", str(params)])
+        node = start(
+            "node",
+            [
+                "-m",
+                f"{PACKAGE}.node",
+                "--ros-args",
+                "--params-file",
+                str(config_file("triangulation_node.yaml")),
+                "--params-file",
+                str(params),
+            ],
+        )
         session.node_log = node.log_path
-        start("recorder", ["-m", f"{PACKAGE}.bag_tools", "record", "--out", str(session.recorded),
-                           "--discovery-timeout", "120", "--topics", SKELETON_TOPIC, bag_tools.GT_TOPIC,
-                           DIAGNOSTICS_TOPIC])
-        player = start("player", ["-m", f"{PACKAGE}.bag_tools", "play", "--bag", str(bag), "--restamp",
-                                  "--rate", str(rate), "--wait-subscribers", "120",
-                                  *(["--loop"] if duration else [])])
+        start(
+            "recorder",
+            [
+                "-m",
+                f"{PACKAGE}.bag_tools",
+                "record",
+                "--out",
+                str(session.recorded),
+                "--discovery-timeout",
+                "120",
+                "--topics",
+                SKELETON_TOPIC,
+                bag_tools.GT_TOPIC,
+                DIAGNOSTICS_TOPIC,
+            ],
+        )
+        player = start(
+            "player",
+            [
+                "-m",
+                f"{PACKAGE}.bag_tools",
+                "play",
+                "--bag",
+                str(bag),
+                "--restamp",
+                "--rate",
+                str(rate),
+                "--wait-subscribers",
+                "120",
+                *(["--loop"] if duration else []),
+            ],
+        )
         print(f"[demo] node, recorder and player started (ROS_DOMAIN_ID={domain_id}); logs in {run_dir}")
         t0 = time.monotonic()
         next_sample = t0
@@ -271,6 +366,7 @@ def run_session(bag: Path, cameras: list[str], run_dir: Path, *, model: str, pre
 
 # --- results --------------------------------------------------------------------------------
 
+
 def read_recording(path: Path) -> dict:
     """The recorded skeletons, the ground truth (by stamp) and the node's last pipeline counters."""
     from rosbags.rosbag2 import Reader
@@ -295,6 +391,21 @@ def _number(value: str) -> float:
         return float("nan")
 
 
+def lost_outputs(skeletons: list, pipeline: dict) -> float:
+    """Skeletons the node published that the recorder lacks: the node's last diagnostics count
+    what it published up to an input stamp, so only the recorded skeletons up to that stamp are
+    compared (a diagnostics message older than the last skeletons cannot make the count negative).
+    NaN without those counters."""
+    published = _number(pipeline.get("outputs_published"))
+    last_stamp = _number(pipeline.get("last_output_stamp_ns"))
+    if not np.isfinite(published):
+        return float("nan")
+    if not np.isfinite(last_stamp):
+        return published  # no stamp: nothing was published when the counters were sent
+    recorded = sum(1 for s in skeletons if s.stamp_ns <= int(pipeline["last_output_stamp_ns"]))
+    return published - recorded
+
+
 def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
     """Accuracy over every skeleton; rate and latency over those stamped ``warmup_s`` or more after
     the first image (the first frames pay one-time costs: undistortion maps, allocator warm-up)."""
@@ -315,14 +426,16 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "matched_with_truth": frames_valid,
         "mpjpe_mm": float(np.mean(errors)) if errors.size else float("nan"),
         "output_rate_hz": (len(sk) - 1) / span if span and span > 0 else float("nan"),
-        "latency_ms": {"mean": float(np.mean(latency)) if len(latency) else float("nan"),
-                       "p50": float(np.percentile(latency, 50)) if len(latency) else float("nan"),
-                       "p95": float(np.percentile(latency, 95)) if len(latency) else float("nan"),
-                       "max": float(np.max(latency)) if len(latency) else float("nan")},
+        "latency_ms": {
+            "mean": float(np.mean(latency)) if len(latency) else float("nan"),
+            "p50": float(np.percentile(latency, 50)) if len(latency) else float("nan"),
+            "p95": float(np.percentile(latency, 95)) if len(latency) else float("nan"),
+            "max": float(np.max(latency)) if len(latency) else float("nan"),
+        },
         "sets_received": _number(pipe.get("sets_received")),
         "sets_processed": processed,
         "sets_dropped": _number(pipe.get("sets_dropped")),
-        "lost_outputs": processed - len(everything) if np.isfinite(processed) else float("nan"),
+        "lost_outputs": lost_outputs(everything, pipe),
         "played_s": round(session.played_s, 1),
         "node_threads": _number(pipe.get("threads")),
     }
@@ -330,14 +443,21 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         t = np.array([a for a, _ in rss])
         m = np.array([b for _, b in rss])
         slope = float(np.polyfit(t, m, 1)[0] * 60.0) if len(rss) > 2 and np.ptp(t) > 0 else float("nan")
-        out["node_rss_mb"] = {"first": float(m[0]), "last": float(m[-1]), "max": float(m.max()),
-                              "slope_mb_per_min": slope, "samples": len(rss), "after_s": warmup_s}
+        out["node_rss_mb"] = {
+            "first": float(m[0]),
+            "last": float(m[-1]),
+            "max": float(m.max()),
+            "slope_mb_per_min": slope,
+            "samples": len(rss),
+            "after_s": warmup_s,
+        }
     return out
 
 
 def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> list[Path]:
     """PNG (a middle frame: views + 3D) and GIF (the clip), from the recording and the images."""
     import cv2
+
     from lt_core.camera import cameras_from_h36m_labels
     from lt_core.datasets import h36m_format as fmt
     from lt_core.tools.visualize import overlay_views, save_figure, save_gif
@@ -367,20 +487,39 @@ def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> li
         for c in names:
             img = cv2.imread(str(fmt.image_path(root, subject, action, c, int(rows["frame_idx"][r]))))
             if img is None:
-                raise DemoError(f"cannot read the image of camera {c}, frame {int(rows['frame_idx'][r])} in {root}")
+                raise DemoError(
+                    f"cannot read the image of camera {c}, frame {int(rows['frame_idx'][r])} in {root}"
+                )
             images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-        return overlay_views(images, [cams[c] for c in names], mm(s), truth_rows[r], valid=s.valid,
-                             tile_width=width, labels=[bag_tools.ros_camera_name(c) for c in names]), r
+        return overlay_views(
+            images,
+            [cams[c] for c in names],
+            mm(s),
+            truth_rows[r],
+            valid=s.valid,
+            tile_width=width,
+            labels=[bag_tools.ros_camera_name(c) for c in names],
+        ), r
 
     paths = []
     middle = shown[len(shown) // 2]
     tiled, r = views(middle, 480)
     err = np.linalg.norm(mm(middle) - truth_rows[r], axis=1)[middle.valid].mean()
-    paths.append(save_figure(run_dir / "demo.png", tiled, mm(middle), truth_rows[r], valid=middle.valid,
-                             title=f"triangulation_node on the held-out motion 01_03 (frame {int(rows['frame_idx'][r])}): "
-                                   f"estimate orange, truth white/grey, {err:.0f} mm"))
+    paths.append(
+        save_figure(
+            run_dir / "demo.png",
+            tiled,
+            mm(middle),
+            truth_rows[r],
+            valid=middle.valid,
+            title=f"triangulation_node on the held-out motion 01_03 (frame {int(rows['frame_idx'][r])}): "
+            f"estimate orange, truth white/grey, {err:.0f} mm",
+        )
+    )
     step = max(1, len(shown) // gif_frames)
-    paths.append(save_gif([views(s, 240)[0] for s in shown[::step][:gif_frames]], run_dir / "demo.gif", fps=8))
+    paths.append(
+        save_gif([views(s, 240)[0] for s in shown[::step][:gif_frames]], run_dir / "demo.gif", fps=8)
+    )
     return paths
 
 
@@ -393,19 +532,27 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
         "",
         "| metric | value |",
         "|---|---|",
-        f"| MPJPE vs ground truth (valid joints) | {summary['mpjpe_mm']:.1f} mm over {summary['matched_with_truth']} skeletons |",
-        f"| output rate (after the first {summary['steady_state_after_s']:g} s) | {summary['output_rate_hz']:.1f} Hz |",
+        f"| MPJPE vs ground truth (valid joints) | {summary['mpjpe_mm']:.1f} mm "
+        f"over {summary['matched_with_truth']} skeletons |",
+        f"| output rate (after the first {summary['steady_state_after_s']:g} s) | "
+        f"{summary['output_rate_hz']:.1f} Hz |",
         f"| latency, image stamp to publication (after the first {summary['steady_state_after_s']:g} s): "
-        f"mean / p50 / p95 / max | {lat['mean']:.0f} / {lat['p50']:.0f} / {lat['p95']:.0f} / {lat['max']:.0f} ms |",
+        f"mean / p50 / p95 / max | {lat['mean']:.0f} / {lat['p50']:.0f} / {lat['p95']:.0f} / "
+        f"{lat['max']:.0f} ms |",
         f"| latency of the first output (one-time costs) | {summary['first_output_latency_ms']:.0f} ms |",
-        f"| sets received / processed / dropped (newest set wins) | {summary['sets_received']:.0f} / {summary['sets_processed']:.0f} / {summary['sets_dropped']:.0f} |",
-        f"| skeletons published / lost (processed, not published) | {summary['skeletons']} / {summary['lost_outputs']:.0f} |",
+        f"| sets received / processed / dropped (newest set wins) | {summary['sets_received']:.0f} / "
+        f"{summary['sets_processed']:.0f} / {summary['sets_dropped']:.0f} |",
+        f"| skeletons published / lost (processed, not published) | {summary['skeletons']} / "
+        f"{summary['lost_outputs']:.0f} |",
         f"| played | {summary['played_s']:.0f} s |",
     ]
     if "node_rss_mb" in summary:
         m = summary["node_rss_mb"]
-        lines.append(f"| node RSS after {m['after_s']:.0f} s: first / last / max, slope | {m['first']:.0f} / {m['last']:.0f} / "
-                     f"{m['max']:.0f} MB, {m['slope_mb_per_min']:+.2f} MB/min ({m['samples']} samples) |")
+        lines.append(
+            f"| node RSS after {m['after_s']:.0f} s: first / last / max, slope | "
+            f"{m['first']:.0f} / {m['last']:.0f} / "
+            f"{m['max']:.0f} MB, {m['slope_mb_per_min']:+.2f} MB/min ({m['samples']} samples) |"
+        )
     lines += ["", *[f"![{p.name}]({p.name})" for p in pictures if p.suffix in (".png", ".gif")]]
     text = "\n".join(lines) + "\n"
     (run_dir / "report.md").write_text(text)
@@ -414,27 +561,54 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
 
 
 def main(argv=None) -> int:
+    from lt_core.precision import PRECISIONS, resolve_precision
+
     ap = argparse.ArgumentParser(prog="lt-demo", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="working folder (default out/demo)")
     ap.add_argument("--frames", type=int, default=150, help="frames of the clip, at 25 Hz (default 150: 6 s)")
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--model", default="live_alg",
-                    help="node model preset (default live_alg, the node's default: real time on 2 cores; "
-                         "live_vol_softmax is more accurate and about 3x slower)")
-    ap.add_argument("--precision", default=default_precision(), choices=("fp32", "bf16"),
-                    help="node precision (default: bf16 where the CPU has bf16 units, else fp32)")
+    ap.add_argument(
+        "--model",
+        default="live_alg",
+        help="node model preset (default live_alg, the node's default: real time on 2 cores; "
+        "live_vol_softmax is more accurate and about 3x slower)",
+    )
+    ap.add_argument(
+        "--precision",
+        default="auto",
+        choices=PRECISIONS,
+        help="node precision (default auto: bf16 where the CPU has bf16 units, else fp32)",
+    )
     ap.add_argument("--weights", default="", help="node weights ('' = the preset's shipped weights)")
-    ap.add_argument("--threads", type=int, default=DEFAULT_THREADS,
-                    help=f"the node's torch threads (num_threads; default {DEFAULT_THREADS}: the player shares the cores)")
-    ap.add_argument("--decode-threads", type=int, default=DEFAULT_DECODE_THREADS,
-                    help=f"the node's image decoding threads (decode_threads; default {DEFAULT_DECODE_THREADS})")
-    ap.add_argument("--transport", choices=("raw", "compressed"), default=DEFAULT_TRANSPORT,
-                    help=f"images in the bag: raw rgb8 Image or JPEG CompressedImage (default {DEFAULT_TRANSPORT})")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=DEFAULT_THREADS,
+        help=f"the node's torch threads (num_threads; default {DEFAULT_THREADS}: "
+        "the player shares the cores)",
+    )
+    ap.add_argument(
+        "--decode-threads",
+        type=int,
+        default=DEFAULT_DECODE_THREADS,
+        help=f"the node's image decoding threads (decode_threads; default {DEFAULT_DECODE_THREADS})",
+    )
+    ap.add_argument(
+        "--transport",
+        choices=("raw", "compressed"),
+        default=DEFAULT_TRANSPORT,
+        help=f"images in the bag: raw rgb8 Image or JPEG CompressedImage (default {DEFAULT_TRANSPORT})",
+    )
     ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     ap.add_argument("--duration", type=float, help="loop the bag this many seconds (performance run)")
-    ap.add_argument("--warmup", type=float,
-                    help="rate, latency and memory trend after this many seconds (default 1; 30 with --duration)")
-    ap.add_argument("--domain-id", type=int, default=int(os.environ.get("LT_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID)))
+    ap.add_argument(
+        "--warmup",
+        type=float,
+        help="rate, latency and memory trend after this many seconds (default 1; 30 with --duration)",
+    )
+    ap.add_argument(
+        "--domain-id", type=int, default=int(os.environ.get("LT_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID))
+    )
     ap.add_argument("--no-pictures", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
@@ -444,6 +618,8 @@ def main(argv=None) -> int:
         ap.error("--threads must be 0 (torch's default) or positive")
     if args.decode_threads < 1:
         ap.error("--decode-threads must be positive")
+    # Resolved here: the node and the report get the precision that actually runs.
+    args.precision = resolve_precision(args.precision)
     if not 0 <= args.domain_id <= 232:
         ap.error("--domain-id must be 0..232")
     try:
@@ -454,13 +630,32 @@ def main(argv=None) -> int:
         while run_dir.exists():
             run_dir = run_dir.with_name(run_dir.name + "-1")
         run_dir.mkdir(parents=True)
-        settings = {"model": args.model, "precision": args.precision, "weights": args.weights or "(shipped)",
-                    "num_threads": args.threads, "decode_threads": args.decode_threads, "transport": args.transport,
-                    "cameras": len(cameras), "bag": str(bag), "rate": args.rate, "duration_s": args.duration}
-        session = run_session(bag, cameras, run_dir, model=args.model, precision=args.precision, weights=args.weights,
-                              domain_id=args.domain_id, duration=args.duration, rate=args.rate,
-                              num_threads=args.threads, transport=args.transport,
-                              decode_threads=args.decode_threads)
+        settings = {
+            "model": args.model,
+            "precision": args.precision,
+            "weights": args.weights or "(shipped)",
+            "num_threads": args.threads,
+            "decode_threads": args.decode_threads,
+            "transport": args.transport,
+            "cameras": len(cameras),
+            "bag": str(bag),
+            "rate": args.rate,
+            "duration_s": args.duration,
+        }
+        session = run_session(
+            bag,
+            cameras,
+            run_dir,
+            model=args.model,
+            precision=args.precision,
+            weights=args.weights,
+            domain_id=args.domain_id,
+            duration=args.duration,
+            rate=args.rate,
+            num_threads=args.threads,
+            transport=args.transport,
+            decode_threads=args.decode_threads,
+        )
         recording = read_recording(session.recorded)
         warmup = args.warmup if args.warmup is not None else (30.0 if args.duration else 1.0)
         summary = summarize(recording, session, warmup_s=warmup)

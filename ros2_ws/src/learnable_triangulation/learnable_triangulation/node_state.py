@@ -1,15 +1,15 @@
 """The triangulation node's bookkeeping, free of DDS so that it is tested without processes.
 
 - ``NodeSettings`` / ``validate_settings``: the node's parameters, checked all at once (every
-  problem is reported, not only the first) before anything is subscribed.
-- ``resolve_preset``: the ``method`` parameter's rule for choosing a model preset.
+  problem is reported, not only the first) before anything is subscribed; the ``method`` rule
+  is ``lt_core.models.resolve_preset``.
+- ``build_pipeline``: the ``PosePipeline`` those settings ask for.
 - ``CameraMonitor``: per-camera arrival times, rates, stamps, calibration and per-frame problems,
-  and from them each camera's state (ok / missing / stale / bad_calibration / bad_image) and the
-  set of cameras the synchroniser should wait for.
+  and from them each camera's state (a ``lt_core.pipeline.ViewStatus``: ok / missing / stale /
+  bad_calibration / bad_image) and the set of cameras the synchroniser should wait for.
+- ``describe_rebuild``: the log line of a synchroniser rebuilt over other cameras.
 - ``LatestSlot``: the one-item hand-over from the synchroniser callback to the worker thread.
 - ``RateMeter``, ``LatencyStats``: the numbers of the diagnostics.
-- ``expand_result``: a pipeline result over the usable views widened to all configured cameras.
-- ``DiagnosticEntry`` builders: what /diagnostics says, as plain values.
 
 Times given to these classes are ``time.monotonic()`` seconds unless a name says ``_ns`` (ROS
 stamps, integer nanoseconds).
@@ -22,30 +22,24 @@ import math
 import os
 import re
 import threading
+import warnings
 from collections import deque
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-# Camera states, the names used in diagnostics and lt_msgs/CameraContribution (same meanings).
-OK = "ok"
-MISSING = "missing"
-STALE = "stale"
-BAD_CALIBRATION = "bad_calibration"
-BAD_IMAGE = "bad_image"
-CAMERA_STATES = (OK, MISSING, STALE, BAD_CALIBRATION, BAD_IMAGE)
-
-# diagnostic_msgs/DiagnosticStatus levels.
-LEVEL_OK, LEVEL_WARN, LEVEL_ERROR = 0, 1, 2
+from lt_core.models import resolve_preset
+from lt_core.pipeline import ViewStatus
+from lt_core.precision import PRECISIONS
 
 IMAGE_TRANSPORTS = ("raw", "compressed")
-PRECISIONS = ("fp32", "bf16")
-METHODS = ("ransac", "algebraic", "volumetric")
-# The preset chosen within a family (``live``, ``tiny``, ``paper_h36m``) for each method.
-METHOD_SUFFIX = {"algebraic": "alg", "ransac": "ransac", "volumetric": "vol_softmax"}
-_PRESET_SUFFIXES = ("alg_noconf", "alg", "ransac", "vol_softmax", "vol_sum", "vol_conf")
 RIG_SUFFIXES = (".toml", ".yaml", ".yml")
+SYNC_SLOP_PROBLEM = (
+    "sync_slop must be > 0 (message_filters matches a set only when its stamp spread is strictly "
+    "below the slop)"
+)
 
 # A stamp more than this far behind the camera's previous one is a time jump (bag loop, clock
 # reset), not reordering.
@@ -58,43 +52,6 @@ class ConfigError(ValueError):
     def __init__(self, problems: Sequence[str]):
         self.problems = list(problems)
         super().__init__("invalid parameters:\n  - " + "\n  - ".join(self.problems))
-
-
-def preset_family(preset: str) -> str:
-    """``live_vol_sum`` -> ``live``; ``paper_h36m_alg`` -> ``paper_h36m``."""
-    for suffix in _PRESET_SUFFIXES:
-        if preset.endswith("_" + suffix):
-            return preset[: -len(suffix) - 1]
-    return preset
-
-
-def resolve_preset(model: str, method: str, presets: Mapping[str, Any]) -> str:
-    """The model preset to run for the ``model`` and ``method`` parameters.
-
-    Rule: ``method`` empty -> ``model`` itself. Otherwise, if ``model`` already uses that method
-    it is kept (so ``live_vol_sum`` + ``volumetric`` stays ``live_vol_sum``); else the preset of
-    the same family for the method: ``<family>_alg``, ``<family>_ransac`` or
-    ``<family>_vol_softmax`` (``live_vol_softmax`` + ``ransac`` -> ``live_ransac``).
-
-    Args:
-        presets: name -> config with a ``method`` attribute (``lt_core.models.PRESETS``).
-
-    Raises:
-        ValueError: unknown preset or method, or no preset of that family for the method.
-    """
-    if model not in presets:
-        raise ValueError(f"model: unknown preset {model!r}; valid presets: {sorted(presets)}")
-    if not method:
-        return model
-    if method not in METHODS:
-        raise ValueError(f"method must be '' (the preset's own) or one of {METHODS}, got {method!r}")
-    if presets[model].method == method:
-        return model
-    candidate = f"{preset_family(model)}_{METHOD_SUFFIX[method]}"
-    if candidate not in presets:
-        raise ValueError(f"method {method!r}: the family of preset {model!r} has no {method} preset "
-                         f"(looked for {candidate!r}); choose the model preset directly")
-    return candidate
 
 
 def expand_topic(pattern: str, camera: str) -> str:
@@ -117,7 +74,7 @@ class NodeSettings:
     model: str = "live_alg"
     weights: str = ""
     device: str = "cpu"
-    precision: str = "fp32"
+    precision: str = "auto"
     num_threads: int = 0
     decode_threads: int = 1
     method: str = ""
@@ -146,9 +103,12 @@ _FRAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_./-]*$")
 WEIGHTS_RANDOM = "random"  # the weights value that asks for a (seeded) random initialisation
 
 
-def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
-                      shipped_weights: Callable[[str], str | None] = lambda preset: None) -> tuple[NodeSettings, str]:
-    """Check parameter values; returns the settings and the model preset to run.
+def validate_settings(
+    values: Mapping[str, Any],
+    shipped_weights: Callable[[str], str | None] = lambda preset: None,
+) -> tuple[NodeSettings, str]:
+    """Check parameter values; returns the settings and the model preset to run
+    (``lt_core.models.resolve_preset`` of ``model`` and ``method``).
 
     ``weights`` comes back resolved: '' (the default) becomes ``shipped_weights(preset)``, the
     weights the package ships for that preset, or stays '' (random) where it ships none;
@@ -166,7 +126,7 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
 
     cameras = v.get("cameras")
     if cameras is None or isinstance(cameras, str) or len(cameras) == 0:
-        problems.append("cameras is required: a non-empty list of camera names, e.g. cameras:=\"[cam0, cam1]\"")
+        problems.append('cameras is required: a non-empty list of camera names, e.g. cameras:="[cam0, cam1]"')
         cameras = ()
     cameras = tuple(str(c) for c in cameras)
     if any(not c.strip() for c in cameras):
@@ -186,23 +146,31 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
         if not pattern:
             problems.append(f"{name} must not be empty")
         elif "{camera}" not in pattern and len(cameras) > 1:
-            problems.append(f"{name} {pattern!r} has no '{{camera}}' placeholder: all {len(cameras)} cameras would "
-                            "share one topic")
+            problems.append(
+                f"{name} {pattern!r} has no '{{camera}}' placeholder: all {len(cameras)} cameras would "
+                "share one topic"
+            )
         elif pattern.replace("{camera}", "").count("{") or pattern.replace("{camera}", "").count("}"):
             problems.append(f"{name} {pattern!r}: the only placeholder is '{{camera}}'")
     if settings.image_transport not in IMAGE_TRANSPORTS:
-        problems.append(f"image_transport must be one of {IMAGE_TRANSPORTS}, got {settings.image_transport!r}")
+        problems.append(
+            f"image_transport must be one of {IMAGE_TRANSPORTS}, got {settings.image_transport!r}"
+        )
     if not settings.rig_file and not settings.rig_topic:
-        problems.append("no extrinsics: set rig_file (a .toml/.yaml rig) and/or rig_topic (lt_msgs/CameraRig)")
+        problems.append(
+            "no extrinsics: set rig_file (a .toml/.yaml rig) and/or rig_topic (lt_msgs/CameraRig)"
+        )
     if settings.rig_file:
         if not settings.rig_file.lower().endswith(RIG_SUFFIXES):
             problems.append(f"rig_file {settings.rig_file!r} must end in one of {RIG_SUFFIXES}")
         elif not os.path.isfile(settings.rig_file):
             problems.append(f"rig_file {settings.rig_file!r} does not exist")
     if not settings.world_frame or not _FRAME_RE.match(settings.world_frame):
-        problems.append(f"world_frame must be a tf2 frame id (no leading '/', no spaces), got {settings.world_frame!r}")
+        problems.append(
+            f"world_frame must be a tf2 frame id (no leading '/', no spaces), got {settings.world_frame!r}"
+        )
     try:
-        preset = resolve_preset(settings.model, settings.method, presets)
+        preset = resolve_preset(settings.model, settings.method)
     except ValueError as exc:
         problems.append(str(exc))
         preset = settings.model
@@ -211,8 +179,10 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
     elif not settings.weights:
         settings = dataclasses.replace(settings, weights=shipped_weights(preset) or "")
     elif not os.path.isfile(settings.weights):
-        problems.append(f"weights file not found: {settings.weights!r} (weights:='' for the preset's shipped "
-                        f"weights, weights:={WEIGHTS_RANDOM} for a random initialisation)")
+        problems.append(
+            f"weights file not found: {settings.weights!r} (weights:='' for the preset's shipped "
+            f"weights, weights:={WEIGHTS_RANDOM} for a random initialisation)"
+        )
     if settings.pipeline_config and not os.path.isfile(settings.pipeline_config):
         problems.append(f"pipeline_config {settings.pipeline_config!r} does not exist")
     if settings.precision not in PRECISIONS:
@@ -220,30 +190,113 @@ def validate_settings(values: Mapping[str, Any], presets: Mapping[str, Any],
     if not settings.device:
         problems.append("device must not be empty (cpu, cuda, cuda:1, ...)")
 
-    def number(name: str, low: float, high: float = math.inf, *, low_open: bool = False, integer: bool = False):
+    def number(
+        name: str, low: float, high: float = math.inf, *, low_open: bool = False, integer: bool = False
+    ):
         value = getattr(settings, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not isinstance(value, int)):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or (integer and not isinstance(value, int))
+        ):
             problems.append(f"{name} must be {'an integer' if integer else 'a number'}, got {value!r}")
             return
         if not math.isfinite(value) or value < low or (low_open and value == low) or value > high:
             bound = f"> {low}" if low_open else f">= {low}"
-            problems.append(f"{name} must be {bound}" + (f" and <= {high}" if high != math.inf else "") + f", got {value!r}")
+            problems.append(
+                f"{name} must be {bound}"
+                + (f" and <= {high}" if high != math.inf else "")
+                + f", got {value!r}"
+            )
 
     number("min_views", 1, integer=True)
     number("num_threads", 0, integer=True)  # 0: torch's default
     number("decode_threads", 1, integer=True)
-    number("sync_slop", 0.0)
+    if type(settings.sync_slop) in (int, float) and settings.sync_slop == 0:
+        problems.append(SYNC_SLOP_PROBLEM)  # the usual mistake, said in words
+    else:
+        number("sync_slop", 0.0, low_open=True)
     number("sync_queue_size", 1, integer=True)
     number("max_rate", 0.0)
     number("camera_timeout", 0.0, low_open=True)
     number("filter_min_cutoff", 0.0, low_open=True)
     number("filter_beta", 0.0)
     if isinstance(settings.min_views, int) and cameras and settings.min_views > len(cameras):
-        problems.append(f"min_views {settings.min_views} is more than the {len(cameras)} configured camera(s): "
-                        "no skeleton could ever be valid")
+        problems.append(
+            f"min_views {settings.min_views} is more than the {len(cameras)} configured camera(s): "
+            "no skeleton could ever be valid"
+        )
     if problems:
         raise ConfigError(problems)
     return settings, preset
+
+
+def shipped_weights(preset: str) -> str | None:
+    """The weights file lt_core ships for ``preset``, or None."""
+    from lt_core.models.weights import default_weights_path
+
+    try:
+        return str(default_weights_path(preset))
+    except FileNotFoundError:
+        return None
+
+
+def build_pipeline(settings: NodeSettings, preset: str):
+    """The ``lt_core.pipeline.PosePipeline`` of the settings, and the ``pipeline_config`` values
+    the node's parameters override (``"field: old -> new"``, to be logged).
+
+    ``pipeline_config`` (a PipelineConfig YAML) gives the advanced settings; ``model`` (the
+    resolved ``preset``), ``weights``, ``device``, ``precision`` (as given: "auto" is resolved by
+    the pipeline), ``min_views`` and ``num_threads`` always override its values.
+
+    Raises:
+        ConfigError: unreadable config, unknown device, weights missing or not of the preset.
+    """
+    import torch
+
+    from lt_core.pipeline import PipelineConfig, PosePipeline
+
+    try:
+        base = (
+            PipelineConfig.from_yaml(settings.pipeline_config)
+            if settings.pipeline_config
+            else PipelineConfig()
+        )
+    except (OSError, ValueError) as exc:
+        raise ConfigError([f"pipeline_config: {exc}"]) from None
+    node_values = dict(
+        model=preset,
+        weights=settings.weights or None,
+        device=settings.device,
+        precision=settings.precision,
+        min_views=settings.min_views,
+        max_threads=settings.num_threads or base.max_threads,
+    )
+    overridden = []
+    if settings.pipeline_config:
+        overridden = [
+            f"{k}: {getattr(base, k)!r} -> {v!r}" for k, v in node_values.items() if getattr(base, k) != v
+        ]
+    try:
+        device = torch.device(settings.device)
+    except (RuntimeError, ValueError) as exc:
+        raise ConfigError([f"device {settings.device!r} is not a torch device: {exc}"]) from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError([f"device {settings.device!r}: CUDA is not available on this machine"])
+    if not settings.weights:
+        # Random weights, but the same ones every run: reproducible tests and timings.
+        torch.manual_seed(0)
+    try:
+        with warnings.catch_warnings():
+            # The node logs lt_core.precision.precision_warning itself, through ROS logging.
+            warnings.filterwarnings("ignore", message="precision bf16", category=RuntimeWarning)
+            return PosePipeline(dataclasses.replace(base, **node_values)), overridden
+    except FileNotFoundError as exc:
+        raise ConfigError([f"weights: {exc}"]) from None
+    except ValueError as exc:  # WeightsMismatchError, unreadable checkpoints, invalid settings
+        raise ConfigError([f"cannot build the model: {exc}"]) from None
+    except RuntimeError as exc:  # torch: device errors, out of memory
+        raise ConfigError([f"cannot build the model on {settings.device}: {exc}"]) from None
 
 
 class RateMeter:
@@ -350,7 +403,7 @@ class CameraRecord:
     calibration: Any = None  # lt_core Camera in the model's unit, or None
     calibration_problem: str = "no camera_info received yet"
     info_received: int = 0
-    frame_state: str = OK  # from the last set this camera was part of
+    frame_state: ViewStatus = ViewStatus.OK  # from the last set this camera was part of
     frame_problem: str = ""
     frame_time: float | None = None
     stale_since: float | None = None  # first time the stamps looked off (stale after camera_timeout)
@@ -416,17 +469,42 @@ class CameraMonitor:
             for n in names:
                 self.records[n].matched += 1
 
-    def report_frame(self, name: str, state: str, problem: str, now: float) -> None:
-        """What happened to this camera's image in the last processed set."""
+    def report_frame(self, name: str, state: ViewStatus, problem: str, now: float) -> None:
+        """What happened to this camera's image in the last processed set (only bad_image and
+        bad_calibration change the camera's state, for ``timeout`` seconds)."""
         with self._lock:
             rec = self.records[name]
             rec.frame_state, rec.frame_problem, rec.frame_time = state, problem, now
+
+    def report_set(
+        self, names: Sequence[str], had_image: Sequence[bool], outcome, now: float
+    ) -> list[tuple[str, str]]:
+        """Record a processed set (``outcome``: a ``set_processor.SetOutcome`` over ``names``,
+        ``had_image``: per camera whether its image was decoded); returns (camera, warning) for the
+        cameras whose image had a problem (bad image, size not that of its camera_info)."""
+        warnings = []
+        for name, decoded, status, problem in zip(
+            names, had_image, outcome.result.view_status, outcome.problems
+        ):
+            if problem:
+                self.report_frame(name, status, problem, now)
+                what = (
+                    f"bad image, skipped: {problem}"
+                    if status == ViewStatus.BAD_IMAGE
+                    else f"{problem}; camera excluded"
+                )
+                warnings.append((name, f"camera {name}: {what}"))
+            elif decoded:
+                self.report_frame(name, ViewStatus.OK, "", now)
+        return warnings
 
     # -- evaluation ----------------------------------------------------------------------------
     def update(self, now: float) -> None:
         """Re-evaluate staleness (call periodically)."""
         with self._lock:
-            arriving = [r for r in self.records.values() if self._arriving(r, now) and r.last_stamp_ns is not None]
+            arriving = [
+                r for r in self.records.values() if self._arriving(r, now) and r.last_stamp_ns is not None
+            ]
             limit = int(self.timeout * 1e9)
             for rec in self.records.values():
                 if rec not in arriving or len(arriving) < 3:
@@ -458,25 +536,32 @@ class CameraMonitor:
         with self._lock:
             return tuple(n for n, r in self.records.items() if self._arriving(r, now) and not r.stale)
 
-    def state(self, name: str, now: float) -> tuple[str, str]:
+    def state(self, name: str, now: float) -> tuple[ViewStatus, str]:
         """(state, reason) of one camera."""
         with self._lock:
             rec = self.records[name]
             if rec.last_arrival is None:
-                return MISSING, "no image received yet"
+                return ViewStatus.MISSING, "no image received yet"
             silent = now - rec.last_arrival
             if silent > self.timeout:
-                return MISSING, f"no image for {silent:.1f} s (camera_timeout {self.timeout:g} s)"
+                return ViewStatus.MISSING, f"no image for {silent:.1f} s (camera_timeout {self.timeout:g} s)"
             if rec.stale:
-                return STALE, "image stamps are more than camera_timeout away from the other cameras'"
+                return (
+                    ViewStatus.STALE,
+                    "image stamps are more than camera_timeout away from the other cameras'",
+                )
             if rec.calibration is None:
-                return BAD_CALIBRATION, rec.calibration_problem
+                return ViewStatus.BAD_CALIBRATION, rec.calibration_problem
             recent = rec.frame_time is not None and now - rec.frame_time <= self.timeout
-            if recent and rec.frame_state in (BAD_CALIBRATION, BAD_IMAGE):
+            if recent and rec.frame_state in (ViewStatus.BAD_CALIBRATION, ViewStatus.BAD_IMAGE):
                 return rec.frame_state, rec.frame_problem
-            return OK, ""
+            return ViewStatus.OK, ""
 
-    def states(self, now: float) -> dict[str, tuple[str, str]]:
+    def absent_status(self, name: str, now: float) -> ViewStatus:
+        """The status of a camera that has no image in a set: stale if its stamps are off, else missing."""
+        return ViewStatus.STALE if self.state(name, now)[0] == ViewStatus.STALE else ViewStatus.MISSING
+
+    def states(self, now: float) -> dict[str, tuple[ViewStatus, str]]:
         with self._lock:
             return {n: self.state(n, now) for n in self.names}
 
@@ -493,160 +578,29 @@ class CameraMonitor:
                     "received": rec.received,
                     "matched": rec.matched,
                     "camera_info_received": rec.info_received,
-                    "last_image_age_s": (now - rec.last_arrival) if rec.last_arrival is not None else math.inf,
+                    "last_image_age_s": (now - rec.last_arrival)
+                    if rec.last_arrival is not None
+                    else math.inf,
                     "time_jumps": rec.time_jumps,
                 }
             return out
 
 
-def expand_result(result, used: Sequence[int], n: int, statuses: Sequence[str]):
-    """A ``PoseResult`` over the views ``used`` (indices into n cameras) widened to all n views.
-
-    Views not in ``used`` get ``statuses[i]``, no 2D joints, no box, not used. ``statuses`` has
-    one entry per view; the entries of used views are replaced by the result's own.
-    """
-    used = list(used)
-    if len(used) != len(result.view_status):
-        raise ValueError(f"{len(used)} used views for a result with {len(result.view_status)} views")
-    j = result.keypoints_3d.shape[0]
-    kp2d = np.full((n, j, 2), np.nan)
-    boxes = np.full((n, 4), np.nan)
-    errors = np.full(n, np.nan)
-    view_used = np.zeros(n, dtype=bool)
-    status = list(statuses)
-    for k, i in enumerate(used):
-        kp2d[i] = result.keypoints_2d[k]
-        boxes[i] = result.boxes[k]
-        errors[i] = result.reprojection_errors[k]
-        view_used[i] = bool(result.view_used[k])
-        status[i] = result.view_status[k]
-    return dataclasses.replace(result, keypoints_2d=kp2d, boxes=boxes, reprojection_errors=errors,
-                               view_used=view_used, view_status=status)
-
-
-# -- diagnostics ---------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class DiagnosticEntry:
-    """One diagnostic_msgs/DiagnosticStatus as plain values."""
-
-    level: int
-    name: str
-    message: str
-    hardware_id: str = ""
-    values: tuple[tuple[str, str], ...] = ()
-
-
-_CAMERA_LEVELS = {OK: LEVEL_OK, STALE: LEVEL_WARN, BAD_IMAGE: LEVEL_WARN, MISSING: LEVEL_ERROR,
-                  BAD_CALIBRATION: LEVEL_ERROR}
-
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return "nan" if math.isnan(value) else ("inf" if math.isinf(value) else f"{value:.3f}")
-    return str(value)
-
-
-def camera_diagnostic(prefix: str, name: str, info: Mapping[str, Any]) -> DiagnosticEntry:
-    """Status of one camera from a ``CameraMonitor.snapshot`` entry."""
-    state = info["state"]
-    message = state if not info["reason"] else f"{state}: {info['reason']}"
-    values = (
-        ("state", state),
-        ("input_rate_hz", _fmt(info["rate_hz"])),
-        ("images_received", _fmt(info["received"])),
-        ("images_in_sets", _fmt(info["matched"])),
-        ("camera_info_received", _fmt(info["camera_info_received"])),
-        ("last_image_age_s", _fmt(info["last_image_age_s"])),
-        ("time_jumps", _fmt(info["time_jumps"])),
-    )
-    return DiagnosticEntry(_CAMERA_LEVELS[state], f"{prefix}: camera {name}", message, name, values)
-
-
-@dataclass
-class PipelineSnapshot:
-    """Counters of the synchronisation and of the worker, for ``pipeline_diagnostics``."""
-
-    model: str
-    method: str
-    device: str
-    precision: str
-    weights: str
-    output_rate_hz: float
-    latency_mean_s: float
-    latency_p95_s: float
-    sets_received: int
-    sets_dropped: int  # replaced before the worker took them
-    sets_processed: int
-    valid_outputs: int
-    frame_errors: int
-    last_error: str
-    last_reason: str  # why the last result was invalid ("" if valid)
-    live_cameras: Sequence[str]
-    usable_cameras: int  # cameras neither missing, stale nor badly calibrated
-    min_views: int
-    set_rate_hz: float
-    images_unmatched: int
-    sync_rebuilds: int
-    time_jumps: int
-    slop_s: float
-    synchronizer: str
-    seconds_since_set: float  # inf when none yet
-    cameras_arriving: int
-    threads: int = 0  # torch intra-op threads the model runs with
-    decode_threads: int = 1  # threads decoding a set's images (1: the worker itself)
-
-
-def pipeline_diagnostics(prefix: str, s: PipelineSnapshot, timeout: float) -> list[DiagnosticEntry]:
-    """The node's pipeline and synchronisation statuses."""
-    values = (
-        ("model", s.model),
-        ("method", s.method),
-        ("device", s.device),
-        ("precision", s.precision),
-        ("threads", _fmt(s.threads)),
-        ("decode_threads", _fmt(s.decode_threads)),
-        ("weights", s.weights or "(random initialisation)"),
-        ("output_rate_hz", _fmt(s.output_rate_hz)),
-        ("latency_mean_ms", _fmt(s.latency_mean_s * 1000.0)),
-        ("latency_p95_ms", _fmt(s.latency_p95_s * 1000.0)),
-        ("sets_processed", _fmt(s.sets_processed)),
-        ("sets_dropped", _fmt(s.sets_dropped)),
-        ("valid_outputs", _fmt(s.valid_outputs)),
-        ("frame_errors", _fmt(s.frame_errors)),
-        ("last_error", s.last_error),
-        ("last_invalid_reason", s.last_reason),
-        ("usable_cameras", _fmt(s.usable_cameras)),
-        ("min_views", _fmt(s.min_views)),
-    )
-    if s.usable_cameras < s.min_views:
-        level, msg = LEVEL_ERROR, f"{s.usable_cameras} usable camera(s), min_views is {s.min_views}"
-    elif not s.weights:
-        level, msg = LEVEL_WARN, "random weights: the output is meaningless"
-    elif s.frame_errors and s.last_error:
-        level, msg = LEVEL_WARN, f"frame errors: {s.last_error}"
-    else:
-        level, msg = LEVEL_OK, f"{s.output_rate_hz:.1f} Hz"
-    pipeline = DiagnosticEntry(level, f"{prefix}: pipeline", msg, s.device, values)
-
-    sync_values = (
-        ("synchronizer", s.synchronizer),
-        ("slop_s", _fmt(s.slop_s)),
-        ("live_cameras", ",".join(s.live_cameras)),
-        ("sets_received", _fmt(s.sets_received)),
-        ("set_rate_hz", _fmt(s.set_rate_hz)),
-        ("images_unmatched", _fmt(s.images_unmatched)),
-        ("rebuilds", _fmt(s.sync_rebuilds)),
-        ("time_jumps", _fmt(s.time_jumps)),
-        ("seconds_since_last_set", _fmt(s.seconds_since_set)),
-    )
-    if s.cameras_arriving == 0:
-        level, msg = LEVEL_ERROR, "no camera is publishing"
-    elif s.seconds_since_set > timeout:
-        level, msg = LEVEL_WARN, (f"no synchronised set for {_fmt(s.seconds_since_set)} s although "
-                                  f"{s.cameras_arriving} camera(s) publish: stamps further apart than "
-                                  f"sync_slop {s.slop_s:g} s?")
-    else:
-        level, msg = LEVEL_OK, f"{s.set_rate_hz:.1f} sets/s over {len(s.live_cameras)} camera(s)"
-    sync = DiagnosticEntry(level, f"{prefix}: synchronization", msg, "", sync_values)
-    return [pipeline, sync]
+def describe_rebuild(
+    previous: Sequence[str], live: Sequence[str], ever_live: set[str], states: Mapping[str, tuple[str, str]]
+) -> tuple[str, bool]:
+    """The log line of a synchroniser rebuilt from the cameras ``previous`` to ``live``, and
+    whether it is a warning (a camera was left out). ``ever_live``: cameras synchronised before
+    this rebuild; ``states``: ``CameraMonitor.states``."""
+    gone = [n for n in previous if n not in live]
+    back = [n for n in live if n not in previous and n in ever_live]
+    new = [n for n in live if n not in previous and n not in ever_live]
+    parts = []
+    if gone:
+        parts.append("without " + ", ".join(f"{n} ({states[n][0]}: {states[n][1]})" for n in gone))
+    if back:
+        parts.append(", ".join(back) + " back")
+    if new:
+        parts.append("first images from " + ", ".join(new))
+    message = f"synchronising {list(live)}" + (f": {'; '.join(parts)}" if parts else "")
+    return message, bool(gone)

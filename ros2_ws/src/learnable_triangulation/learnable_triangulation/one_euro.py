@@ -37,8 +37,9 @@ class OneEuroFilter:
         max_gap: seconds between samples after which the filter restarts (None: never).
     """
 
-    def __init__(self, min_cutoff: float = 1.0, beta: float = 0.0, d_cutoff: float = 1.0,
-                 max_gap: float | None = None) -> None:
+    def __init__(
+        self, min_cutoff: float = 1.0, beta: float = 0.0, d_cutoff: float = 1.0, max_gap: float | None = None
+    ) -> None:
         self.min_cutoff = _positive("min_cutoff", min_cutoff)
         self.beta = _non_negative("beta", beta)
         self.d_cutoff = _positive("d_cutoff", d_cutoff)

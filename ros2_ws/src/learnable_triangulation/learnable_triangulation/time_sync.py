@@ -18,8 +18,9 @@ Provided: ``SimpleFilter`` (``registerCallback``, ``signalMessage``), ``Subscrib
 Not provided: ``Cache``, ``TimeSequencer``, ``Chain``.
 
 Matching is done by ``lt_core.sync.ApproximateTimePolicy`` (its docstring has the policy): a
-set is emitted as soon as one message per input lies within ``slop`` seconds, which is how
-``message_filters``' Python synchroniser behaves too (no set once one input stops). Differences
+set is emitted as soon as one message per input has been received whose stamp spread is strictly
+below ``slop`` seconds, which is how ``message_filters``' Python synchroniser (Jazzy 4.11) behaves
+too: no set once one input stops, and none at all with ``slop`` 0. Differences
 from it: ``queue_size`` bounds each input's unmatched messages; an arrival older than the last
 emitted set is dropped; a backward time jump of more than ``jump_threshold`` seconds (bag loop)
 resets the queues; counters are available as ``.stats`` (an extension; real message_filters has
@@ -39,10 +40,13 @@ from __future__ import annotations
 import importlib
 import threading
 import time
+from collections.abc import Callable, Sequence
 from types import ModuleType
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from lt_core.sync import ApproximateTimePolicy, stamp_ns
+
+_ONE_NS = 1e-9  # seconds
 
 __all__ = [
     "SimpleFilter",
@@ -125,13 +129,14 @@ class Subscriber(SimpleFilter):
 
 
 class ApproximateTimeSynchronizer(SimpleFilter):
-    """Emits one message per input whose header stamps lie within ``slop`` seconds.
+    """Emits one message per input whose header stamps spread strictly less than ``slop`` seconds.
 
     Args:
         fs: input filters (e.g. ``Subscriber``s); the output callback gets their messages in
             this order.
         queue_size: most unmatched messages kept per input.
-        slop: largest stamp spread of a set, seconds (0: exact match).
+        slop: a set's stamp spread must be below it, seconds (> 0; 0 matches nothing, as in
+            message_filters).
         allow_headerless: accept messages without ``header`` and stamp them with the receive
             time (the first input's node clock if it has one, else the system clock); otherwise
             such messages raise ``TypeError`` (message_filters drops them with a log line; a
@@ -139,8 +144,15 @@ class ApproximateTimeSynchronizer(SimpleFilter):
         jump_threshold: see ``lt_core.sync.ApproximateTimePolicy`` (extension).
     """
 
-    def __init__(self, fs: Sequence, queue_size: int, slop: float, allow_headerless: bool = False,
-                 *, jump_threshold: float | None = 1.0) -> None:
+    def __init__(
+        self,
+        fs: Sequence,
+        queue_size: int,
+        slop: float,
+        allow_headerless: bool = False,
+        *,
+        jump_threshold: float | None = 1.0,
+    ) -> None:
         super().__init__()
         self.queue_size = queue_size
         self.slop = slop
@@ -165,7 +177,9 @@ class ApproximateTimeSynchronizer(SimpleFilter):
             topics = [_input_name(f, i) for i, f in enumerate(fs)]
             names = topics if len(set(topics)) == len(topics) else [f"{i}:{t}" for i, t in enumerate(topics)]
             self._names = tuple(names)
-            self._policy = ApproximateTimePolicy(names, self.slop, self.queue_size, jump_threshold=self._jump_threshold)
+            self._policy = ApproximateTimePolicy(
+                names, self.slop, self.queue_size, jump_threshold=self._jump_threshold
+            )
             node = getattr(fs[0], "node", None)
             self._clock = node.get_clock() if node is not None and hasattr(node, "get_clock") else None
             self.input_connections = [(f, f.registerCallback(self.add, i)) for i, f in enumerate(fs)]
@@ -191,8 +205,10 @@ class ApproximateTimeSynchronizer(SimpleFilter):
         if header is not None:
             return stamp_ns(header.stamp.sec, header.stamp.nanosec)
         if not self.allow_headerless:
-            raise TypeError(f"{type(msg).__name__} message has no header: pass allow_headerless=True to stamp it "
-                            "with its arrival time")
+            raise TypeError(
+                f"{type(msg).__name__} message has no header: pass allow_headerless=True to stamp it "
+                "with its arrival time"
+            )
         if self._clock is not None:
             return self._clock.now().nanoseconds
         return time.time_ns()
@@ -209,7 +225,8 @@ class TimeSynchronizer(ApproximateTimeSynchronizer):
     """Emits one message per input with identical header stamps."""
 
     def __init__(self, fs: Sequence, queue_size: int) -> None:
-        super().__init__(fs, queue_size, slop=0.0)
+        # Stamps are integer nanoseconds: a spread below 1 ns is a spread of 0.
+        super().__init__(fs, queue_size, slop=_ONE_NS)
 
 
 def _input_name(f, index: int) -> str:

@@ -1,0 +1,91 @@
+"""BlazePose models, torch conversion vs the TFLite interpreter (``python -m lt_core.benchmarks.blazepose``).
+
+Times the landmark model (batch 1 and 4: one crop per view) and the detector (batch 1) on the
+same random [0, 1] inputs, torch (fp32, channels_last and NCHW memory) and LiteRT (XNNPACK, which
+runs batch 1 graphs: batch 4 is four invocations), both with ``--threads`` threads. Prints a
+Markdown table of the median and the minimum wall-clock time per call, and the load average
+(the figures are only comparable on a quiet machine). Needs ``ai-edge-litert``
+(tools/requirements-dev.txt) for the LiteRT column.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from lt_core.models.blazepose import blazepose_weights_path, load_pose_detector, load_pose_landmarker
+
+
+def _time(fn, repeats: int, warmup: int = 3) -> tuple[float, float]:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts) * 1e3, min(ts) * 1e3
+
+
+def _litert_runner(path, threads: int, x: np.ndarray):
+    try:
+        from ai_edge_litert.interpreter import Interpreter
+    except ImportError:
+        return None
+    it = Interpreter(model_path=str(path), num_threads=threads)
+    it.allocate_tensors()
+    inp = it.get_input_details()[0]["index"]
+    outs = [o["index"] for o in it.get_output_details()]
+
+    def run():
+        for item in x:
+            it.set_tensor(inp, item[None])
+            it.invoke()
+            for o in outs:
+                it.get_tensor(o)
+
+    return run
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=20)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(0)
+    cases = [
+        ("landmark (pose_landmark_full)", "pose_landmark_full", load_pose_landmarker, 256, 1, 1.0, 0.0),
+        ("landmark (pose_landmark_full)", "pose_landmark_full", load_pose_landmarker, 256, 4, 1.0, 0.0),
+        ("detector (pose_detection)", "pose_detection", load_pose_detector, 224, 1, 2.0, -1.0),
+    ]
+    modules = {}
+    print(
+        f"threads {args.threads}, torch {torch.__version__}, load average {os.getloadavg()[0]:.1f} (1 min)\n"
+    )
+    print("| model | batch | LiteRT ms (median / min) | torch channels_last | torch NCHW | torch / LiteRT |")
+    print("|---|---|---|---|---|---|")
+    for label, name, loader, size, batch, scale, offset in cases:
+        x = rng.random((batch, size, size, 3), dtype=np.float32)
+        lite = _litert_runner(blazepose_weights_path(name), args.threads, x * scale + offset)
+        lite_t = _time(lite, args.repeats) if lite else None
+        xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
+        row = []
+        for fmt in (torch.channels_last, torch.contiguous_format):
+            m = modules.setdefault((name, fmt), loader(memory_format=fmt))
+            with torch.inference_mode():
+                row.append(_time(lambda m=m, xt=xt: m(xt), args.repeats))
+        lite_s = f"{lite_t[0]:.1f} / {lite_t[1]:.1f}" if lite_t else "n/a"
+        ratio = f"{min(r[0] for r in row) / lite_t[0]:.2f}" if lite_t else "n/a"
+        cells = " | ".join(f"{r[0]:.1f} / {r[1]:.1f}" for r in row)
+        print(f"| {label} | {batch} | {lite_s} | {cells} | {ratio} |")
+    print(f"\nload average after: {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,283 @@
+"""Choosing the one subject among several detected people, consistently across views.
+
+With several people in a view, which detection is the subject is decided by cross-view
+consistency, never per view: a person seen by one or two cameras (a bystander) or a detector's
+spurious person must not move the subject's joints, and two people must never be mixed into
+one skeleton (each view contributes one whole detection or nothing).
+
+``select_subject`` (one frame):
+
+1. Hypotheses: every pair of candidates of every pair of views, triangulated (the batched,
+   confidence-weighted DLT of ``lt_core.geometry.triangulation``, all pairs in one call), plus
+   the previous frame's 3D skeleton when given.
+2. Support: each hypothesis is projected into every view and compared with every candidate
+   there. The robust distance is the median over the joints both have of the pixel error,
+   divided by the candidate's size (the diagonal of its joints' bounding box), so one
+   threshold serves near and far people. A view supports the hypothesis when its closest
+   candidate is within ``threshold`` (with at least ``min_joints`` joints in common).
+3. Choice: the hypothesis with the most supporting views (at least ``min_views``), ties broken
+   by the mean distance; with ``previous_3d``, hypotheses within ``track_threshold`` of it
+   (median joint distance / skeleton size) are preferred, so the same person is kept while they
+   stay consistent.
+4. Refinement: the supporting candidates are triangulated together, the views are matched
+   again against that estimate (a view may join or leave), and the final skeleton is
+   triangulated from the matched candidates. Views with no consistent candidate get -1.
+
+Loops run over views and candidate pairs only (few); joints are always batched.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from lt_core.geometry.triangulation import triangulate_dlt
+
+
+@dataclasses.dataclass
+class SubjectSelection:
+    """Result of :func:`select_subject` (V views, J joints).
+
+    Attributes:
+        indices: (V,) int, the chosen candidate per view, -1 where no candidate is consistent.
+        points_3d: (J, 3) triangulated joints in the cameras' unit, NaN where not triangulable.
+        valid: (J,) bool.
+        view_errors: (V,) median reprojection error of the chosen candidate relative to its
+            size (NaN for -1 views).
+        reprojection_errors: (V, J) pixel distance, in each camera's (distorted) image, between
+            the projected 3D joint and the chosen candidate's joint (NaN where not observed).
+        num_hypotheses: hypotheses scored.
+        tracked: the choice is consistent with ``previous_3d``.
+    """
+
+    indices: np.ndarray
+    points_3d: np.ndarray
+    valid: np.ndarray
+    view_errors: np.ndarray
+    reprojection_errors: np.ndarray
+    num_hypotheses: int
+    tracked: bool
+
+    @property
+    def found(self) -> bool:
+        return bool((self.indices >= 0).sum() >= 2 and self.valid.any())
+
+    @property
+    def num_views(self) -> int:
+        return int((self.indices >= 0).sum())
+
+
+def _nanmedian(x: np.ndarray, axis: int) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN slices give NaN, as wanted
+        return np.nanmedian(x, axis=axis)
+
+
+def _sizes(points: np.ndarray) -> np.ndarray:
+    """(..., J, D) points with NaN -> (...,) bounding-box diagonal of the finite ones (NaN if < 2)."""
+    if points.size == 0:
+        return np.full(points.shape[:-2], np.nan)
+    finite = np.isfinite(points).all(-1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        span = np.nanmax(points, axis=-2) - np.nanmin(points, axis=-2)
+    size = np.linalg.norm(span, axis=-1)
+    return np.where(finite.sum(-1) >= 2, size, np.nan)
+
+
+def _project(X: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(..., 3) world points, (3, 4) projection -> (..., 2) pixels (NaN behind the camera)."""
+    h = X @ P[:, :3].T + P[:, 3]
+    z = h[..., 2:]
+    return np.where(z > 0, h[..., :2] / np.where(z > 0, z, 1.0), np.nan)
+
+
+def _match(X: np.ndarray, uv: np.ndarray, sizes: np.ndarray, P: np.ndarray, min_joints: int) -> np.ndarray:
+    """Relative distances (H, P_v) between hypotheses X (H, J, 3) and one view's candidates
+    uv (P_v, J, 2): median pixel error over common joints / candidate size; inf with fewer than
+    ``min_joints`` common joints."""
+    err = np.linalg.norm(_project(X, P)[:, None] - uv[None], axis=-1)  # (H, P_v, J)
+    common = np.isfinite(err).sum(-1)
+    rel = _nanmedian(err, axis=-1) / sizes[None]
+    return np.where((common >= min_joints) & np.isfinite(rel), rel, np.inf)
+
+
+def _triangulate(uv: np.ndarray, conf: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., J, V, 2) pixels, (..., J, V) weights, (..., 1, V, 3, 4) -> (..., J, 3), (..., J)."""
+    tri = triangulate_dlt(
+        torch.from_numpy(np.ascontiguousarray(uv)),
+        torch.from_numpy(np.ascontiguousarray(P)),
+        weights=torch.from_numpy(np.ascontiguousarray(conf)),
+    )
+    return tri.points.numpy(), tri.valid.numpy()
+
+
+def select_subject(
+    candidates: Sequence[np.ndarray],
+    confidences: Sequence[np.ndarray],
+    cameras: Sequence,
+    previous_3d: np.ndarray | None = None,
+    *,
+    min_confidence: float = 0.3,
+    threshold: float = 0.1,
+    min_views: int = 2,
+    min_joints: int = 4,
+    track_threshold: float = 0.25,
+    undistort: bool = True,
+) -> SubjectSelection:
+    """Pick the subject's detection in every view by cross-view consistency, and triangulate it.
+
+    Args:
+        candidates: per view v, (P_v, J, 2) pixels of the P_v detected people in camera v's image
+            (P_v may be 0; NaN for undetected joints).
+        confidences: per view, (P_v, J) detector confidences; joints below ``min_confidence``
+            are ignored (in the scores and the triangulation). Used as the DLT weights.
+        cameras: per view, an ``lt_core.camera.Camera`` (one unit for all).
+        previous_3d: (J, 3) the previous frame's skeleton (same unit), to keep the same person.
+        threshold: support threshold, median pixel error / the candidate's size (the bounding-box
+            diagonal of its joints). 0.1 of a 1000-pixel-tall person is 100 px.
+        min_views: views that must agree (at least 2).
+        min_joints: joints a hypothesis and a candidate must share to be compared.
+        track_threshold: a hypothesis is "the previous subject" when its median joint distance
+            to ``previous_3d`` is below this fraction of the previous skeleton's size.
+        undistort: the candidates are in the cameras' distorted images (default) and are
+            undistorted before triangulation; False: they are already pinhole pixels.
+
+    Returns:
+        :class:`SubjectSelection`; ``found`` is False (all -1, NaN joints) when no hypothesis
+        has ``min_views`` supporting views.
+    """
+    num_views = len(cameras)
+    if len(candidates) != num_views or len(confidences) != num_views:
+        raise ValueError(
+            f"candidates ({len(candidates)}), confidences ({len(confidences)}) and cameras "
+            f"({num_views}) must have one entry per view"
+        )
+    if min_views < 2:
+        raise ValueError(f"min_views must be at least 2 (triangulation), got {min_views}")
+    uvs, confs, raw = [], [], []
+    num_joints = None
+    for v, (pts, conf, cam) in enumerate(zip(candidates, confidences, cameras, strict=True)):
+        pts = np.asarray(pts, dtype=np.float64)
+        conf = np.asarray(conf, dtype=np.float64)
+        if pts.size == 0:
+            pts = pts.reshape(0, num_joints or 0, 2)
+            conf = conf.reshape(0, pts.shape[1])
+        if pts.ndim != 3 or pts.shape[-1] != 2 or conf.shape != pts.shape[:2]:
+            raise ValueError(
+                f"view {v}: candidates must be (P, J, 2) with confidences (P, J), got {pts.shape} "
+                f"and {conf.shape}"
+            )
+        if len(pts):
+            if num_joints is None:
+                num_joints = pts.shape[1]
+            elif pts.shape[1] != num_joints:
+                raise ValueError(f"view {v}: {pts.shape[1]} joints, other views have {num_joints}")
+        keep = (conf >= min_confidence) & np.isfinite(pts).all(-1)
+        masked = np.where(keep[..., None], pts, np.nan)
+        raw.append(masked)
+        if undistort and len(pts):
+            masked = cam.undistort_points(masked)
+        uvs.append(masked)
+        confs.append(np.where(keep, conf, 0.0))
+    if num_joints is None:
+        num_joints = 0 if previous_3d is None else len(previous_3d)
+    proj = np.stack([np.asarray(c.projection_matrix, dtype=np.float64) for c in cameras])
+    sizes = [_sizes(u) for u in uvs]
+
+    # 1. Hypotheses from every candidate pair of every view pair, triangulated in one call.
+    pair_uv, pair_w, pair_P = [], [], []
+    for a, b in itertools.combinations(range(num_views), 2):
+        for i, j in itertools.product(range(len(uvs[a])), range(len(uvs[b]))):
+            pair_uv.append(np.stack([uvs[a][i], uvs[b][j]], axis=1))  # (J, 2, 2)
+            pair_w.append(np.stack([confs[a][i], confs[b][j]], axis=1))  # (J, 2)
+            pair_P.append(proj[[a, b]])
+    hyps = []
+    if pair_uv:
+        X, _ = _triangulate(np.stack(pair_uv), np.stack(pair_w), np.stack(pair_P)[:, None])
+        hyps.append(X)
+    if previous_3d is not None:
+        previous_3d = np.asarray(previous_3d, dtype=np.float64)
+        if previous_3d.shape != (num_joints, 3):
+            raise ValueError(f"previous_3d must have shape ({num_joints}, 3), got {previous_3d.shape}")
+        hyps.append(previous_3d[None])
+    empty = SubjectSelection(
+        indices=np.full(num_views, -1),
+        points_3d=np.full((num_joints, 3), np.nan),
+        valid=np.zeros(num_joints, dtype=bool),
+        view_errors=np.full(num_views, np.nan),
+        reprojection_errors=np.full((num_views, num_joints), np.nan),
+        num_hypotheses=0,
+        tracked=False,
+    )
+    if not hyps:
+        return empty
+    X = np.concatenate(hyps)  # (H, J, 3)
+    H = len(X)
+
+    # 2. Support of every hypothesis in every view.
+    def assign(X):
+        best = np.full((len(X), num_views), -1)
+        dist = np.full((len(X), num_views), np.inf)
+        for v in range(num_views):
+            if len(uvs[v]):
+                rel = _match(X, uvs[v], sizes[v], proj[v], min_joints)
+                best[:, v] = rel.argmin(1)
+                dist[:, v] = rel.min(1)
+        supported = dist < threshold
+        return np.where(supported, best, -1), np.where(supported, dist, np.nan)
+
+    best, dist = assign(X)
+    support = (best >= 0).sum(1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean_dist = np.nan_to_num(np.nanmean(dist, axis=1), nan=np.inf)
+
+    # 3. Choice: tracked first (when asked), then support, then the mean distance.
+    tracked = np.zeros(H, dtype=bool)
+    if previous_3d is not None:
+        prev_size = _sizes(previous_3d)
+        gap = _nanmedian(np.linalg.norm(X - previous_3d[None], axis=-1), axis=-1)
+        tracked = np.isfinite(gap) & (gap < track_threshold * prev_size)
+    eligible = support >= min_views
+    if not eligible.any():
+        empty.num_hypotheses = H
+        return empty
+    order = np.lexsort((mean_dist, -support, ~(tracked & eligible)))
+    h = int(order[0])
+    indices = best[h]
+
+    # 4. Refinement: triangulate the supporting candidates, match again, triangulate again.
+    def triangulate(indices):
+        uv = np.full((num_joints, num_views, 2), np.nan)
+        w = np.zeros((num_joints, num_views))
+        for v in np.flatnonzero(indices >= 0):
+            uv[:, v] = uvs[v][indices[v]]
+            w[:, v] = confs[v][indices[v]]
+        return _triangulate(uv, w, proj[None])
+
+    points, valid = triangulate(indices)
+    refined, refined_dist = assign(points[None])
+    if (refined[0] >= 0).sum() >= min_views:
+        indices, view_dist = refined[0], refined_dist[0]
+        points, valid = triangulate(indices)
+    else:
+        view_dist = dist[h]
+
+    errors = np.full((num_views, num_joints), np.nan)
+    for v in np.flatnonzero(indices >= 0):
+        errors[v] = np.linalg.norm(cameras[v].project(points) - raw[v][indices[v]], axis=-1)
+    return SubjectSelection(
+        indices=indices,
+        points_3d=points,
+        valid=valid,
+        view_errors=np.where(indices >= 0, view_dist, np.nan),
+        reprojection_errors=errors,
+        num_hypotheses=H,
+        tracked=bool(tracked[h]),
+    )

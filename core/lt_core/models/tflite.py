@@ -1,0 +1,871 @@
+"""TFLite flatbuffers -> PyTorch modules, for the float op set of MediaPipe's BlazePose models.
+
+``load_tflite(path)`` reads a ``.tflite`` file (with the ``tflite`` package's generated flatbuffer
+accessors; no TFLite runtime) and builds an equivalent :class:`TFLiteModule`:
+
+- input: one float tensor, **NCHW** ``(B, C, H, W)``, any batch size, the graph's H, W, C; it is
+  mapped once to the graph's value range with ``input_scale * x + input_offset`` (identity unless
+  given), e.g. images in [0, 1] to a detector that wants [-1, 1];
+- output: a dict keyed by the TFLite output tensor names, every graph output in the graph's order;
+  4D outputs are NCHW (the graph's NHWC ``(1, H, W, C)`` -> ``(B, C, H, W)``), others keep the
+  graph's shape with the batch dimension free.
+
+The graph runs in NCHW throughout (4D activations are NCHW tensors; the ops whose meaning depends
+on element order, RESHAPE, DEPTH_TO_SPACE, CONCATENATION, PAD, broadcast constants, are remapped),
+as a generated ``torch.fx`` graph (no interpreter loop, no per-op dict lookups). Weights are
+converted once: fp16 constants DEQUANTIZE-d and sparse constants DENSIFY-ed at build time,
+OHWI / 1HWC filters turned into OIHW, explicit symmetric PADs folded into the following VALID
+convolutions. ``memory_format=torch.channels_last`` (the default) keeps the activations NHWC in
+memory, which is faster on CPU for these depthwise-separable nets.
+
+Supported operators: CONV_2D, DEPTHWISE_CONV_2D (fused NONE / RELU / RELU6 / RELU_N1_TO_1 / TANH,
+SAME / VALID padding as TFLite pads: SAME puts the odd pixel at the bottom / right, any stride and
+dilation), ADD (broadcasting, fused activation), PAD, MAX_POOL_2D, RESIZE_BILINEAR
+(``align_corners`` or ``half_pixel_centers``), RESHAPE, LOGISTIC, CONCATENATION, DEPTH_TO_SPACE,
+DEQUANTIZE (fp16 constants) and DENSIFY (TFLite's sparsity format: traversal order, block map,
+DENSE / SPARSE_CSR dimensions). Anything else raises :class:`UnsupportedTFLiteError` naming the
+operator, its index and its output tensor; a corrupt or truncated file raises :class:`TFLiteError`
+with the path and what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import operator
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, fx, nn
+
+__all__ = [
+    "TFLiteError",
+    "UnsupportedTFLiteError",
+    "TFLiteModule",
+    "TFLiteGraph",
+    "read_tflite",
+    "build_tflite_module",
+    "load_tflite",
+    "densify",
+    "file_sha256",
+    "SUPPORTED_OPS",
+]
+
+SUPPORTED_OPS = (
+    "ADD",
+    "CONCATENATION",
+    "CONV_2D",
+    "DENSIFY",
+    "DEPTHWISE_CONV_2D",
+    "DEPTH_TO_SPACE",
+    "DEQUANTIZE",
+    "LOGISTIC",
+    "MAX_POOL_2D",
+    "PAD",
+    "RESHAPE",
+    "RESIZE_BILINEAR",
+)
+
+
+class TFLiteError(ValueError):
+    """A ``.tflite`` file that cannot be read (corrupt, truncated, inconsistent)."""
+
+
+class UnsupportedTFLiteError(TFLiteError):
+    """A valid ``.tflite`` file using an operator or option this converter does not implement."""
+
+
+def _tfl():
+    try:
+        import tflite  # noqa: PLC0415 (optional dependency, pinned in tools/requirements-core.txt)
+    except ImportError as e:  # pragma: no cover
+        raise ImportError("reading .tflite files needs the 'tflite' package: run `make setup`") from e
+    return tflite
+
+
+def _enum_names(cls) -> dict[int, str]:
+    return {v: k for k, v in vars(cls).items() if not k.startswith("_") and isinstance(v, int)}
+
+
+_NP_DTYPES = {"FLOAT32": np.float32, "FLOAT16": np.float16, "INT32": np.int32, "INT64": np.int64,
+              "UINT8": np.uint8, "INT8": np.int8, "INT16": np.int16, "BOOL": np.bool_}  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# Parsing
+# --------------------------------------------------------------------------------------------
+@dataclass
+class TensorInfo:
+    index: int
+    name: str
+    shape: tuple[int, ...]
+    dtype: str  # TFLite TensorType name
+    data: np.ndarray | None  # constant contents (raw, in the stored dtype and layout), else None
+    sparsity: dict | None = None  # for sparse constants: traversal_order, block_map, dim_metadata
+    quantized: bool = False
+
+
+@dataclass
+class OpInfo:
+    index: int
+    name: str  # BuiltinOperator name (or "CUSTOM:<code>")
+    inputs: list[int]
+    outputs: list[int]
+    options: dict = field(default_factory=dict)
+
+
+@dataclass
+class TFLiteGraph:
+    """The parsed contents of a ``.tflite`` file's first subgraph."""
+
+    path: str
+    sha256: str
+    tensors: list[TensorInfo]
+    ops: list[OpInfo]
+    inputs: list[int]
+    outputs: list[int]
+    description: str = ""
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+_ACTIVATIONS = {0: "NONE", 1: "RELU", 2: "RELU_N1_TO_1", 3: "RELU6", 4: "TANH", 5: "SIGN_BIT"}
+_PADDING = {0: "SAME", 1: "VALID"}
+
+
+def _options(tfl, op_name: str, op) -> dict:
+    """The builtin options of the supported operators, as plain dicts."""
+    table = op.BuiltinOptions()
+
+    def init(cls):
+        o = cls()
+        if table is not None:
+            o.Init(table.Bytes, table.Pos)
+        return o if table is not None else None
+
+    if op_name in ("CONV_2D", "DEPTHWISE_CONV_2D"):
+        o = init(tfl.Conv2DOptions if op_name == "CONV_2D" else tfl.DepthwiseConv2DOptions)
+        if o is None:
+            raise TFLiteError(f"{op_name} without options")
+        d = dict(
+            padding=_PADDING.get(o.Padding(), o.Padding()),
+            stride=(o.StrideH(), o.StrideW()),
+            dilation=(o.DilationHFactor(), o.DilationWFactor()),
+            activation=_ACTIVATIONS.get(o.FusedActivationFunction(), o.FusedActivationFunction()),
+        )
+        if op_name == "DEPTHWISE_CONV_2D":
+            d["depth_multiplier"] = o.DepthMultiplier()
+        return d
+    if op_name == "MAX_POOL_2D":
+        o = init(tfl.Pool2DOptions)
+        return dict(
+            padding=_PADDING.get(o.Padding(), o.Padding()),
+            stride=(o.StrideH(), o.StrideW()),
+            filter=(o.FilterHeight(), o.FilterWidth()),
+            activation=_ACTIVATIONS.get(o.FusedActivationFunction(), o.FusedActivationFunction()),
+        )
+    if op_name == "ADD":
+        o = init(tfl.AddOptions)
+        act = 0 if o is None else o.FusedActivationFunction()
+        return dict(activation=_ACTIVATIONS.get(act, act))
+    if op_name == "CONCATENATION":
+        o = init(tfl.ConcatenationOptions)
+        return dict(axis=o.Axis(), activation=_ACTIVATIONS.get(o.FusedActivationFunction(), "?"))
+    if op_name == "RESIZE_BILINEAR":
+        o = init(tfl.ResizeBilinearOptions)
+        return dict(align_corners=bool(o.AlignCorners()), half_pixel_centers=bool(o.HalfPixelCenters()))
+    if op_name == "DEPTH_TO_SPACE":
+        return dict(block_size=init(tfl.DepthToSpaceOptions).BlockSize())
+    return {}
+
+
+def _index_vector(tfl, kind: int, table) -> np.ndarray:
+    cls = {1: tfl.Int32Vector, 2: tfl.Uint16Vector, 3: tfl.Uint8Vector}.get(kind)
+    if cls is None or table is None:
+        raise TFLiteError(f"sparse dimension metadata with index vector type {kind}")
+    v = cls()
+    v.Init(table.Bytes, table.Pos)
+    if v.ValuesLength() == 0:
+        return np.zeros(0, np.int64)
+    return np.asarray(v.ValuesAsNumpy()).astype(np.int64)
+
+
+def _sparsity(tfl, sp) -> dict:
+    dims = []
+    for i in range(sp.DimMetadataLength()):
+        dm = sp.DimMetadata(i)
+        if dm.Format() == 0:  # DENSE
+            dims.append(dict(format="DENSE", dense_size=dm.DenseSize()))
+        elif dm.Format() == 1:  # SPARSE_CSR
+            dims.append(
+                dict(
+                    format="SPARSE_CSR",
+                    segments=_index_vector(tfl, dm.ArraySegmentsType(), dm.ArraySegments()),
+                    indices=_index_vector(tfl, dm.ArrayIndicesType(), dm.ArrayIndices()),
+                )
+            )
+        else:
+            raise TFLiteError(f"sparse dimension format {dm.Format()}")
+    return dict(
+        traversal_order=[int(v) for v in (sp.TraversalOrderAsNumpy() if sp.TraversalOrderLength() else [])],
+        block_map=[int(v) for v in (sp.BlockMapAsNumpy() if sp.BlockMapLength() else [])],
+        dim_metadata=dims,
+    )
+
+
+def read_tflite(source: str | os.PathLike | bytes, *, name: str | None = None) -> TFLiteGraph:
+    """Parse a ``.tflite`` file (path or bytes) into a :class:`TFLiteGraph` (no torch involved)."""
+    if isinstance(source, bytes | bytearray):
+        data, path = bytes(source), name or "<bytes>"
+    else:
+        path = str(source)
+        try:
+            data = Path(path).read_bytes()
+        except OSError as e:
+            raise TFLiteError(f"{path}: cannot read: {e}") from e
+    if len(data) < 16:
+        raise TFLiteError(f"{path}: {len(data)} bytes, too short to be a TFLite file (truncated?)")
+    if data[4:8] != b"TFL3":
+        raise TFLiteError(f"{path}: not a TFLite flatbuffer (identifier {data[4:8]!r}, expected b'TFL3')")
+    try:
+        return _parse(data, path)
+    except TFLiteError as e:
+        raise TFLiteError(f"{path}: {e}") from e
+    except Exception as e:  # flatbuffer accessors on a damaged buffer fail in arbitrary ways
+        raise TFLiteError(
+            f"{path}: corrupt or truncated TFLite file ({len(data)} bytes): {type(e).__name__}: {e}"
+        ) from e
+
+
+def _parse(data: bytes, path: str) -> TFLiteGraph:
+    tfl = _tfl()
+    op_names = _enum_names(tfl.BuiltinOperator)
+    type_names = _enum_names(tfl.TensorType)
+    model = tfl.Model.GetRootAsModel(data, 0)
+    if model.SubgraphsLength() < 1:
+        raise TFLiteError("no subgraph")
+    g = model.Subgraphs(0)
+    n_buffers = model.BuffersLength()
+
+    def buffer_bytes(b: int) -> bytes | None:
+        if b <= 0:
+            return None
+        if b >= n_buffers:
+            raise TFLiteError(f"buffer index {b} out of range ({n_buffers} buffers)")
+        buf = model.Buffers(b)
+        if buf.Offset() > 1:  # large models keep buffers after the flatbuffer
+            off, size = buf.Offset(), buf.Size()
+            if off + size > len(data):
+                raise TFLiteError(f"buffer {b} [{off}, {off + size}) beyond the end of the file (truncated?)")
+            return data[off : off + size]
+        if buf.DataLength() == 0:
+            return None
+        raw = buf.DataAsNumpy()
+        return raw.tobytes()
+
+    tensors = []
+    for i in range(g.TensorsLength()):
+        t = g.Tensors(i)
+        tname = (t.Name() or b"").decode("utf-8", "replace")
+        shape = tuple(int(s) for s in t.ShapeAsNumpy()) if t.ShapeLength() else ()
+        dtype = type_names.get(t.Type(), f"type{t.Type()}")
+        raw = buffer_bytes(t.Buffer())
+        sp = t.Sparsity()
+        sparsity = _sparsity(tfl, sp) if sp is not None else None
+        q = t.Quantization()
+        quantized = q is not None and (q.ScaleLength() > 0 or q.ZeroPointLength() > 0)
+        arr = None
+        if raw is not None:
+            np_dtype = _NP_DTYPES.get(dtype)
+            if np_dtype is None:
+                arr = np.frombuffer(raw, np.uint8)
+            else:
+                itemsize = np.dtype(np_dtype).itemsize
+                if len(raw) % itemsize:
+                    raise TFLiteError(f"tensor {i} '{tname}': {len(raw)} bytes, not a multiple of {dtype}")
+                arr = np.frombuffer(raw, np_dtype)
+                if sparsity is None:
+                    if arr.size != math.prod(shape):
+                        raise TFLiteError(
+                            f"tensor {i} '{tname}': {arr.size} values stored for shape {list(shape)}"
+                        )
+                    arr = arr.reshape(shape)
+        tensors.append(TensorInfo(i, tname, shape, dtype, arr, sparsity, quantized))
+
+    def check_index(k: int, what: str) -> int:
+        if not -1 <= k < len(tensors):
+            raise TFLiteError(f"{what}: tensor index {k} out of range ({len(tensors)} tensors)")
+        return k
+
+    codes = []
+    for i in range(model.OperatorCodesLength()):
+        oc = model.OperatorCodes(i)
+        code = max(oc.BuiltinCode(), oc.DeprecatedBuiltinCode())
+        n = op_names.get(code, f"BUILTIN_{code}")
+        if n == "CUSTOM":
+            n = "CUSTOM:" + (oc.CustomCode() or b"").decode("utf-8", "replace")
+        codes.append(n)
+    ops = []
+    for i in range(g.OperatorsLength()):
+        op = g.Operators(i)
+        if not 0 <= op.OpcodeIndex() < len(codes):
+            raise TFLiteError(f"operator {i}: opcode index {op.OpcodeIndex()} out of range")
+        n = codes[op.OpcodeIndex()]
+        ins = (
+            [check_index(int(k), f"operator {i} ({n})") for k in op.InputsAsNumpy()]
+            if op.InputsLength()
+            else []
+        )
+        outs = (
+            [check_index(int(k), f"operator {i} ({n})") for k in op.OutputsAsNumpy()]
+            if op.OutputsLength()
+            else []
+        )
+        opts = _options(tfl, n, op) if n in SUPPORTED_OPS else {}
+        ops.append(OpInfo(i, n, ins, outs, opts))
+    inputs = [check_index(int(k), "graph input") for k in g.InputsAsNumpy()] if g.InputsLength() else []
+    outputs = [check_index(int(k), "graph output") for k in g.OutputsAsNumpy()] if g.OutputsLength() else []
+    desc = (model.Description() or b"").decode("utf-8", "replace")
+    return TFLiteGraph(path, hashlib.sha256(data).hexdigest(), tensors, ops, inputs, outputs, desc)
+
+
+# --------------------------------------------------------------------------------------------
+# Sparse constants
+# --------------------------------------------------------------------------------------------
+def densify(values: np.ndarray, shape: tuple[int, ...], sparsity: dict) -> np.ndarray:
+    """The dense tensor of a TFLite sparse constant (``SparsityParameters``), vectorised.
+
+    The stored tensor is a tree: one level per entry of ``traversal_order`` (the original
+    dimensions, then the block dimensions ``rank + k`` standing for block ``k`` of original
+    dimension ``block_map[k]``). A DENSE level of size n gives each parent position p the children
+    ``p * n + j`` with coordinate j; a SPARSE_CSR level gives p the children ``segments[p] ..
+    segments[p + 1] - 1`` with coordinates ``indices[child]``. The leaves' positions index
+    ``values``. An original dimension that is blocked has coordinate ``block * size + inner``.
+    """
+    rank = len(shape)
+    order = list(sparsity["traversal_order"])
+    block_map = list(sparsity["block_map"])
+    dims = sparsity["dim_metadata"]
+    if sorted(order) != list(range(rank + len(block_map))) or len(dims) != len(order):
+        raise TFLiteError(
+            f"sparsity: traversal order {order} does not fit rank {rank} with block map {block_map} "
+            f"and {len(dims)} dimension metadata"
+        )
+    pos = np.zeros(1, np.int64)
+    coords: list[np.ndarray] = []
+    for level, dm in enumerate(dims):
+        if dm["format"] == "DENSE":
+            n = int(dm["dense_size"])
+            m = len(pos)
+            pos = (pos[:, None] * n + np.arange(n)).reshape(-1)
+            coords = [np.repeat(c, n) for c in coords] + [np.tile(np.arange(n), m)]
+        else:
+            seg, idx = dm["segments"], dm["indices"]
+            if len(pos) and pos.max() + 1 >= len(seg):
+                raise TFLiteError(f"sparsity level {level}: {len(seg)} segments for {pos.max() + 1} parents")
+            starts = seg[pos]
+            counts = seg[pos + 1] - starts
+            if (counts < 0).any():
+                raise TFLiteError(f"sparsity level {level}: decreasing segments")
+            total = int(counts.sum())
+            parent = np.repeat(np.arange(len(pos)), counts)
+            within = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+            pos = np.repeat(starts, counts) + within
+            if total and pos.max() >= len(idx):
+                raise TFLiteError(f"sparsity level {level}: segments point past {len(idx)} indices")
+            coords = [c[parent] for c in coords] + [idx[pos]]
+    full = []
+    for d in range(rank):
+        c = coords[order.index(d)]
+        if d in block_map:
+            lb = order.index(rank + block_map.index(d))
+            c = c * int(dims[lb]["dense_size"]) + coords[lb]
+        if len(c) and (c.min() < 0 or c.max() >= shape[d]):
+            raise TFLiteError(f"sparsity: coordinate out of range in dimension {d} of shape {list(shape)}")
+        full.append(c)
+    if len(pos) and pos.max() >= values.size:
+        raise TFLiteError(f"sparsity: {values.size} values stored, position {pos.max()} needed")
+    dense = np.zeros(shape, values.dtype)
+    dense[tuple(full)] = values.reshape(-1)[pos]
+    return dense
+
+
+# --------------------------------------------------------------------------------------------
+# Building the module
+# --------------------------------------------------------------------------------------------
+_NHWC_TO_NCHW_AXIS = {0: 0, 1: 2, 2: 3, 3: 1}
+
+
+def _to_nchw_perm(x: Tensor) -> Tensor:
+    return x.permute(0, 3, 1, 2)
+
+
+def _reshape_from_nchw(x: Tensor, shape: list[int]) -> Tensor:
+    return x.permute(0, 2, 3, 1).reshape(shape)
+
+
+def _depth_to_space(x: Tensor, block: int) -> Tensor:
+    # NHWC semantics: out[b, h*bs + i, w*bs + j, c] = in[b, h, w, (i*bs + j) * C + c], here in NCHW.
+    b, c, h, w = x.shape
+    co = c // (block * block)
+    return x.reshape(b, block, block, co, h, w).permute(0, 3, 4, 1, 5, 2).reshape(b, co, h * block, w * block)
+
+
+def _relu_n1_to_1(x: Tensor) -> Tensor:
+    return x.clamp_(-1.0, 1.0)
+
+
+def _same_pads(size: int, k: int, s: int, d: int) -> tuple[int, int]:
+    out = -(-size // s)
+    total = max((out - 1) * s + (k - 1) * d + 1 - size, 0)
+    return total // 2, total - total // 2
+
+
+class _PointwiseConv(nn.Module):
+    """A 1x1 convolution (stride 1, no padding) on NCHW input as one batched GEMM with the bias.
+
+    ``W @ x`` on the (B, C, H*W) view (NCHW memory) or ``x @ W^T`` on the (B, H, W, C) view
+    (channels_last memory): faster on CPU than ``conv2d``, which for 1x1 filters either unfolds the
+    input (one thread) or reorders it for oneDNN (several threads).
+    """
+
+    def __init__(self, weight: Tensor, bias: np.ndarray | None, nhwc: bool):
+        super().__init__()
+        self.nhwc = nhwc
+        self.weight = nn.Parameter(weight)  # (Cout, Cin)
+        b = torch.zeros(weight.shape[0]) if bias is None else torch.from_numpy(bias.copy())
+        self.bias = nn.Parameter(b if nhwc else b[:, None])  # (Cout,) or (Cout, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.nhwc:  # channels_last memory: (B, H, W, C) @ W^T, result channels_last again
+            return F.linear(x.permute(0, 2, 3, 1), self.weight, self.bias).permute(0, 3, 1, 2)
+        b, c, h, w = x.shape
+        y = torch.baddbmm(self.bias, self.weight.expand(b, -1, -1), x.reshape(b, c, h * w))
+        return y.view(b, -1, h, w)
+
+
+class TFLiteModule(nn.Module):
+    """A TFLite graph as a torch module: NCHW float input, dict of outputs keyed by tensor name.
+
+    Attributes: ``input_shape`` (C, H, W) the graph expects, ``output_names``, ``output_shapes``
+    (as returned, batch 1), ``sha256`` and ``source`` of the file it was built from.
+    """
+
+    def __init__(self, net: fx.GraphModule, *, input_shape, output_names, output_shapes, sha256, source,
+                 input_scale: float = 1.0, input_offset: float = 0.0,
+                 memory_format: torch.memory_format = torch.channels_last):  # fmt: skip
+        super().__init__()
+        self.net = net
+        self.input_shape = tuple(input_shape)
+        self.output_names = tuple(output_names)
+        self.output_shapes = dict(output_shapes)
+        self.sha256 = sha256
+        self.source = source
+        self.input_scale = float(input_scale)
+        self.input_offset = float(input_offset)
+        self.memory_format = memory_format
+
+    def forward(self, x: Tensor) -> dict[str, Tensor]:
+        if x.dim() != 4 or tuple(x.shape[1:]) != self.input_shape:
+            raise ValueError(
+                f"{Path(self.source).name}: expected input (B, {', '.join(map(str, self.input_shape))}), "
+                f"got {tuple(x.shape)}"
+            )
+        if self.input_scale != 1.0 or self.input_offset != 0.0:
+            x = x * self.input_scale + self.input_offset
+        if self.memory_format is not torch.contiguous_format:
+            x = x.contiguous(memory_format=self.memory_format)
+        return self.net(x)
+
+    def extra_repr(self) -> str:
+        return (
+            f"source={Path(self.source).name!r}, input={self.input_shape}, outputs={list(self.output_names)}"
+        )
+
+
+class _Builder:
+    def __init__(self, graph: TFLiteGraph, memory_format: torch.memory_format):
+        self.g = graph
+        self.root = nn.Module()
+        self.fx = fx.Graph()
+        self.values: dict[int, fx.Node] = {}  # tensor index -> fx node (4D: NCHW)
+        self.consts: dict[int, np.ndarray] = {}  # tensor index -> folded constant (TFLite layout)
+        self.memory_format = memory_format
+        self.n_modules = 0
+        self.consumers: dict[int, list[OpInfo]] = {}
+        for op in graph.ops:
+            for k in op.inputs:
+                self.consumers.setdefault(k, []).append(op)
+        self.pad_folds: dict[int, tuple[int, tuple[int, int]]] = {}  # conv op index -> (pad input, (ph, pw))
+
+    # -- helpers ---------------------------------------------------------------------------
+    def t(self, k: int) -> TensorInfo:
+        return self.g.tensors[k]
+
+    def err(self, op: OpInfo, what: str, unsupported: bool = True) -> TFLiteError:
+        out = self.t(op.outputs[0]).name if op.outputs else "?"
+        cls = UnsupportedTFLiteError if unsupported else TFLiteError
+        return cls(f"{self.g.path}: operator #{op.index} {op.name} (output tensor '{out}'): {what}")
+
+    def const(self, op: OpInfo, k: int, what: str) -> np.ndarray:
+        if k in self.consts:
+            return self.consts[k]
+        t = self.t(k)
+        if t.data is None or t.sparsity is not None:
+            raise self.err(op, f"{what} (tensor '{t.name}') must be a constant")
+        return t.data
+
+    def value(self, op: OpInfo, k: int) -> fx.Node:
+        if k not in self.values:
+            t = self.t(k)
+            kind = (
+                "a constant" if (t.data is not None or k in self.consts) else "not computed by any operator"
+            )
+            raise self.err(op, f"input tensor '{t.name}' is {kind}; only variable data inputs are supported")
+        t = self.t(k)
+        if t.dtype != "FLOAT32" or t.quantized:
+            raise self.err(op, f"input tensor '{t.name}' is {t.dtype}{' (quantized)' if t.quantized else ''}")
+        return self.values[k]
+
+    def add_module(self, kind: str, module: nn.Module) -> str:
+        name = f"{kind}{self.n_modules:03d}"
+        self.n_modules += 1
+        self.root.add_module(name, module)
+        return name
+
+    def activation(self, op: OpInfo, node: fx.Node, act: str) -> fx.Node:
+        if act == "NONE":
+            return node
+        fn = {"RELU": F.relu_, "RELU6": F.relu6, "RELU_N1_TO_1": _relu_n1_to_1, "TANH": torch.tanh_}.get(act)
+        if fn is None:
+            raise self.err(op, f"fused activation {act}")
+        if fn is F.relu6:
+            return self.fx.call_function(F.relu6, (node,), {"inplace": True})
+        return self.fx.call_function(fn, (node,))
+
+    # -- build ---------------------------------------------------------------------------
+    def build(self) -> tuple[fx.GraphModule, tuple[int, ...]]:
+        g = self.g
+        if len(g.inputs) != 1:
+            raise UnsupportedTFLiteError(f"{g.path}: {len(g.inputs)} graph inputs, only one is supported")
+        tin = self.t(g.inputs[0])
+        if len(tin.shape) != 4 or tin.dtype != "FLOAT32" or tin.shape[0] != 1:
+            raise UnsupportedTFLiteError(
+                f"{g.path}: input '{tin.name}' is {tin.dtype} {list(tin.shape)}, not FLOAT32 (1, H, W, C)"
+            )
+        self.values[g.inputs[0]] = self.fx.placeholder("x")
+        self._plan_pad_folds()
+        for op in g.ops:
+            self._op(op)
+        outs = {}
+        for k in g.outputs:
+            t = self.t(k)
+            if k not in self.values:
+                raise UnsupportedTFLiteError(f"{g.path}: output '{t.name}' is not computed from the input")
+            node = self.values[k]
+            outs[t.name] = node
+        self.fx.output(outs)
+        self.fx.lint()
+        gm = fx.GraphModule(self.root, self.fx, class_name="TFLiteNet")
+        n, h, w, c = tin.shape
+        return gm, (c, h, w)
+
+    def _plan_pad_folds(self) -> None:
+        """PAD (spatial, symmetric, zero) whose only consumers are VALID convs -> conv padding."""
+        for op in self.g.ops:
+            if op.name != "PAD" or len(op.inputs) != 2 or op.outputs[0] in self.g.outputs:
+                continue
+            t = self.t(op.inputs[1])
+            if t.data is None or t.data.shape != (4, 2):
+                continue
+            p = t.data.astype(np.int64)
+            if p[0].any() or p[3].any() or p[1, 0] != p[1, 1] or p[2, 0] != p[2, 1]:
+                continue
+            users = self.consumers.get(op.outputs[0], [])
+            if not users or any(
+                u.name not in ("CONV_2D", "DEPTHWISE_CONV_2D")
+                or u.options.get("padding") != "VALID"
+                or u.inputs[0] != op.outputs[0]
+                for u in users
+            ):
+                continue
+            for u in users:
+                self.pad_folds[u.index] = (op.inputs[0], (int(p[1, 0]), int(p[2, 0])))
+            self.pad_folds[-1 - op.index] = (op.inputs[0], (0, 0))  # marks the PAD as folded
+
+    def _op(self, op: OpInfo) -> None:
+        handler: Callable | None = getattr(self, "_op_" + op.name.lower(), None)
+        if handler is None or op.name not in SUPPORTED_OPS:
+            raise self.err(op, f"operator not supported (supported: {', '.join(SUPPORTED_OPS)})")
+        if len(op.outputs) != 1:
+            raise self.err(op, f"{len(op.outputs)} outputs")
+        handler(op)
+
+    def _set(self, op: OpInfo, node: fx.Node) -> None:
+        self.values[op.outputs[0]] = node
+
+    # -- constant ops ----------------------------------------------------------------------
+    def _op_dequantize(self, op: OpInfo) -> None:
+        t = self.t(op.inputs[0])
+        if op.inputs[0] in self.consts:
+            src = self.consts[op.inputs[0]]
+        elif t.data is not None and t.sparsity is None:
+            src = t.data
+        else:
+            raise self.err(op, f"DEQUANTIZE of a non-constant or sparse tensor '{t.name}'")
+        if src.dtype != np.float16 or t.quantized:
+            raise self.err(op, f"DEQUANTIZE of {t.dtype}{' (quantized)' if t.quantized else ''} (only fp16)")
+        self.consts[op.outputs[0]] = src.astype(np.float32)
+
+    def _op_densify(self, op: OpInfo) -> None:
+        t = self.t(op.inputs[0])
+        if t.data is None or t.sparsity is None:
+            raise self.err(op, f"DENSIFY of '{t.name}', which is not a sparse constant")
+        try:
+            self.consts[op.outputs[0]] = densify(t.data, self.t(op.outputs[0]).shape, t.sparsity)
+        except TFLiteError as e:
+            raise self.err(op, f"tensor '{t.name}': {e}", unsupported=False) from e
+
+    # -- layers ----------------------------------------------------------------------------
+    def _conv(self, op: OpInfo, depthwise: bool) -> None:
+        o = op.options
+        if o["padding"] not in ("SAME", "VALID"):
+            raise self.err(op, f"padding {o['padding']}")
+        if op.index in self.pad_folds:
+            src_k, (ph, pw) = self.pad_folds[op.index]
+            x = self.value(op, src_k)
+            in_shape = self.t(src_k).shape
+        else:
+            x = self.value(op, op.inputs[0])
+            in_shape = self.t(op.inputs[0]).shape
+            ph = pw = 0
+        w = self.const(op, op.inputs[1], "filter").astype(np.float32)
+        bias = None
+        if len(op.inputs) > 2 and op.inputs[2] >= 0:
+            bias = self.const(op, op.inputs[2], "bias").astype(np.float32).reshape(-1)
+        if w.ndim != 4:
+            raise self.err(op, f"filter of shape {list(w.shape)}")
+        cin = self.t(op.inputs[0]).shape[3]
+        if depthwise:  # (1, KH, KW, Cin * M) -> (Cin * M, 1, KH, KW), groups = Cin
+            cout = w.shape[3]
+            if cout % cin:
+                raise self.err(op, f"depthwise filter with {cout} channels for {cin} input channels")
+            weight = w.transpose(3, 0, 1, 2)
+            groups = cin
+        else:  # (Cout, KH, KW, Cin / groups) -> OIHW
+            cout = w.shape[0]
+            weight = w.transpose(0, 3, 1, 2)
+            if cin % w.shape[3]:
+                raise self.err(op, f"filter of {w.shape[3]} input channels for {cin} channels")
+            groups = cin // w.shape[3]
+        kh, kw = weight.shape[2:]
+        sh, sw = o["stride"]
+        dh, dw = o["dilation"]
+        pad_pre = None
+        if o["padding"] == "SAME":
+            ph0, ph1 = _same_pads(in_shape[1], kh, sh, dh)
+            pw0, pw1 = _same_pads(in_shape[2], kw, sw, dw)
+            if ph0 == ph1 and pw0 == pw1:
+                ph, pw = ph0, pw0
+            else:
+                pad_pre = (pw0, pw1, ph0, ph1)
+        pointwise = (kh, kw, sh, sw, ph, pw, groups) == (1, 1, 1, 1, 0, 0, 1) and pad_pre is None
+        if pointwise:
+            nhwc = self.memory_format is torch.channels_last
+            conv = _PointwiseConv(torch.from_numpy(weight.reshape(cout, cin).copy()), bias, nhwc=nhwc)
+        else:
+            conv = nn.Conv2d(
+                cin, cout, (kh, kw), (sh, sw), (ph, pw), (dh, dw), groups, bias=False, device="meta"
+            )
+            conv.weight = nn.Parameter(torch.from_numpy(weight).contiguous(memory_format=self.memory_format))
+            if bias is not None:
+                conv.bias = nn.Parameter(torch.from_numpy(bias.copy()))
+        name = self.add_module("dwconv" if depthwise else "conv", conv)
+        if pad_pre is not None:
+            x = self.fx.call_function(F.pad, (x, pad_pre))
+        y = self.fx.call_module(name, (x,))
+        self._set(op, self.activation(op, y, o["activation"]))
+
+    def _op_conv_2d(self, op: OpInfo) -> None:
+        self._conv(op, depthwise=False)
+
+    def _op_depthwise_conv_2d(self, op: OpInfo) -> None:
+        self._conv(op, depthwise=True)
+
+    def _op_pad(self, op: OpInfo) -> None:
+        if -1 - op.index in self.pad_folds:  # folded into the consumers
+            return
+        if len(op.inputs) != 2:
+            raise self.err(op, "PAD with a constant value input (PADV2 form)")
+        t = self.t(op.inputs[0])
+        p = self.const(op, op.inputs[1], "paddings").astype(np.int64)
+        rank = len(t.shape)
+        if p.shape != (rank, 2):
+            raise self.err(
+                op, f"paddings of shape {list(p.shape)} for a rank-{rank} input", unsupported=False
+            )
+        if p[0].any():
+            raise self.err(op, "padding of the batch dimension")
+        if rank == 4:
+            p = p[[0, 3, 1, 2]]  # NHWC -> NCHW
+        flat = tuple(int(v) for row in p[::-1][:-1] for v in row)  # F.pad: last dimension first
+        self._set(op, self.fx.call_function(F.pad, (self.value(op, op.inputs[0]), flat)))
+
+    def _op_max_pool_2d(self, op: OpInfo) -> None:
+        o = op.options
+        x = self.value(op, op.inputs[0])
+        shape = self.t(op.inputs[0]).shape
+        kh, kw = o["filter"]
+        sh, sw = o["stride"]
+        if o["padding"] == "SAME":
+            ph0, ph1 = _same_pads(shape[1], kh, sh, 1)
+            pw0, pw1 = _same_pads(shape[2], kw, sw, 1)
+            if ph0 or ph1 or pw0 or pw1:  # TFLite ignores the padded cells: pad with -inf
+                x = self.fx.call_function(F.pad, (x, (pw0, pw1, ph0, ph1)), {"value": float("-inf")})
+        elif o["padding"] != "VALID":
+            raise self.err(op, f"padding {o['padding']}")
+        y = self.fx.call_function(F.max_pool2d, (x, (kh, kw), (sh, sw)))
+        self._set(op, self.activation(op, y, o["activation"]))
+
+    def _layout_operand(self, op: OpInfo, k: int, out_rank: int) -> fx.Node:
+        """A data operand for a broadcasting op: variable, or a constant as a buffer (NCHW if 4D)."""
+        t = self.t(k)
+        if k in self.values:
+            if len(t.shape) != out_rank:
+                raise self.err(
+                    op, f"broadcast of variable '{t.name}' of rank {len(t.shape)} to rank {out_rank}"
+                )
+            return self.value(op, k)
+        c = self.const(op, k, "operand").astype(np.float32)
+        if c.ndim < out_rank:
+            c = c.reshape((1,) * (out_rank - c.ndim) + c.shape)
+        if out_rank == 4:
+            c = c.transpose(0, 3, 1, 2)
+            if c.shape[0] != 1:
+                raise self.err(op, "constant operand with a batch dimension")
+        name = self.add_module("const", nn.Module())
+        getattr(self.root, name).register_buffer("value", torch.from_numpy(np.ascontiguousarray(c)))
+        return self.fx.get_attr(f"{name}.value")
+
+    def _op_add(self, op: OpInfo) -> None:
+        rank = len(self.t(op.outputs[0]).shape)
+        a, b = (self._layout_operand(op, k, rank) for k in op.inputs)
+        self._set(
+            op, self.activation(op, self.fx.call_function(operator.add, (a, b)), op.options["activation"])
+        )
+
+    def _op_concatenation(self, op: OpInfo) -> None:
+        rank = len(self.t(op.outputs[0]).shape)
+        axis = op.options["axis"] % rank
+        if axis == 0:
+            raise self.err(op, "concatenation along the batch dimension")
+        if rank == 4:
+            axis = _NHWC_TO_NCHW_AXIS[axis]
+        xs = [self._layout_operand(op, k, rank) for k in op.inputs]
+        y = self.fx.call_function(torch.cat, (xs,), {"dim": axis})
+        self._set(op, self.activation(op, y, op.options["activation"]))
+
+    def _op_reshape(self, op: OpInfo) -> None:
+        tin, tout = self.t(op.inputs[0]), self.t(op.outputs[0])
+        x = self.value(op, op.inputs[0])
+        if not tin.shape or not tout.shape or tin.shape[0] != tout.shape[0]:
+            raise self.err(op, f"reshape {list(tin.shape)} -> {list(tout.shape)} moves the batch dimension")
+        if math.prod(tin.shape) != math.prod(tout.shape):
+            raise self.err(op, f"reshape {list(tin.shape)} -> {list(tout.shape)}", unsupported=False)
+        shape = [-1, *tout.shape[1:]]
+        if len(tin.shape) == 4:
+            y = self.fx.call_function(_reshape_from_nchw, (x, shape))
+        else:
+            y = self.fx.call_method("reshape", (x, shape))
+        if len(tout.shape) == 4:
+            y = self.fx.call_function(_to_nchw_perm, (y,))
+        self._set(op, y)
+
+    def _op_logistic(self, op: OpInfo) -> None:
+        self._set(op, self.fx.call_function(torch.sigmoid, (self.value(op, op.inputs[0]),)))
+
+    def _op_resize_bilinear(self, op: OpInfo) -> None:
+        o = op.options
+        size = tuple(int(v) for v in self.const(op, op.inputs[1], "size").reshape(-1))
+        if len(size) != 2:
+            raise self.err(op, f"size {list(size)}", unsupported=False)
+        if o["align_corners"] and o["half_pixel_centers"]:
+            raise self.err(op, "align_corners and half_pixel_centers both set")
+        if not o["align_corners"] and not o["half_pixel_centers"]:
+            raise self.err(op, "legacy sampling (align_corners=False, half_pixel_centers=False)")
+        x = self.value(op, op.inputs[0])
+        y = self.fx.call_function(
+            F.interpolate, (x,), {"size": size, "mode": "bilinear", "align_corners": o["align_corners"]}
+        )
+        self._set(op, y)
+
+    def _op_depth_to_space(self, op: OpInfo) -> None:
+        bs = op.options["block_size"]
+        if len(self.t(op.inputs[0]).shape) != 4 or bs < 1:
+            raise self.err(op, f"block size {bs} on shape {list(self.t(op.inputs[0]).shape)}")
+        self._set(op, self.fx.call_function(_depth_to_space, (self.value(op, op.inputs[0]), bs)))
+
+
+def _finish_outputs(gm: fx.GraphModule, graph: TFLiteGraph) -> None:
+    """4D outputs: the internal NCHW tensors, made contiguous (not left as channels_last views)."""
+    out_node = next(n for n in gm.graph.nodes if n.op == "output")
+    outs = dict(out_node.args[0])
+    with gm.graph.inserting_before(out_node):
+        for k in graph.outputs:
+            t = graph.tensors[k]
+            if len(t.shape) == 4:
+                outs[t.name] = gm.graph.call_method("contiguous", (outs[t.name],))
+    out_node.args = (outs,)
+    gm.recompile()
+
+
+def build_tflite_module(
+    graph: TFLiteGraph,
+    *,
+    input_scale: float = 1.0,
+    input_offset: float = 0.0,
+    memory_format: torch.memory_format = torch.channels_last,
+) -> TFLiteModule:
+    """The :class:`TFLiteModule` of a parsed graph (see the module docstring)."""
+    gm, in_shape = _Builder(graph, memory_format).build()
+    _finish_outputs(gm, graph)
+    shapes = {}
+    for k in graph.outputs:
+        t = graph.tensors[k]
+        shapes[t.name] = (t.shape[0], t.shape[3], t.shape[1], t.shape[2]) if len(t.shape) == 4 else t.shape
+    module = TFLiteModule(
+        gm,
+        input_shape=in_shape,
+        output_names=[graph.tensors[k].name for k in graph.outputs],
+        output_shapes=shapes,
+        sha256=graph.sha256,
+        source=graph.path,
+        input_scale=input_scale,
+        input_offset=input_offset,
+        memory_format=memory_format,
+    )
+    return module.eval().requires_grad_(False)
+
+
+def load_tflite(
+    path: str | os.PathLike,
+    *,
+    input_scale: float = 1.0,
+    input_offset: float = 0.0,
+    memory_format: torch.memory_format = torch.channels_last,
+) -> TFLiteModule:
+    """Read and convert a ``.tflite`` file: ``build_tflite_module(read_tflite(path), ...)``."""
+    return build_tflite_module(
+        read_tflite(path), input_scale=input_scale, input_offset=input_offset, memory_format=memory_format
+    )

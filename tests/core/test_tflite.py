@@ -1,0 +1,305 @@
+"""lt_core.models.tflite against the TFLite interpreter (LiteRT) on MediaPipe's BlazePose models.
+
+Parity, measured here (CPU, torch 2.13, ai-edge-litert 2.4.1): fp32 outputs agree with LiteRT to
+``max|torch - litert| <= rtol * max(max|litert|, 1)`` per output tensor, rtol = FP32_RTOL = 1e-4
+(reached: <= 3.5e-5, mostly ~3e-6) except the landmark model's segmentation logits ``Identity_2``
+(|x| up to ~1.7e3, decoder at full resolution), rtol = 1e-3 (reached: up to 3.5e-4).
+bf16 autocast is checked on the detector's first 40 operators (bf16 is emulated on AVX2-only CPUs,
+the whole models take 10-30 s per image there) within BF16_RTOL = 0.05 of the fp32 module.
+
+The models come from ``make setup`` (tools/fetch_blazepose.py); the tests skip without them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from lt_core.models.blazepose import (
+    BLAZEPOSE_FILES,
+    blazepose_weights_path,
+    load_pose_detector,
+    load_pose_landmarker,
+)
+from lt_core.models.tflite import (
+    TFLiteError,
+    UnsupportedTFLiteError,
+    build_tflite_module,
+    densify,
+    read_tflite,
+)
+
+FP32_RTOL = 1e-4
+FP32_RTOL_PER_OUTPUT = {"pose_landmark_full": {"Identity_2": 1e-3}}
+BF16_RTOL = 0.05
+
+
+def _path(name):
+    try:
+        return blazepose_weights_path(name)
+    except FileNotFoundError as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture(scope="module")
+def litert():
+    return pytest.importorskip("ai_edge_litert.interpreter")
+
+
+def _run_litert(litert, path, x_nhwc: np.ndarray) -> dict[str, np.ndarray]:
+    """LiteRT outputs for each batch item (the graphs have batch 1), stacked, 4D ones NCHW."""
+    it = litert.Interpreter(model_path=str(path), num_threads=1)
+    it.allocate_tensors()
+    inp = it.get_input_details()[0]["index"]
+    per_item = []
+    for x in x_nhwc:
+        it.set_tensor(inp, np.ascontiguousarray(x[None], np.float32))
+        it.invoke()
+        per_item.append({o["name"]: it.get_tensor(o["index"]).copy() for o in it.get_output_details()})
+    out = {k: np.concatenate([p[k] for p in per_item]) for k in per_item[0]}
+    return {k: v.transpose(0, 3, 1, 2) if v.ndim == 4 else v for k, v in out.items()}
+
+
+def figure_crop(size: int, seed: int = 0) -> np.ndarray:
+    """A real-looking person crop drawn here: RGB float32 (size, size, 3) in [0, 1].
+
+    Shaded background with texture, a clothed stick figure (head, torso, arms and legs in two
+    colours), blurred like a camera image.
+    """
+    rng = np.random.default_rng(seed)
+    s = 256
+    yy, xx = np.mgrid[0:s, 0:s] / s
+    img = np.stack([0.55 + 0.2 * yy, 0.5 + 0.1 * xx, 0.45 - 0.15 * yy], -1)
+    img += rng.normal(0, 0.03, (s // 8, s // 8, 3)).repeat(8, 0).repeat(8, 1)
+    img = (np.clip(img, 0, 1) * 255).astype(np.uint8).copy()
+    skin, shirt, trousers = (205, 160, 130), (40, 80, 170), (50, 50, 60)
+    joints = {"neck": (128, 70), "pelvis": (128, 145), "lsh": (105, 75), "rsh": (151, 75),
+              "lel": (92, 110), "rel": (168, 105), "lwr": (88, 140), "rwr": (180, 80),
+              "lhip": (115, 148), "rhip": (141, 148), "lkn": (112, 195), "rkn": (148, 195),
+              "lan": (110, 240), "ran": (152, 240)}  # fmt: skip
+    cv2.ellipse(img, (128, 108), (26, 42), 0, 0, 360, shirt, -1)
+    limbs = [("lsh", "lel", shirt, 13), ("rsh", "rel", shirt, 13), ("lel", "lwr", skin, 10),
+             ("rel", "rwr", skin, 10), ("lhip", "lkn", trousers, 16), ("rhip", "rkn", trousers, 16),
+             ("lkn", "lan", trousers, 14), ("rkn", "ran", trousers, 14)]  # fmt: skip
+    for a, b, col, w in limbs:
+        cv2.line(img, joints[a], joints[b], col, w, cv2.LINE_AA)
+    cv2.circle(img, (128, 48), 17, skin, -1, cv2.LINE_AA)
+    cv2.circle(img, (121, 45), 2, (30, 30, 30), -1)
+    cv2.circle(img, (135, 45), 2, (30, 30, 30), -1)
+    img = cv2.GaussianBlur(img, (3, 3), 0.8)
+    if size != s:
+        img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+    return img.astype(np.float32) / 255.0
+
+
+def _inputs(kind: str, size: int, batch: int = 1) -> np.ndarray:
+    if kind == "figure":
+        return np.stack([figure_crop(size, seed=i) for i in range(batch)])
+    return np.random.default_rng(7).random((batch, size, size, 3), dtype=np.float32)
+
+
+MODELS = {
+    # name: (loader, input size, graph input = scale * [0, 1] + offset)
+    "pose_landmark_full": (load_pose_landmarker, 256, 1.0, 0.0),
+    "pose_detection": (load_pose_detector, 224, 2.0, -1.0),
+}
+
+
+@pytest.fixture(scope="module")
+def modules():
+    return {name: loader(_path(name)) for name, (loader, *_rest) in MODELS.items()}
+
+
+def _check_close(out: dict, ref: dict, rtol: float, what: str, per_output=None) -> dict[str, float]:
+    assert list(out) == list(ref), f"{what}: output names {list(out)} != {list(ref)}"
+    errs = {}
+    for k, r in ref.items():
+        t = out[k].float().numpy()
+        assert t.shape == r.shape, f"{what} {k}: shape {t.shape} != {r.shape}"
+        assert np.isfinite(t).all()
+        errs[k] = float(np.abs(t - r).max() / max(np.abs(r).max(), 1.0))
+    bad = {k: e for k, e in errs.items() if e > (per_output or {}).get(k, rtol)}
+    assert not bad, f"{what}: relative errors above {rtol}: {bad} (all: {errs})"
+    return errs
+
+
+@pytest.mark.parametrize("kind", ["figure", "random"])
+@pytest.mark.parametrize("name", list(MODELS))
+def test_fp32_matches_litert(litert, modules, name, kind):
+    _, size, scale, offset = MODELS[name]
+    x = _inputs(kind, size)
+    ref = _run_litert(litert, _path(name), x * scale + offset)
+    with torch.inference_mode():
+        out = modules[name](torch.from_numpy(x).permute(0, 3, 1, 2).contiguous())
+    _check_close(out, ref, FP32_RTOL, f"{name} / {kind}", FP32_RTOL_PER_OUTPUT.get(name))
+
+
+def test_landmarks_on_the_figure_are_a_pose(modules):
+    """Sanity of the conversion beyond parity: the model sees a person in the drawn crop."""
+    x = torch.from_numpy(_inputs("figure", 256)).permute(0, 3, 1, 2)
+    with torch.inference_mode():
+        out = modules["pose_landmark_full"](x)
+    assert out["Identity_1"].item() > 0.5  # pose flag
+    lm = out["Identity"].reshape(39, 5)[:33]
+    assert (lm[:, :2] > 0).all() and (lm[:, :2] < 256).all()
+    assert lm[0, 1] < lm[27, 1] and lm[0, 1] < lm[28, 1]  # nose above the ankles
+
+
+def test_batch_of_different_crops(litert, modules):
+    """Batch 3 (one crop per view) equals LiteRT item by item; every output has batch 3."""
+    x = np.concatenate([_inputs("figure", 256, 2), _inputs("random", 256)])
+    ref = _run_litert(litert, _path("pose_landmark_full"), x)
+    m = modules["pose_landmark_full"]
+    with torch.inference_mode():
+        out = m(torch.from_numpy(x).permute(0, 3, 1, 2).contiguous())
+    assert {k: tuple(v.shape) for k, v in out.items()} == {
+        "Identity": (3, 195), "Identity_1": (3, 1), "Identity_2": (3, 1, 256, 256),
+        "Identity_3": (3, 39, 64, 64), "Identity_4": (3, 117),
+    }  # fmt: skip
+    _check_close(out, ref, FP32_RTOL, "landmarks, batch 3", FP32_RTOL_PER_OUTPUT["pose_landmark_full"])
+
+
+def test_contiguous_memory_format_same_outputs(modules):
+    from lt_core.models.blazepose import load_pose_detector
+
+    nchw = load_pose_detector(_path("pose_detection"), memory_format=torch.contiguous_format)
+    x = torch.from_numpy(_inputs("figure", 224)).permute(0, 3, 1, 2)
+    with torch.inference_mode():
+        a, b = modules["pose_detection"](x), nchw(x)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-3)
+
+
+def _truncated_graph(graph, n_ops: int):
+    """The graph's first ``n_ops`` operators, with their last output as the graph's output."""
+    return dataclasses.replace(graph, ops=graph.ops[:n_ops], outputs=[graph.ops[n_ops - 1].outputs[0]])
+
+
+def test_bf16_autocast_within_bound():
+    graph = read_tflite(_path("pose_detection"))
+    n = next(i for i, op in enumerate(graph.ops) if i >= 40 and op.name in ("CONV_2D", "ADD"))
+    m = build_tflite_module(_truncated_graph(graph, n + 1), input_scale=2.0, input_offset=-1.0)
+    x = torch.from_numpy(_inputs("figure", 224)).permute(0, 3, 1, 2)
+    with torch.inference_mode():
+        ref = next(iter(m(x).values()))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = next(iter(m(x).values()))
+    assert low.dtype == torch.bfloat16
+    err = float((low.float() - ref).abs().max() / ref.abs().max().clamp(min=1.0))
+    assert err < BF16_RTOL, err
+
+
+# --- errors ----------------------------------------------------------------------------------
+def test_corrupt_and_truncated_files(tmp_path):
+    data = _path("pose_detection").read_bytes()
+    cases = {
+        "truncated.tflite": data[: len(data) // 2],
+        "header_only.tflite": data[:64],
+        "tiny.tflite": data[:10],
+        "garbage.tflite": np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes(),
+        "bad_identifier.tflite": data[:4] + b"XXXX" + data[8:],
+        "scrambled.tflite": data[:8] + np.random.default_rng(1).integers(0, 256, 2000, np.uint8).tobytes()
+        + data[2008:],
+    }  # fmt: skip
+    for fname, content in cases.items():
+        p = tmp_path / fname
+        p.write_bytes(content)
+        with pytest.raises(TFLiteError, match=fname):
+            build_tflite_module(read_tflite(p))
+    with pytest.raises(TFLiteError, match="cannot read"):
+        read_tflite(tmp_path / "missing.tflite")
+
+
+def test_unsupported_op_and_options_are_named():
+    graph = read_tflite(_path("pose_landmark_full"))
+    i = next(k for k, op in enumerate(graph.ops) if op.name == "LOGISTIC")
+    out_name = graph.tensors[graph.ops[i].outputs[0]].name
+
+    def mutated(k, **changes):
+        ops = list(graph.ops)
+        ops[k] = dataclasses.replace(ops[k], **changes)
+        return dataclasses.replace(graph, ops=ops)
+
+    with pytest.raises(UnsupportedTFLiteError, match=rf"HARD_SWISH.*'{out_name}'.*not supported"):
+        build_tflite_module(mutated(i, name="HARD_SWISH"))
+    c = next(k for k, op in enumerate(graph.ops) if op.name == "CONV_2D")
+    with pytest.raises(UnsupportedTFLiteError, match="fused activation SIGN_BIT"):
+        build_tflite_module(mutated(c, options={**graph.ops[c].options, "activation": "SIGN_BIT"}))
+    r = next(k for k, op in enumerate(graph.ops) if op.name == "RESIZE_BILINEAR")
+    with pytest.raises(UnsupportedTFLiteError, match="RESIZE_BILINEAR.*legacy sampling"):
+        build_tflite_module(mutated(r, options={"align_corners": False, "half_pixel_centers": False}))
+    d = next(k for k, op in enumerate(graph.ops) if op.name == "DEQUANTIZE")
+    t = graph.tensors[graph.ops[d].inputs[0]]
+    tensors = list(graph.tensors)
+    tensors[t.index] = dataclasses.replace(t, dtype="INT8", data=t.data.astype(np.int8), quantized=True)
+    with pytest.raises(UnsupportedTFLiteError, match="DEQUANTIZE of INT8"):
+        build_tflite_module(dataclasses.replace(graph, tensors=tensors))
+
+
+def test_wrong_input_shape(modules):
+    with pytest.raises(ValueError, match=r"expected input \(B, 3, 256, 256\)"):
+        modules["pose_landmark_full"](torch.zeros(1, 3, 224, 224))
+
+
+def test_weights_path_tells_to_run_setup(tmp_path, monkeypatch):
+    monkeypatch.setenv("LT_BLAZEPOSE_DIR", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="make setup"):
+        blazepose_weights_path("pose_landmark_full")
+    assert set(BLAZEPOSE_FILES) == {"pose_detection", "pose_landmark_full"}
+
+
+def test_checksums_of_the_fetched_files():
+    for name in BLAZEPOSE_FILES:
+        _path(name)
+        blazepose_weights_path(name, check_sha256=True)
+
+
+# --- sparsity ----------------------------------------------------------------------------------
+def test_densify_block_sparse_csr():
+    """4x4 with 2x2 blocks: block rows dense, block columns CSR, each block dense row-major."""
+    dense = np.array([[1, 0, 2, 3], [0, 4, 0, 0], [0, 0, 0, 0], [5, 6, 0, 0]], np.float32)
+    sparsity = dict(
+        traversal_order=[0, 1, 2, 3],
+        block_map=[0, 1],
+        dim_metadata=[
+            dict(format="DENSE", dense_size=2),
+            dict(format="SPARSE_CSR", segments=np.array([0, 2, 3]), indices=np.array([0, 1, 0])),
+            dict(format="DENSE", dense_size=2),
+            dict(format="DENSE", dense_size=2),
+        ],
+    )
+    values = np.array([1, 0, 0, 4, 2, 3, 0, 0, 0, 0, 5, 6], np.float32)
+    np.testing.assert_array_equal(densify(values, (4, 4), sparsity), dense)
+
+
+def test_densify_csr_column_major():
+    """Plain CSR over columns (traversal order [1, 0]): values column by column."""
+    dense = np.array([[0, 7, 0], [8, 0, 9]], np.float32)
+    sparsity = dict(
+        traversal_order=[1, 0],
+        block_map=[],
+        dim_metadata=[
+            dict(format="DENSE", dense_size=3),
+            dict(format="SPARSE_CSR", segments=np.array([0, 1, 2, 3]), indices=np.array([1, 0, 1])),
+        ],
+    )
+    np.testing.assert_array_equal(densify(np.array([8, 7, 9], np.float32), (2, 3), sparsity), dense)
+    bad = dict(sparsity, dim_metadata=[sparsity["dim_metadata"][0], dict(sparsity["dim_metadata"][1],
+               indices=np.array([1, 0, 5]))])  # fmt: skip
+    with pytest.raises(TFLiteError, match="out of range"):
+        densify(np.array([8, 7, 9], np.float32), (2, 3), bad)
+
+
+def test_detector_sparse_weights_densified():
+    """The detector's 38 sparse filters densify to their shapes (values all used)."""
+    graph = read_tflite(_path("pose_detection"))
+    sparse = [t for t in graph.tensors if t.sparsity is not None]
+    assert len(sparse) == 38
+    for t in sparse:
+        d = densify(t.data, t.shape, t.sparsity)
+        assert d.shape == t.shape and np.count_nonzero(d) <= t.data.size <= math.prod(t.shape)

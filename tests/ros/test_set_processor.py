@@ -1,0 +1,252 @@
+"""learnable_triangulation.set_processor: one set of N views -> the N-view result, through the
+real pipeline (``tiny_alg`` with seeded random weights: structure, statuses, resets, colour
+handling, filtering and counters are tested, not accuracy), plus the views the node decodes
+from messages (``conversions.decode_views``)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from sensor_msgs.msg import Image
+from std_msgs.msg import Header
+
+from learnable_triangulation.conversions import decode_views, numpy_to_image, pose_result_to_skeleton
+from learnable_triangulation.one_euro import OneEuroFilter
+from learnable_triangulation.set_processor import FilterSettings, SetProcessor, SetStats, View
+from lt_core.pipeline import PipelineConfig, PosePipeline, ViewStatus
+from lt_core.units import to_metres
+from lt_msgs.msg import CameraContribution
+
+from .test_node import SIZE, render, ring_cameras
+
+S = 1_000_000_000
+PERIOD_NS = S // 10
+
+
+def make_pipeline(**config) -> PosePipeline:
+    torch.manual_seed(0)  # the same random weights for every pipeline of a test
+    return PosePipeline(PipelineConfig(model="tiny_alg", **config))
+
+
+@pytest.fixture(scope="module")
+def cameras():
+    """Four cameras in millimetres (the pipeline's unit), and their RGB views of a figure."""
+    cams = ring_cameras(["cam0", "cam1", "cam2", "cam3"])
+    return [c.with_unit("mm") for c in cams], [render(c) for c in cams]
+
+
+def ok_views(cameras, order="rgb"):
+    cams, images = cameras
+    if order == "bgr":
+        images = [np.ascontiguousarray(im[..., ::-1]) for im in images]
+    return [View(im, cam, order) for im, cam in zip(images, cams)]
+
+
+def test_result_has_every_view_with_its_status(cameras):
+    cams, images = cameras
+    processor = SetProcessor(make_pipeline(min_views=2))
+    small = np.zeros((SIZE // 2, SIZE, 3), np.uint8)
+    views = [
+        View(images[0], cams[0]),
+        View.unusable(ViewStatus.STALE),
+        View(small, cams[2]),  # its calibration is of another image size
+        View(images[3], cams[3]),
+        View.unusable(ViewStatus.BAD_IMAGE, "truncated data", camera=cams[0]),
+        View(images[1], None),  # no calibration
+        View.unusable(ViewStatus.MISSING),
+    ]
+    outcome = processor.process(10 * S, views)
+    result = outcome.result
+    assert result.view_status == [
+        ViewStatus.OK,
+        ViewStatus.STALE,
+        ViewStatus.BAD_CALIBRATION,
+        ViewStatus.OK,
+        ViewStatus.BAD_IMAGE,
+        ViewStatus.BAD_CALIBRATION,
+        ViewStatus.MISSING,
+    ]
+    assert result.view_used.tolist() == [True, False, False, True, False, False, False]
+    assert result.keypoints_2d.shape == (7, 17, 2) and result.boxes.shape == (7, 4)
+    assert np.isnan(result.keypoints_2d[[1, 2, 4, 5, 6]]).all()
+    assert np.isnan(result.reprojection_errors[[1, 2, 4, 5, 6]]).all()
+    assert np.isfinite(result.reprojection_errors[[0, 3]]).all()
+    assert outcome.problems[4] == "truncated data"
+    assert outcome.problems[2] == f"image is {SIZE}x{SIZE // 2} but camera_info says {SIZE}x{SIZE}"
+    assert [bool(p) for p in outcome.problems] == [False, False, True, False, True, False, False]
+    assert result.unit == "mm" and result.keypoints_3d.shape == (17, 3)
+    # Every status has a CameraContribution state (no_person included).
+    skeleton = pose_result_to_skeleton(result, Header(), [f"v{i}" for i in range(7)])
+    assert [c.state for c in skeleton.cameras] == [
+        CameraContribution.STATE_OK,
+        CameraContribution.STATE_STALE,
+        CameraContribution.STATE_BAD_CALIBRATION,
+        CameraContribution.STATE_OK,
+        CameraContribution.STATE_BAD_IMAGE,
+        CameraContribution.STATE_BAD_CALIBRATION,
+        CameraContribution.STATE_MISSING,
+    ]
+
+
+def test_too_few_views_and_stats(cameras):
+    cams, images = cameras
+    stats = SetStats()
+    processor = SetProcessor(make_pipeline(min_views=2, min_joint_confidence=0.0), stats)
+    # Every joint the model triangulates from two good views is valid with a zero threshold.
+    processor.process(1 * S, ok_views(cameras)[:2])
+    assert stats.sets_processed == 1 and stats.valid_outputs == 1 and stats.last_reason == ""
+    one = [View(images[0], cams[0]), View.unusable(ViewStatus.MISSING)]
+    outcome = processor.process(2 * S, one)
+    assert not outcome.result.is_valid and outcome.result.view_status == [ViewStatus.OK, ViewStatus.MISSING]
+    assert stats.sets_processed == 2 and stats.valid_outputs == 1
+    assert stats.last_reason == "1 usable view(s), 2 needed"
+    assert stats.tracking_resets == 0
+
+
+def test_reset_when_the_stamp_goes_back_or_is_requested(cameras, monkeypatch):
+    pipeline = make_pipeline()
+    resets = []
+    real_reset = pipeline.reset
+    monkeypatch.setattr(pipeline, "reset", lambda: (resets.append(True), real_reset()))
+    processor = SetProcessor(pipeline)
+    views = ok_views(cameras)[:2]
+    for k in range(3):
+        processor.process(100 * S + k * PERIOD_NS, views)
+    assert resets == [] and processor.stats.tracking_resets == 0
+    processor.process(100 * S + PERIOD_NS, views)  # a bag loop: back in time
+    assert len(resets) == 1 and processor.stats.tracking_resets == 1
+    processor.process(100 * S + PERIOD_NS, views)  # the same stamp again: no newer information
+    assert len(resets) == 2
+    processor.process(100 * S + 2 * PERIOD_NS, views)
+    assert len(resets) == 2
+    processor.request_reset()  # a camera's stamps jumped back (seen by the executor thread)
+    processor.process(100 * S + 3 * PERIOD_NS, views)
+    processor.process(100 * S + 4 * PERIOD_NS, views)
+    assert len(resets) == 3 and processor.stats.tracking_resets == 3
+
+
+def _spy_colour(pipeline, monkeypatch):
+    seen = []
+    real = pipeline.process
+
+    def process(images, cams, *args, color_order="rgb", **kwargs):
+        seen.append((color_order, [None if im is None else im.copy() for im in images]))
+        return real(images, cams, *args, color_order=color_order, **kwargs)
+
+    monkeypatch.setattr(pipeline, "process", process)
+    return seen
+
+
+def test_colour_order_negotiation(cameras, monkeypatch):
+    cams, images = cameras
+    pipeline = make_pipeline(track=False)
+    seen = _spy_colour(pipeline, monkeypatch)
+    processor = SetProcessor(pipeline)
+    rgb = processor.process(1 * S, ok_views(cameras)).result
+    # All bgr: the pipeline gets them as they are and swaps channels on its crops.
+    bgr = processor.process(2 * S, ok_views(cameras, "bgr")).result
+    assert seen[-1][0] == "bgr"
+    np.testing.assert_array_equal(seen[-1][1][0], images[0][..., ::-1])
+    # Mixed rgb / bgr / mono: one order, rgb, and only the bgr images converted whole.
+    grey = np.ascontiguousarray(images[3].mean(axis=2).astype(np.uint8))
+    mixed_views = [
+        ok_views(cameras)[0],
+        ok_views(cameras, "bgr")[1],
+        ok_views(cameras)[2],
+        View(grey, cams[3], "mono"),
+    ]
+    mixed = processor.process(3 * S, mixed_views).result
+    assert seen[-1][0] == "rgb"
+    np.testing.assert_array_equal(seen[-1][1][1], images[1])
+    np.testing.assert_array_equal(seen[-1][1][3], grey)
+    # Grey and a single colour order: that order.
+    processor.process(4 * S, [ok_views(cameras, "bgr")[0], View(grey, cams[3], "mono")])
+    assert seen[-1][0] == "bgr"
+    # The same pixels give the same pose whichever order they came in.
+    np.testing.assert_allclose(bgr.keypoints_3d, rgb.keypoints_3d, rtol=1e-5, atol=1e-3)
+    assert mixed.view_status == [ViewStatus.OK] * 4
+
+
+def test_temporal_filter_runs_in_millimetres_with_beta_per_metre(cameras):
+    views = ok_views(cameras)
+    # Tracking off: every set is processed alike, so the raw poses do not depend on the filter.
+    raw = SetProcessor(make_pipeline(track=False, min_joint_confidence=0.0))
+    settings = FilterSettings(temporal_filter=True, filter_min_cutoff=0.5, filter_beta=2.0)
+    smoothed = SetProcessor(make_pipeline(track=False, min_joint_confidence=0.0), filter_settings=settings)
+    reference = OneEuroFilter(min_cutoff=0.5, beta=2.0)  # the parameter's meaning: metres, 1/m
+    rng = np.random.default_rng(0)
+    for k in range(6):
+        # Moving views (noise on the images) so that the filter has something to smooth.
+        noisy = [
+            View(np.clip(v.image + rng.integers(0, 40, v.image.shape), 0, 255).astype(np.uint8), v.camera)
+            for v in views
+        ]
+        stamp = 5 * S + k * PERIOD_NS
+        a = raw.process(stamp, noisy).result
+        b = smoothed.process(stamp, noisy).result
+        assert a.is_valid and b.unit == "mm"
+        expected = reference(stamp * 1e-9, to_metres(a.keypoints_3d, a.unit), a.valid)
+        np.testing.assert_allclose(to_metres(b.keypoints_3d, b.unit), expected, rtol=1e-9, atol=1e-9)
+    assert smoothed.filter_settings == settings
+    # Filter off at run time: the raw pose again.
+    smoothed.set_filter(FilterSettings(temporal_filter=False))
+    stamp = 6 * S
+    np.testing.assert_array_equal(
+        smoothed.process(stamp, views).result.keypoints_3d, raw.process(stamp, views).result.keypoints_3d
+    )
+
+
+def test_cameras_must_be_in_the_pipeline_unit(cameras):
+    cams, images = cameras
+    processor = SetProcessor(make_pipeline())
+    with pytest.raises(ValueError, match="pipeline works in mm"):
+        processor.process(S, [View(images[0], cams[0].with_unit("m")), View(images[1], cams[1])])
+
+
+def test_view_rejects_inconsistent_fields(cameras):
+    cams, images = cameras
+    with pytest.raises(ValueError, match="cannot be"):
+        View(None, cams[0])
+    with pytest.raises(ValueError, match="cannot be"):
+        View(images[0], cams[0], status=ViewStatus.MISSING)
+    with pytest.raises(ValueError, match="order"):
+        View(images[0], cams[0], order="rgba")
+
+
+def test_decode_views_from_messages(cameras):
+    cams, images = cameras
+    good = numpy_to_image(images[0], "bgr8")
+    truncated = numpy_to_image(images[1], "rgb8")
+    truncated.data = bytes(truncated.data)[:100]
+    msgs = [good, truncated, None, numpy_to_image(images[3], "rgb8"), Image()]
+    absent = [
+        ViewStatus.MISSING,
+        ViewStatus.MISSING,
+        ViewStatus.STALE,
+        ViewStatus.MISSING,
+        ViewStatus.MISSING,
+    ]
+    views = decode_views(msgs, [cams[0], cams[1], cams[2], cams[3], None], absent)
+    assert [v.status for v in views] == [
+        ViewStatus.OK,
+        ViewStatus.BAD_IMAGE,
+        ViewStatus.STALE,
+        ViewStatus.OK,
+        ViewStatus.BAD_CALIBRATION,  # not decoded: nothing could use it without a calibration
+    ]
+    assert views[0].order == "bgr" and views[0].camera is cams[0]
+    np.testing.assert_array_equal(views[0].image, images[0])
+    assert "truncated" in views[1].reason and views[1].image is None
+
+
+def test_processor_module_imports_no_ros():
+    ros = ("rclpy", "sensor_msgs", "std_msgs", "lt_msgs")
+    code = (
+        "import sys, learnable_triangulation.set_processor; "
+        f"sys.exit(int(any(m.split('.')[0] in {ros!r} for m in sys.modules)))"
+    )
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
