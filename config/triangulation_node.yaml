@@ -14,9 +14,12 @@
     rig_file: ""
     rig_topic: /camera_rig
     world_frame: world
-    # Model: lt_core preset (live_* run on CPUs); weights: a file, '' = the preset's shipped weights
-    # (live_alg, live_alg_noconf, live_vol_softmax), random = seeded random init (timing/tests only).
-    model: live_alg               # real time on 2 cores; live_vol_softmax is more accurate, ~3x slower
+    # Model: lt_core preset. blazepose_alg (the default): real cameras, BlazePose GHUM 2D joints on
+    # upright person crops + confidence-weighted DLT (weights built in, from the mediapipe wheel);
+    # blazepose_ransac the RANSAC baseline on them; live_* were trained on the renderer only.
+    # weights: a file, '' = the preset's shipped weights (live_alg, live_alg_noconf,
+    # live_vol_softmax), random = seeded random init (timing/tests only).
+    model: blazepose_alg
     weights: ""
     device: cpu
     precision: auto               # auto (bf16 where the CPU/GPU has native bf16, else fp32) | fp32 | bf16

@@ -45,8 +45,12 @@ def device_has_bf16(device: str | torch.device) -> bool:
     return False
 
 
-def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str:
-    """The precision to run: ``"fp32"`` or ``"bf16"`` (``"auto"`` -> bf16 where it is native).
+def resolve_precision(
+    precision: str, device: str | torch.device = "cpu", *, bf16_accurate: bool = True
+) -> str:
+    """The precision to run: ``"fp32"`` or ``"bf16"`` (``"auto"`` -> bf16 where it is native and
+    the model is ``bf16_accurate``: some are not, e.g. BlazePose's landmarks move by up to 7 % of
+    the crop in bf16).
 
     Raises:
         ValueError: ``precision`` is not one of :data:`PRECISIONS`.
@@ -54,7 +58,7 @@ def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if precision == "auto":
-        return "bf16" if device_has_bf16(device) else "fp32"
+        return "bf16" if bf16_accurate and device_has_bf16(device) else "fp32"
     return precision
 
 

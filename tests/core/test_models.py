@@ -197,9 +197,11 @@ def test_get_config_overrides_and_errors():
     with pytest.raises(ValueError, match="valid presets.*paper_h36m_alg"):
         get_config("paper_alg")
     with pytest.raises(
-        ValueError, match="unknown ModelConfig field.*'backbone'.*valid fields.*backbone_depth"
+        ValueError, match="unknown ModelConfig field.*'backbone_layers'.*valid fields.*backbone_depth"
     ):
-        get_config("tiny_alg", backbone=18)
+        get_config("tiny_alg", backbone_layers=18)
+    with pytest.raises(ValueError, match="backbone must be one of"):
+        get_config("tiny_alg", backbone="vgg")
     with pytest.raises(ValueError, match="image_size"):
         get_config("tiny_alg", image_size=(100, 100))
     with pytest.raises(ValueError, match="volume_size"):

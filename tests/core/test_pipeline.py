@@ -162,7 +162,7 @@ def test_missing_and_bad_views(cameras, poses):
     pipe, _ = make_pipeline(joints, track=False)
     images = render(cameras, joints)
     images[1] = None
-    images[2] = images[2][:-2]  # size does not match its camera: a calibration problem
+    images[2] = images[2][:-40]  # size does not match its camera: a calibration problem
     result = pipe.process(images, cameras)
     assert result.view_status == ["ok", "missing", "bad_calibration", "ok"]
     assert result.view_used.tolist() == [True, False, False, True]

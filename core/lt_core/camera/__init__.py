@@ -27,10 +27,12 @@ from lt_core.camera.io import (
     save_toml_rig,
 )
 from lt_core.camera.model import (
+    MAX_ENCODER_CROP_PX,
     REMAP_OUTSIDE,
     Camera,
     CameraError,
     check_camera_list,
+    encoder_crop_padding,
     stack_projection_matrices,
 )
 
@@ -60,6 +62,8 @@ __all__ = [
     "REMAP_OUTSIDE",
     "Camera",
     "CameraError",
+    "MAX_ENCODER_CROP_PX",
     "check_camera_list",
+    "encoder_crop_padding",
     "stack_projection_matrices",
 ]

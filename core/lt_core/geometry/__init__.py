@@ -7,7 +7,7 @@
 - :mod:`.association`: choosing one subject among several detected people across views.
 """
 
-from lt_core.geometry.association import SubjectSelection, select_subject
+from lt_core.geometry.association import SubjectSelection, fix_left_right_swaps, select_subject
 from lt_core.geometry.projection import (
     PIXEL_CONVENTIONS,
     from_homogeneous,
@@ -37,6 +37,7 @@ from lt_core.geometry.volume import (
 __all__ = [
     "SubjectSelection",
     "select_subject",
+    "fix_left_right_swaps",
     "PIXEL_CONVENTIONS",
     "from_homogeneous",
     "heatmap_coords_to_image",

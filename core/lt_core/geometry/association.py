@@ -24,6 +24,10 @@ one skeleton (each view contributes one whole detection or nothing).
    triangulated from the matched candidates. Views with no consistent candidate get -1.
 
 Loops run over views and candidate pairs only (few); joints are always batched.
+
+``fix_left_right_swaps``: a view whose 2D pose reads the person mirrored (every left joint
+reported as the right one) is found by leave-one-out triangulation of the other views and
+mirrored back, batched over views and joints.
 """
 
 from __future__ import annotations
@@ -281,3 +285,78 @@ def select_subject(
         num_hypotheses=H,
         tracked=bool(tracked[h]),
     )
+
+
+def fix_left_right_swaps(
+    points_2d: torch.Tensor,
+    confidences: torch.Tensor,
+    proj: torch.Tensor,
+    mirror: Sequence[int],
+    view_mask: torch.Tensor | None = None,
+    *,
+    min_confidence: float = 0.2,
+    ratio: float = 0.5,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Undo whole-body left/right swaps of single views, by cross-view consistency.
+
+    A 2D pose estimator can read a person as facing the other way in one view (BlazePose does in
+    side views): every left joint is then reported as the right one. Per view, the other views
+    are triangulated (leave-one-out, confidence-weighted DLT) and projected into it; the view is a
+    swap candidate when its mirrored joints are closer to that projection than ``ratio`` x its
+    joints as given (median over the lateral joints seen with ``min_confidence``). A swapped view
+    also corrupts the others' leave-one-out estimates, so only the clearest candidate (lowest
+    ratio) is mirrored per round and the rest judged again, until none is left. Needs 3 views (2
+    others to triangulate); with fewer nothing is changed.
+
+    Args:
+        points_2d: (B, V, J, 2) pixels in the images of ``proj``.
+        confidences: (B, V, J) in [0, 1] (also the DLT weights).
+        proj: (B, V, 3, 4).
+        mirror: (J,) the index of each joint's mirror image (``lt_core.skeleton.MIRROR``).
+        view_mask: (B, V) bool, False for views to leave out.
+
+    Returns:
+        points_2d (B, V, J, 2) and confidences (B, V, J) with the swapped views' joints mirrored,
+        and swapped (B, V) bool.
+    """
+    B, V, J, _ = points_2d.shape
+    mirror_t = torch.as_tensor(list(mirror), device=points_2d.device)
+    lateral = mirror_t != torch.arange(J, device=points_2d.device)
+    if view_mask is None:
+        view_mask = torch.ones(B, V, dtype=torch.bool, device=points_2d.device)
+    swapped = torch.zeros(B, V, dtype=torch.bool, device=points_2d.device)
+    if V < 3:
+        return points_2d, confidences, swapped
+    for _ in range(V - 2):  # each round mirrors at most one view per sample
+        ratios = _mirror_ratios(points_2d, confidences, proj, mirror_t, lateral, view_mask, min_confidence)
+        best, view = ratios.min(dim=1)  # (B,)
+        flip = (best < ratio) & ~swapped.gather(1, view[:, None])[:, 0]
+        if not bool(flip.any()):
+            break
+        chosen = torch.zeros_like(swapped).scatter_(1, view[:, None], flip[:, None])
+        swapped |= chosen
+        points_2d = torch.where(chosen[..., None, None], points_2d[:, :, mirror_t], points_2d)
+        confidences = torch.where(chosen[..., None], confidences[:, :, mirror_t], confidences)
+    return points_2d, confidences, swapped
+
+
+def _mirror_ratios(points_2d, confidences, proj, mirror, lateral, view_mask, min_confidence):
+    """(B, V) per view: median error of its mirrored lateral joints / of them as given, against the
+    other views' leave-one-out triangulation (inf where it cannot be judged)."""
+    B, V, J, _ = points_2d.shape
+    seen = view_mask[..., None] & (confidences >= min_confidence) & torch.isfinite(points_2d).all(-1)
+    others = ~torch.eye(V, dtype=torch.bool, device=points_2d.device)  # (V_out, V_in)
+    # (B, V_out, J, V_in): view v_out's problem triangulates every other view's joint.
+    mask = seen.transpose(1, 2)[:, None] & others[None, :, None, :]
+    points = torch.nan_to_num(points_2d).transpose(1, 2)[:, None].expand(B, V, J, V, 2)
+    weights = confidences.transpose(1, 2)[:, None].expand(B, V, J, V)
+    held_out = triangulate_dlt(points, proj[:, None, None], weights=weights, view_mask=mask)
+    X = torch.cat([held_out.points, torch.ones_like(held_out.points[..., :1])], dim=-1)  # (B, V, J, 4)
+    uv = torch.einsum("bvij,bvkj->bvki", proj, X)
+    uv = uv[..., :2] / uv[..., 2:]
+    usable = held_out.valid & lateral & seen & seen[:, :, mirror]
+    nan = torch.full(usable.shape, float("nan"), dtype=uv.dtype, device=uv.device)
+    error = torch.where(usable, torch.linalg.vector_norm(points_2d - uv, dim=-1), nan)
+    error_mirrored = torch.where(usable, torch.linalg.vector_norm(points_2d[:, :, mirror] - uv, dim=-1), nan)
+    ratios = error_mirrored.nanmedian(dim=-1).values / error.nanmedian(dim=-1).values.clamp_min(1e-9)
+    return torch.where(usable.sum(-1) >= 4, ratios, torch.full_like(ratios, float("inf")))

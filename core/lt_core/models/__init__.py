@@ -20,6 +20,7 @@ from .blazepose import (
     load_pose_landmarker,
 )
 from .heads import ConfidenceHead, normalize_view_confidences
+from .heatmap_volumetric import HeatmapVolumetricNet, load_heatmap_volumetric
 from .inference import fuse_batch_norms
 from .presets import (
     METHOD_SPECS,
@@ -54,6 +55,8 @@ from .weights import WeightsMismatchError, load_weights, read_checkpoint, save_w
 
 __all__ = [
     "BLAZEPOSE_FILES",
+    "HeatmapVolumetricNet",
+    "load_heatmap_volumetric",
     "DETECTOR_OUTPUTS",
     "LANDMARK_OUTPUTS",
     "TFLiteError",

@@ -40,6 +40,9 @@ __all__ = [
 _PRESET_SUFFIXES = ("alg_noconf", "alg", "ransac", "vol_softmax", "vol_sum", "vol_conf")
 AGGREGATIONS = ("sum", "max", "softmax", "conf")
 PIXEL_CONVENTIONS = ("exact", "published")
+# 2D stages: "resnet", the paper's "simple baselines" backbone (trained by lt-train); "blazepose",
+# BlazePose GHUM on real images (weights from the mediapipe wheel, see models.blazepose_nets).
+BACKBONES = ("resnet", "blazepose")
 CHANNEL_ORDERS = ("RGB", "BGR")
 
 IMAGENET_MEAN_RGB = (0.485, 0.456, 0.406)
@@ -62,6 +65,7 @@ class ModelConfig:
 
     name: str = "custom"
     method: str = "algebraic"
+    backbone: str = "resnet"  # one of BACKBONES
     # 2D backbone
     backbone_depth: int = 152
     backbone_width: int = 64  # stem / first-stage channels (64: the standard ResNet)
@@ -85,6 +89,10 @@ class ModelConfig:
     volume_inverse_temperature: float = 1.0  # 3D soft-argmax multiplier
     vertical_axis: int = 2  # world axis of the cube's random training rotation (z-up Human3.6M)
     pelvis_index: int = PELVIS
+    # BlazePose backbone: a view's joint below this 2D confidence takes no part in that joint;
+    # views read mirrored (left for right) repaired by the others (geometry.fix_left_right_swaps)
+    min_view_confidence: float = 0.2
+    fix_left_right_swaps: bool = True
     # RANSAC baseline (image pixels)
     ransac_inlier_threshold_px: float = 15.0
     ransac_huber_delta_px: float = 5.0
@@ -117,6 +125,13 @@ class ModelConfig:
 
         if self.method not in METHODS:
             bad("method", f"must be one of {METHODS}")
+        if self.backbone not in BACKBONES:
+            bad("backbone", f"must be one of {BACKBONES}")
+        if self.backbone == "blazepose":
+            if tuple(self.image_size) != (256, 256):
+                bad("image_size", "of the blazepose backbone must be (256, 256), its crop size")
+        if not 0.0 <= self.min_view_confidence < 1.0:
+            bad("min_view_confidence", "must be in [0, 1)")
         if self.backbone_depth not in RESNET_LAYOUTS:
             bad("backbone_depth", f"must be one of {sorted(RESNET_LAYOUTS)}")
         if not 0 <= self.num_deconv <= 5:
@@ -158,6 +173,17 @@ class ModelConfig:
             bad("input_std", "and input_mean must have 3 values (std > 0)")
         if self.input_max_value <= 0:
             bad("input_max_value", "must be positive")
+
+    @property
+    def bf16_accurate(self) -> bool:
+        """bf16 autocast keeps this model's outputs close to fp32 (so precision "auto" may pick it).
+        Not BlazePose's: its landmarks move by up to 7 % of the crop (README, Real-image 2D stage)."""
+        return self.backbone != "blazepose"
+
+    @property
+    def builtin_weights(self) -> bool:
+        """The net is built with trained weights (BlazePose's): no weights file is needed."""
+        return self.backbone == "blazepose"
 
     @property
     def output_stride(self) -> int:
@@ -209,6 +235,14 @@ def _backbone(config: ModelConfig) -> PoseResNet:
 
 
 def _build_algebraic(config: ModelConfig) -> nn.Module:
+    if config.backbone == "blazepose":
+        from .blazepose_nets import BlazePoseAlgebraicNet
+
+        return BlazePoseAlgebraicNet(
+            min_confidence=config.min_view_confidence,
+            fix_swaps=config.fix_left_right_swaps,
+            use_confidences=config.use_confidences,
+        )
     return AlgebraicTriangulationNet(
         _backbone(config),
         inverse_temperature=config.inverse_temperature,
@@ -217,6 +251,16 @@ def _build_algebraic(config: ModelConfig) -> nn.Module:
 
 
 def _build_ransac(config: ModelConfig) -> nn.Module:
+    if config.backbone == "blazepose":
+        from .blazepose_nets import BlazePoseRansacNet
+
+        return BlazePoseRansacNet(
+            min_confidence=config.min_view_confidence,
+            inlier_threshold_px=config.ransac_inlier_threshold_px,
+            huber_delta_px=config.ransac_huber_delta_px,
+            refine_iterations=config.ransac_refine_iterations,
+            fix_swaps=config.fix_left_right_swaps,
+        )
     return RansacTriangulationNet(
         _backbone(config),
         inverse_temperature=config.inverse_temperature,
@@ -228,6 +272,16 @@ def _build_ransac(config: ModelConfig) -> nn.Module:
 
 
 def _build_volumetric(config: ModelConfig) -> nn.Module:
+    if config.backbone == "blazepose":
+        # The V2V of the evidence maps ships trained (its file records its own architecture).
+        from .blazepose_nets import BlazePoseVolumetricNet
+        from .heatmap_volumetric import load_heatmap_volumetric
+
+        return BlazePoseVolumetricNet(
+            load_heatmap_volumetric(aggregation=config.volume_aggregation),
+            min_confidence=config.min_view_confidence,
+            fix_swaps=config.fix_left_right_swaps,
+        )
     volume_net = V2VNet(
         in_channels=config.volume_features,
         out_channels=config.num_joints,
@@ -353,6 +407,21 @@ _TINY_VOL = dataclasses.replace(
 )
 
 
+# Real images: BlazePose GHUM's landmark model on 256 x 256 rotated person crops (RGB in [0, 1]),
+# its 17 joints triangulated (see lt_core.models.blazepose_nets). Its thresholds are in crop pixels:
+# a person fills about 200 of the 256, so RANSAC's 15 px inlier threshold is about 7 % of the body.
+_BLAZEPOSE = dataclasses.replace(
+    _PAPER,
+    name="blazepose",
+    backbone="blazepose",
+    image_size=(256, 256),
+    pixel_convention="exact",
+    input_channel_order="RGB",
+    input_mean=(0.0, 0.0, 0.0),
+    input_std=(1.0, 1.0, 1.0),
+)
+
+
 def _named(base: ModelConfig, name: str, **changes) -> ModelConfig:
     return dataclasses.replace(base, name=name, **changes)
 
@@ -392,6 +461,9 @@ PRESETS: dict[str, ModelConfig] = {
         _named(_TINY_VOL, "tiny_vol_softmax", volume_aggregation="softmax"),
         _named(_TINY_VOL, "tiny_vol_sum", volume_aggregation="sum"),
         _named(_TINY_VOL, "tiny_vol_conf", volume_aggregation="conf"),
+        _named(_BLAZEPOSE, "blazepose_alg"),
+        _named(_BLAZEPOSE, "blazepose_ransac", method="ransac", use_confidences=False),
+        _named(_BLAZEPOSE, "blazepose_vol_softmax", method="volumetric", volume_aggregation="softmax"),
     )
 }
 

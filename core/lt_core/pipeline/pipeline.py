@@ -34,13 +34,16 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 
-from ..camera import Camera, check_camera_list
+from ..camera import MAX_ENCODER_CROP_PX, Camera, check_camera_list, encoder_crop_padding
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
+from ..models.weights import default_weights_path
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
 from ..skeleton import JOINT_NAMES, PELVIS
+from .blazepose import SubjectFinder, crop_patch, patch_to_pinhole, roi_box, rois_from_3d
 from .preprocess import (
     as_three_channel_uint8,
     box_around_points,
@@ -52,6 +55,8 @@ from .preprocess import (
 )
 from .status import ViewStatus
 
+WEIGHTS_SHIPPED = "shipped"  # PipelineConfig.weights: the preset's weights, found without a path
+
 
 @dataclass
 class PipelineConfig:
@@ -59,11 +64,17 @@ class PipelineConfig:
 
     model: str = "live_vol_softmax"
     model_overrides: dict = field(default_factory=dict)
-    weights: str | None = None  # None: randomly initialised (for timing and tests only)
+    # A file; "shipped": the preset's weights shipped with lt_core (or built in: BlazePose's);
+    # None: randomly initialised (for timing and tests only).
+    weights: str | None = None
     device: str = "cpu"
     # "auto": bf16 autocast where the device computes bf16 natively, else fp32 (lt_core.precision).
     precision: str = "auto"
     min_views: int = 2
+    # Images up to this many pixels narrower / shorter than their calibration are taken as the
+    # calibrated frame cropped on the right / bottom (video encoders do) and padded back with
+    # black (lt_core.camera.encoder_crop_padding); 0: any size mismatch is bad_calibration.
+    max_pad_px: int = MAX_ENCODER_CROP_PX
     box_margin: float = 1.25  # box side = margin x the extent of the reprojected joints
     min_box_size: float = 32.0  # pixels of the original image
     coarse_pass: bool = True  # find the person in whole frames when no box is known
@@ -107,6 +118,8 @@ class PipelineConfig:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.min_views < 1:
             raise ValueError(f"min_views must be >= 1, got {self.min_views}")
+        if isinstance(self.max_pad_px, bool) or not isinstance(self.max_pad_px, int) or self.max_pad_px < 0:
+            raise ValueError(f"max_pad_px must be an integer >= 0, got {self.max_pad_px!r}")
         if self.box_margin < 1.0:
             raise ValueError(f"box_margin must be >= 1, got {self.box_margin}")
         if not 0.0 < self.agreement_sigma:
@@ -158,17 +171,34 @@ class PosePipeline:
             torch.set_num_threads(self.config.max_threads)
         self.model_config = get_config(self.config.model, **self.config.model_overrides)
         self.device = torch.device(self.config.device)
-        self.precision = resolve_precision(self.config.precision, self.device)
+        self.precision = resolve_precision(
+            self.config.precision, self.device, bf16_accurate=self.model_config.bf16_accurate
+        )
         warning = precision_warning(self.config.precision, self.device)
         if warning:
             warnings.warn(warning, RuntimeWarning, stacklevel=2)
+        weights = self.config.weights
+        if weights == WEIGHTS_SHIPPED:
+            weights = None if self.model_config.builtin_weights else default_weights_path(self.config.model)
+        elif weights and self.model_config.builtin_weights:
+            raise ValueError(
+                f"preset {self.config.model!r} comes with its trained weights (BlazePose's): "
+                f"weights must be empty or {WEIGHTS_SHIPPED!r}, got {weights!r}"
+            )
         if model is None:
             model = build_model(self.config.model, **self.config.model_overrides)
-            if self.config.weights:
-                load_weights(model, self.config.weights, map_location=self.device)
+            if weights:
+                load_weights(model, weights, map_location=self.device)
             # Inference only from here on: batch norms folded into the convolutions.
             model = fuse_batch_norms(model)
         self.model = model.to(self.device).eval()
+        # Real-image presets find people with BlazePose's detector and crop them rotated upright;
+        # the renderer-trained ones with a coarse pass of their own backbone and axis-aligned boxes.
+        self._finder = (
+            SubjectFinder(self._landmarks_2d, self.device)
+            if self.model_config.backbone == "blazepose"
+            else None
+        )
         self._previous: PoseResult | None = None
 
     # -- state -----------------------------------------------------------------------------------
@@ -223,14 +253,51 @@ class PosePipeline:
                 status[i] = ViewStatus.MISSING
             elif camera is None:
                 status[i] = ViewStatus.BAD_CALIBRATION
-            elif image.shape[:2] != (camera.height, camera.width):
-                status[i] = ViewStatus.BAD_CALIBRATION  # the calibration is of another image size
             else:
                 try:
-                    rgb[i] = as_three_channel_uint8(image)
+                    rgb[i] = self._fit_to_camera(as_three_channel_uint8(image), camera)
                 except ValueError:
                     status[i] = ViewStatus.BAD_IMAGE
+                if rgb[i] is None and status[i] == ViewStatus.OK:
+                    status[i] = ViewStatus.BAD_CALIBRATION  # the calibration is of another image size
 
+        if self._finder is not None:
+            view_rois, box_source = self._locate_rois(rgb, cameras, boxes, color_order, timings)
+            view_boxes = roi_box(view_rois)
+        else:
+            view_rois = None
+            view_boxes, box_source = self._locate_boxes(rgb, cameras, boxes, color_order, timings)
+
+        for i in range(n):
+            if status[i] == ViewStatus.OK and not np.isfinite(view_boxes[i]).all():
+                status[i] = ViewStatus.NO_PERSON
+        usable = [i for i in range(n) if status[i] == ViewStatus.OK]
+        pelvis = None
+        if box_source == "tracking" and self._previous is not None and self._previous.valid[PELVIS]:
+            pelvis = self._previous.keypoints_3d[PELVIS]
+
+        result = self._fine_pass(
+            rgb, cameras, view_boxes, view_rois, usable, status, color_order, pelvis, unit, timings
+        )
+        result.box_source = box_source
+        self._previous = result if self._trusted(result) else None
+        result.timings_ms["total"] = _ms(t_start)
+        return result
+
+    # -- stages ------------------------------------------------------------------------------------
+    def _fit_to_camera(self, image: np.ndarray, camera: Camera) -> np.ndarray | None:
+        """``image`` at ``camera``'s size (padded when it is an encoder's crop of it), or None."""
+        h, w = image.shape[:2]
+        if (h, w) == (camera.height, camera.width):
+            return image
+        pad = encoder_crop_padding(camera, w, h, self.config.max_pad_px)
+        if pad is None:
+            return None
+        return cv2.copyMakeBorder(image, 0, pad[1], 0, pad[0], cv2.BORDER_CONSTANT, value=0)
+
+    def _locate_boxes(self, rgb, cameras, boxes, color_order, timings) -> tuple[np.ndarray, str]:
+        """(N, 4) axis-aligned person boxes (pinhole plane) and where they came from."""
+        n = len(rgb)
         view_boxes = np.full((n, 4), np.nan)
         if boxes is not None:
             box_source = "given"
@@ -258,25 +325,40 @@ class PosePipeline:
             for i in range(n):
                 if rgb[i] is not None:
                     view_boxes[i] = full_image_box(cameras[i])
+        return view_boxes, box_source
 
-        for i in range(n):
-            if status[i] == ViewStatus.OK and not np.isfinite(view_boxes[i]).all():
-                status[i] = ViewStatus.NO_PERSON
-        usable = [i for i in range(n) if status[i] == ViewStatus.OK]
-        pelvis = None
-        if box_source == "tracking" and self._previous is not None and self._previous.valid[PELVIS]:
-            pelvis = self._previous.keypoints_3d[PELVIS]
+    def _locate_rois(self, rgb, cameras, boxes, color_order, timings) -> tuple[np.ndarray, str]:
+        """(N, 4) rotated person crops (cx, cy, side, angle; pinhole plane) and their source: given
+        boxes (upright), the previous skeleton (tracking), or detection + the cross-view choice."""
+        n = len(rgb)
+        rois = np.full((n, 4), np.nan)
+        if boxes is not None:
+            for i, b in enumerate(boxes):
+                if b is not None and rgb[i] is not None:
+                    try:
+                        left, top, right, bottom = square_box(b)
+                    except (TypeError, ValueError):  # not 4 finite numbers, or empty: no_person
+                        continue
+                    rois[i] = (0.5 * (left + right), 0.5 * (top + bottom), right - left, 0.0)
+            return rois, "given"
+        if self._trusted(self._previous):
+            prev = self._previous
+            present = [c if rgb[i] is not None else None for i, c in enumerate(cameras)]
+            return rois_from_3d(prev.keypoints_3d, self.model_config.pelvis_index, present), "tracking"
+        if not self.config.coarse_pass:
+            return rois, "coarse"
+        t0 = time.perf_counter()
+        candidates = self._finder.detect(rgb, cameras, color_order)
+        timings["detector"] = _ms(t0)
+        t0 = time.perf_counter()
+        rois = self._finder.choose(rgb, cameras, candidates, color_order, self._normalize)
+        timings["subject_choice"] = _ms(t0)
+        return rois, "coarse"
 
-        result = self._fine_pass(rgb, cameras, view_boxes, usable, status, color_order, pelvis, unit, timings)
-        result.box_source = box_source
-        self._previous = result if self._trusted(result) else None
-        result.timings_ms["total"] = _ms(t_start)
-        return result
-
-    # -- stages ------------------------------------------------------------------------------------
-    def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None):
+    def _normalize(self, patches: np.ndarray, color_order: str) -> torch.Tensor:
+        """(V, H, W, 3) uint8 patches -> (V, 3, H, W) model input on the device."""
         cfg = self.model_config
-        images = normalize_patches(
+        return normalize_patches(
             patches,
             color_order,
             cfg.input_channel_order.lower(),
@@ -285,6 +367,15 @@ class PosePipeline:
             self.device,
             max_value=cfg.input_max_value,
         )
+
+    def _landmarks_2d(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The 2D stage alone (BlazePose presets): crops -> (keypoints, confidences)."""
+        with torch.inference_mode(), autocast(self.precision, self.device):
+            pose = self.model.detect_2d(images)
+        return pose.keypoints_2d, pose.confidences
+
+    def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None):
+        images = self._normalize(patches, color_order)
         proj_t = torch.as_tensor(proj, dtype=torch.float32, device=self.device)[None]
         pelvis_t = None
         if pelvis is not None:
@@ -292,13 +383,17 @@ class PosePipeline:
         with torch.inference_mode(), autocast(self.precision, self.device):
             return self.model(images[None], proj_t, pelvis=pelvis_t)
 
-    def _crop_all(self, rgb, cameras, view_boxes, views):
+    def _crop_all(self, rgb, cameras, view_boxes, views, view_rois=None):
+        """Crops of ``views`` (rotated ``view_rois`` when given, else the axis-aligned boxes)."""
         size = tuple(self.model_config.image_size)
         patches, patch_cameras = [], []
         for i in views:
-            patch, patch_cam = crop_view(
-                rgb[i], cameras[i], view_boxes[i], size, self.model_config.pixel_convention
-            )
+            if view_rois is not None:
+                patch, patch_cam = crop_patch(rgb[i], cameras[i], view_rois[i], size[0])
+            else:
+                patch, patch_cam = crop_view(
+                    rgb[i], cameras[i], view_boxes[i], size, self.model_config.pixel_convention
+                )
             patches.append(patch)
             patch_cameras.append(patch_cam)
         return np.stack(patches), patch_cameras
@@ -318,14 +413,14 @@ class PosePipeline:
         out = self._run_model(patches, proj, color_order)
         kp2d = out.keypoints_2d[0].float().cpu().numpy()  # (V, J, 2) patch pixels
         for k, i in enumerate(views):
-            pinhole = _patch_to_pinhole(kp2d[k], patch_cams[k], cameras[i])
+            pinhole = patch_to_pinhole(kp2d[k], patch_cams[k], cameras[i])
             box = box_around_points(pinhole, self.config.box_margin, self.config.min_box_size)
             if box is not None:
                 boxes[i] = box
         return boxes
 
     def _fine_pass(
-        self, rgb, cameras, view_boxes, usable, status, color_order, pelvis, unit, timings
+        self, rgb, cameras, view_boxes, view_rois, usable, status, color_order, pelvis, unit, timings
     ) -> PoseResult:
         cfg = self.model_config
         n, j = len(cameras), cfg.num_joints
@@ -352,7 +447,7 @@ class PosePipeline:
             return invalid
 
         t0 = time.perf_counter()
-        patches, patch_cams = self._crop_all(rgb, cameras, view_boxes, usable)
+        patches, patch_cams = self._crop_all(rgb, cameras, view_boxes, usable, view_rois)
         proj = np.stack([c.projection_matrix for c in patch_cams])
         timings["crop"] = _ms(t0)
         t0 = time.perf_counter()
@@ -368,7 +463,7 @@ class PosePipeline:
         # bend both sides of the comparison the same way).
         errors = np.full((len(usable), j), np.nan)
         for k, i in enumerate(usable):
-            detected = _patch_to_pinhole(kp2d_patch[k], patch_cams[k], cameras[i])
+            detected = patch_to_pinhole(kp2d_patch[k], patch_cams[k], cameras[i])
             kp2d_all[i] = (
                 cameras[i].distort_points(detected) if cameras[i].distortion_model != "none" else detected
             )
@@ -395,13 +490,6 @@ class PosePipeline:
         if not valid.any():
             result.reason = "no joint passed the multi-view agreement check (no person visible?)"
         return result
-
-
-def _patch_to_pinhole(points: np.ndarray, patch_camera: Camera, camera: Camera) -> np.ndarray:
-    """(J, 2) patch pixels -> pixels of ``camera``'s pinhole image plane (same K, no distortion)."""
-    h = np.concatenate([points, np.ones((len(points), 1))], axis=1)
-    mapped = h @ (camera.K @ np.linalg.inv(patch_camera.K)).T
-    return mapped[:, :2] / mapped[:, 2:]
 
 
 def _ms(t0: float) -> float:

@@ -31,6 +31,7 @@ from lt_core.pose2d.detection import (
     remove_letterbox,
     weighted_nms,
 )
+from lt_core.pose2d.evidence import CROP_TO_HEATMAP, joint_evidence
 from lt_core.pose2d.joints import BLAZEPOSE_LANDMARK_NAMES, BLAZEPOSE_TO_H36M, blazepose_to_h36m
 from lt_core.pose2d.landmarks import (
     NUM_BODY_LANDMARKS,
@@ -58,6 +59,8 @@ from lt_core.pose2d.roi import (
 )
 
 __all__ = [
+    "CROP_TO_HEATMAP",
+    "joint_evidence",
     "BLAZEPOSE_LANDMARK_NAMES",
     "BLAZEPOSE_TO_H36M",
     "DETECTOR_INPUT_RANGE",

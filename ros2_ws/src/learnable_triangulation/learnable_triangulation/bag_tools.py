@@ -317,7 +317,7 @@ def write_h36m_bag(
 # A video up to this many pixels narrower / shorter than its calibration is taken as cropped on
 # the right / bottom by the encoder (H.264 codes 16-pixel macroblocks: 1080 is stored as 1088 and
 # cropped back, or not, depending on the tool that wrote the file) and padded back.
-MAX_PAD_PX = 16
+MAX_PAD_PX = 16  # lt_core.camera.MAX_ENCODER_CROP_PX
 
 
 def _ros_name(name: str) -> str:
@@ -333,24 +333,23 @@ def fit_video_to_camera(camera, width: int, height: int):
     Returns ``(mode, camera, (pad_right, pad_bottom))``:
 
     - ``"same"``: sizes match.
-    - ``"pad"``: the video is at most ``MAX_PAD_PX`` narrower and/or shorter than calibrated: it
-      is the calibrated frame cropped on the right / bottom, so it is padded back with black
-      there and the calibration is used as it is (pixel coordinates are unchanged). Checked on
-      Pose2Sim's demo, whose 1080-wide videos are calibrated at 1088: the OpenPose 2D of those
-      views reprojects best unchanged (balancing trial median 12.34 px, against 12.69 px with x
-      scaled by 1088/1080 and 12.82 px with a centred crop; static trial 11.71 / 12.66 /
-      13.26 px), and the 1088-wide videos carry image content in their last 8 columns.
+    - ``"pad"``: the video is the calibrated frame cropped by at most ``MAX_PAD_PX`` on the right
+      / bottom (``lt_core.camera.encoder_crop_padding``, which says how that was checked): it is
+      padded back with black and the calibration is used as it is.
     - ``"scale"``: the video is the calibrated frame resized with the same aspect ratio (e.g.
       half size): the intrinsics are scaled (``Camera.resized``).
 
     Anything else (a different aspect ratio beyond the padding allowance, a larger video) raises
     ``BagToolError``: no geometric reading of it is safe.
     """
+    from lt_core.camera import encoder_crop_padding
+
     W, H = camera.width, camera.height
     if (width, height) == (W, H):
         return "same", camera, (0, 0)
-    if 0 <= W - width <= MAX_PAD_PX and 0 <= H - height <= MAX_PAD_PX:
-        return "pad", camera, (W - width, H - height)
+    pad = encoder_crop_padding(camera, width, height, MAX_PAD_PX)
+    if pad is not None:
+        return "pad", camera, pad
     if width * H == height * W:
         return "scale", camera.resized(width, height), (0, 0)
     raise BagToolError(

@@ -570,8 +570,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--model",
         default="live_alg",
-        help="node model preset (default live_alg, the node's default: real time on 2 cores; "
-        "live_vol_softmax is more accurate and about 3x slower)",
+        help="node model preset (default live_alg: this demo plays rendered images, which the "
+        "renderer-trained presets know; live_vol_softmax is more accurate and about 3x slower)",
     )
     ap.add_argument(
         "--precision",

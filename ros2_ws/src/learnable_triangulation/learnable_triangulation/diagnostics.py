@@ -64,7 +64,8 @@ class NodeInfo:
             device=settings.device,
             precision=pipeline.precision,  # resolved by the pipeline for its device
             precision_requested=settings.precision,
-            weights=settings.weights,
+            # Presets built with their trained weights (BlazePose's) need no file.
+            weights=settings.weights or ("(built in)" if pipeline.model_config.builtin_weights else ""),
             threads=torch.get_num_threads(),  # what num_threads (or torch's default) gave
             decode_threads=decode_threads,
             slop_s=settings.sync_slop,
@@ -86,7 +87,7 @@ def start_report(settings: NodeSettings, info: NodeInfo) -> tuple[str, list[str]
         f"'{s.world_frame}' (metres)"
     )
     warnings = [w for w in (precision_warning(s.precision, s.device),) if w]
-    if not s.weights:
+    if not info.weights:
         warnings.append(
             f"no weights for {info.model} (weights:=random, or none given and none shipped for it) "
             "-> the model is RANDOMLY INITIALISED: the published poses are meaningless (use this for "

@@ -71,7 +71,7 @@ class NodeSettings:
     rig_file: str = ""
     rig_topic: str = "/camera_rig"
     world_frame: str = "world"
-    model: str = "live_alg"
+    model: str = "blazepose_alg"
     weights: str = ""
     device: str = "cpu"
     precision: str = "auto"

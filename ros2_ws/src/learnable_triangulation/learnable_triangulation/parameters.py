@@ -94,9 +94,10 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("world_frame", "world", "Frame of the rig and of every output (REP-103, metres)."),
     ParameterSpec(
         "model",
-        "live_alg",
-        "Model preset (lt_core.models.list_presets(): live_* for CPUs, "
-        "paper_h36m_* for the published checkpoints, tiny_* for tests).",
+        "blazepose_alg",
+        "Model preset (lt_core.models.list_presets(): blazepose_* for real cameras (BlazePose GHUM "
+        "2D + triangulation), live_* trained on the renderer, paper_h36m_* for the published "
+        "checkpoints, tiny_* for tests).",
     ),
     ParameterSpec(
         "weights",

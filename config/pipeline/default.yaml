@@ -1,0 +1,19 @@
+# The default pipeline for real cameras (the node's default too): BlazePose GHUM 2D joints on
+# upright, undistorted person crops (person detector when tracking is lost, the subject chosen by
+# cross-view consistency), then the confidence-weighted DLT (the paper's algebraic triangulation).
+# Load with PipelineConfig.from_yaml("config/pipeline/default.yaml"); its weights are built in
+# (fetched from the mediapipe wheel by `make setup`), so no path is needed.
+model: blazepose_alg           # blazepose_ransac: the RANSAC + Huber baseline on the same 2D joints
+model_overrides: {}            # e.g. {min_view_confidence: 0.3}
+weights: shipped               # the preset's own weights (built in for blazepose_*)
+device: cpu                    # or cuda, cuda:1
+precision: auto                # bf16 autocast only where native; BlazePose's landmarks drift in bf16
+min_views: 2
+max_pad_px: 16                 # images up to 16 px narrower/shorter than calibrated: encoder crops, padded
+coarse_pass: true              # person detector on whole frames when not tracking
+track: true                    # crops from the previous 3D skeleton reprojected
+min_tracked_joints: 12
+min_tracked_confidence: 0.3
+agreement_sigma: 0.05          # confidence: exp(-e^2 / 2 sigma^2), sigma = 0.05 x crop side
+min_joint_confidence: 0.05
+max_threads: null

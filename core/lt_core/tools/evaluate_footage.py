@@ -1,0 +1,192 @@
+"""Score pipelines on real multi-camera footage against a reference 3D.
+
+    python -m lt_core.tools.evaluate_footage --trial balancing --out docs/results/real_footage_pipeline
+
+For each method (a ``PipelineConfig``: by default the default pipeline
+``config/pipeline/default.yaml``, the RANSAC + Huber baseline on the same 2D joints, the plain
+BlazePose + DLT: no confidence weights, no swap repair, and the volumetric triangulation of the
+evidence maps around the algebraic pelvis) the trial's frames go through
+``PosePipeline.process(images, cameras, color_order="bgr")`` exactly as a user calls it, one frame
+after the other (tracking on). Reported: the error on the 10 limb joints (median / mean, mm, and
+per joint) against the reference (``lt_core.tools.reference3d``: OpenPose's 2D of the same
+footage triangulated by the project), frames with a skeleton, the share of views whose 2D joints
+are far from the reference reprojected (another person chosen, or a mirrored view), and the time
+per frame (tracked frames and detector frames apart). Writes ``<out>.json`` and ``<out>.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lt_core.camera import load_rig
+from lt_core.datasets.pose2sim import TRIALS, demo_trial
+from lt_core.datasets.video import VideoReader
+from lt_core.metrics import LIMB_JOINTS, evaluate_against_reference
+from lt_core.pipeline import PipelineConfig, PosePipeline
+from lt_core.skeleton import JOINT_NAMES
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+DEFAULT_CONFIG = REPO_ROOT / "config" / "pipeline" / "default.yaml"
+# A view is "off the subject" when its 2D joints are this far from the reference reprojected
+# (median over the joints, as a fraction of the person's image height): another person or a
+# mirrored reading, not the 2D stage's usual spread (a few % of the height).
+OFF_SUBJECT = 0.15
+
+
+def default_methods() -> dict[str, PipelineConfig]:
+    """The default pipeline and the two baselines on its 2D stage."""
+    default = PipelineConfig.from_yaml(DEFAULT_CONFIG)
+    plain = {"use_confidences": False, "fix_left_right_swaps": False, "min_view_confidence": 0.0}
+    return {
+        f"default ({default.model})": default,
+        "RANSAC + Huber (blazepose_ransac)": PipelineConfig.from_mapping(
+            {**vars(default), "model": "blazepose_ransac", "model_overrides": {}}
+        ),
+        "plain BlazePose + DLT": PipelineConfig.from_mapping(
+            {**vars(default), "model": "blazepose_alg", "model_overrides": plain}
+        ),
+        "volumetric (blazepose_vol_softmax)": PipelineConfig.from_mapping(
+            {**vars(default), "model": "blazepose_vol_softmax", "model_overrides": {}}
+        ),
+    }
+
+
+def run_method(config: PipelineConfig, videos: list[Path], cameras, num_frames: int) -> dict:
+    """Every frame through a fresh pipeline: (F, 17, 3) joints, (F, V, 17, 2) 2D, sources, times."""
+    pipeline = PosePipeline(config)
+    readers = [VideoReader(v) for v in videos]
+    points = np.full((num_frames, len(JOINT_NAMES), 3), np.nan)
+    points_2d = np.full((num_frames, len(videos), len(JOINT_NAMES), 2), np.nan)
+    sources, times_ms, statuses = [], [], []
+    try:
+        for f in range(num_frames):
+            images = [r.read() for r in readers]
+            t0 = time.perf_counter()
+            result = pipeline.process(images, cameras, color_order="bgr")
+            times_ms.append(1000.0 * (time.perf_counter() - t0))
+            points[f], points_2d[f] = result.keypoints_3d, result.keypoints_2d
+            sources.append(result.box_source)
+            statuses.append([str(s) for s in result.view_status])
+    finally:
+        for r in readers:
+            r.close()
+    return {"points": points, "points_2d": points_2d, "sources": sources, "times_ms": times_ms,
+            "statuses": statuses}  # fmt: skip
+
+
+def off_subject_views(points_2d: np.ndarray, reference: np.ndarray, cameras) -> np.ndarray:
+    """(F, V) bool: the view's 2D joints are far from the reference reprojected (see OFF_SUBJECT)."""
+    off = np.zeros(points_2d.shape[:2], dtype=bool)
+    for v, camera in enumerate(cameras):
+        ref_2d = camera.project(np.nan_to_num(reference)).reshape(reference.shape[:-1] + (2,))
+        ref_2d[~np.isfinite(reference).all(-1)] = np.nan
+        height = np.nanmax(ref_2d[..., 1], axis=1) - np.nanmin(ref_2d[..., 1], axis=1)
+        error = np.nanmedian(np.linalg.norm(points_2d[:, v] - ref_2d, axis=-1), axis=1)
+        off[:, v] = error > OFF_SUBJECT * height  # NaN (view not used) compares False
+    return off
+
+
+def summarize(name: str, run: dict, reference: np.ndarray, cameras) -> dict:
+    errors = evaluate_against_reference(run["points"], reference, LIMB_JOINTS)
+    times = np.asarray(run["times_ms"])
+    tracked = np.array([s == "tracking" for s in run["sources"]])
+    off = off_subject_views(run["points_2d"], reference, cameras)
+    return {
+        "method": name,
+        "limb_median_mm": errors["median"],
+        "limb_mean_mm": errors["mean"],
+        "limb_failures": errors["failures"],
+        "limb_count": errors["count"],
+        "per_joint_median_mm": {k: v["median"] for k, v in errors["per_joint"].items()},
+        "frames": len(times),
+        "frames_with_skeleton": int(np.isfinite(run["points"]).all(-1).any(-1).sum()),
+        "views_off_subject": int(off.sum()),
+        "views_used": int(np.isfinite(run["points_2d"]).all(-1).any(-1).sum()),
+        "ms_per_frame_median": float(np.median(times)),
+        "ms_tracked_median": float(np.median(times[tracked])) if tracked.any() else float("nan"),
+        "ms_detector_frames_median": float(np.median(times[~tracked])) if (~tracked).any() else float("nan"),
+        "detector_frames": int((~tracked).sum()),
+    }
+
+
+def markdown(trial: str, rows: list[dict], reference_note: str) -> str:
+    lines = [
+        f"# Real footage: Pose2Sim {trial} trial, 4 cameras 1088x1920",
+        "",
+        reference_note,
+        "",
+        "| method | limb joints median / mean | failed joints | frames with a skeleton | views off the "
+        "subject | ms per frame: tracked / detector frames |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['method']} | {r['limb_median_mm']:.1f} / {r['limb_mean_mm']:.1f} mm | "
+            f"{r['limb_failures']} of {r['limb_count'] + r['limb_failures']} | "
+            f"{r['frames_with_skeleton']} / {r['frames']} | {r['views_off_subject']} of {r['views_used']} | "
+            f"{r['ms_tracked_median']:.0f} / {r['ms_detector_frames_median']:.0f} ({r['detector_frames']}) |"
+        )
+    lines += [
+        "",
+        "Per joint (median, mm):",
+        "",
+        "| method | " + " | ".join(rows[0]["per_joint_median_mm"]) + " |",
+    ]
+    lines.append("|---|" + "---:|" * len(rows[0]["per_joint_median_mm"]))
+    for r in rows:
+        lines.append(
+            f"| {r['method']} | " + " | ".join(f"{v:.1f}" for v in r["per_joint_median_mm"].values()) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m lt_core.tools.evaluate_footage", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument("--trial", choices=TRIALS, default="balancing")
+    ap.add_argument("--frames", type=int, default=None, help="first N frames (default: all)")
+    ap.add_argument("--out", type=Path, required=True, help="output path without extension")
+    ap.add_argument("--methods", nargs="*", help="only the methods whose names start with these")
+    args = ap.parse_args(argv)
+    from lt_core.tools.reference3d import reference_for_trial
+
+    info = demo_trial(args.trial)
+    names = list(info.camera_names)
+    by_name = {c.name: c.with_unit("mm") for c in load_rig(info.calibration_toml, unit="m")}
+    cameras = [by_name[n] for n in names]
+    reference = reference_for_trial(args.trial)
+    ref_points = reference["points"] * 1000.0  # metres -> mm
+    num_frames = min(args.frames or len(ref_points), len(ref_points))
+    ref_points = ref_points[:num_frames]
+    note = (
+        f"Reference: OpenPose BODY_25B 2D of the same footage, the subject chosen across views and "
+        f"triangulated by `lt_core.tools.reference3d` (median reprojection error "
+        f"{reference['summary']['reprojection_px']['median']:.1f} px); {num_frames} frames. "
+        f"Cameras from the Pose2Sim TOML calibration; videos as they are (two are 1080 wide, padded to "
+        f"the calibrated 1088 by the pipeline)."
+    )
+    rows = []
+    for name, config in default_methods().items():
+        if args.methods and not any(name.startswith(m) for m in args.methods):
+            continue
+        print(f"[evaluate_footage] {name} ...", flush=True)
+        run = run_method(config, [info.videos[n] for n in names], cameras, num_frames)
+        rows.append(summarize(name, run, ref_points, cameras))
+        r = rows[-1]
+        print(f"  limb median {r['limb_median_mm']:.1f} mean {r['limb_mean_mm']:.1f} mm, failures "
+              f"{r['limb_failures']}, off-subject views {r['views_off_subject']}", flush=True)  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps({"trial": args.trial, "methods": rows}, indent=2))
+    args.out.with_suffix(".md").write_text(markdown(args.trial, rows, note))
+    print(markdown(args.trial, rows, note))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,172 @@
+"""The real-image pipeline (BlazePose 2D stage + triangulation) on real footage: the vendored
+Pose2Sim balancing trial (4 calibrated 1088x1920 cameras, two of its videos 1080 wide) against the
+reference triangulated from OpenPose (lt_core.tools.reference3d)."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lt_core.camera import load_rig
+from lt_core.datasets.pose2sim import demo_trial
+from lt_core.datasets.video import VideoReader
+from lt_core.metrics import evaluate_against_reference
+from lt_core.models import blazepose_weights_path
+from lt_core.pipeline import PipelineConfig, PosePipeline, ViewStatus
+from lt_core.pipeline.blazepose import rois_from_3d
+from lt_core.skeleton import JOINT_NAMES, PELVIS
+
+FRAMES = 3
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "pipeline" / "default.yaml"
+
+
+@pytest.fixture(scope="module")
+def trial():
+    blazepose_weights_path("pose_landmark_full")  # a clear error if setup did not fetch them
+    info = demo_trial("balancing")
+    names = list(info.camera_names)
+    by_name = {c.name: c.with_unit("mm") for c in load_rig(info.calibration_toml, unit="m")}
+    frames = []
+    for name in names:
+        with VideoReader(info.videos[name]) as video:
+            frames.append([video.read() for _ in range(FRAMES)])
+    return [by_name[n] for n in names], [[f[k] for f in frames] for k in range(FRAMES)]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    from lt_core.tools.reference3d import reference_for_trial
+
+    return reference_for_trial("balancing")["points"][:FRAMES] * 1000.0  # metres -> mm
+
+
+@pytest.fixture(scope="module")
+def pipeline():
+    """The default pipeline, built as users (and the acceptance) build it."""
+    config = PipelineConfig.from_yaml(DEFAULT_CONFIG)
+    assert config.model.startswith("blazepose_")
+    return PosePipeline(config)
+
+
+def test_real_frames_match_the_reference(trial, reference, pipeline):
+    cameras, frames = trial
+    assert {im.shape[1] for im in frames[0]} == {1080, 1088}  # encoder-cropped videos among them
+    pipeline.reset()
+    results = [pipeline.process(images, cameras, color_order="bgr") for images in frames]
+    assert [r.box_source for r in results] == ["coarse", "tracking", "tracking"]
+    for r in results:
+        assert r.view_status == [ViewStatus.OK] * 4, r.view_status
+        assert r.valid.sum() >= 15 and np.isfinite(r.reprojection_errors).all()
+    predicted = np.stack([r.keypoints_3d for r in results])
+    errors = evaluate_against_reference(predicted, reference)
+    # Figures on 3 frames: the whole trial is measured by lt_core.tools.evaluate_footage.
+    assert errors["median"] < 50.0 and errors["failures"] <= 3, errors
+    # The detector's cost is reported apart from the tracked frames'.
+    assert "detector" in results[0].timings_ms and "detector" not in results[1].timings_ms
+
+
+def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
+    """cam_01 shows, instead of the subject, another view's picture of a person pasted elsewhere:
+    a person the other cameras cannot confirm. The subject comes from the other three views."""
+    cameras, frames = trial
+    pipeline.reset()
+    full = pipeline.process(frames[0], cameras, color_order="bgr")
+    assert full.view_status[0] == ViewStatus.OK
+    images = [im.copy() for im in frames[0]]
+    left, top, right, bottom = (int(v) for v in np.nan_to_num(full.boxes[0]).round())
+    images[0][max(top, 0) : bottom, max(left, 0) : right] = 90  # the subject gone from cam_01
+    l3, t3, r3, b3 = (int(v) for v in full.boxes[2].round())
+    impostor = frames[0][2][max(t3, 0) : b3, max(l3, 0) : r3][::2, ::2]  # cam_03's view, half size
+    h, w = impostor.shape[:2]
+    images[0][1920 - h - 20 : 1920 - 20, 1080 - w - 10 : 1080 - 10] = impostor
+    pipeline.reset()
+    result = pipeline.process(images, cameras, color_order="bgr")
+    assert result.view_status[0] == ViewStatus.NO_PERSON, result.view_status
+    assert result.view_status[1:] == [ViewStatus.OK] * 3
+    both = full.valid & result.valid
+    moved = np.linalg.norm(result.keypoints_3d[both] - full.keypoints_3d[both], axis=1)
+    assert both.sum() >= 12 and np.median(moved) < 40.0, moved
+
+
+def test_missing_views_bad_calibration_and_given_boxes(trial, pipeline):
+    cameras, frames = trial
+    pipeline.reset()
+    tracked = pipeline.process(frames[0], cameras, color_order="bgr")
+    images = list(frames[1])
+    images[3] = None
+    cams = list(cameras)
+    cams[2] = None
+    pipeline.reset()
+    result = pipeline.process(images, cams, boxes=list(tracked.boxes), color_order="bgr")
+    assert result.box_source == "given"
+    assert result.view_status == [
+        ViewStatus.OK,
+        ViewStatus.OK,
+        ViewStatus.BAD_CALIBRATION,
+        ViewStatus.MISSING,
+    ]
+    assert result.valid.sum() >= 12
+    # An image far from its calibrated size cannot be an encoder's crop of it.
+    images = [im[:-100] for im in frames[1]]
+    assert (
+        pipeline.process(images, cameras, color_order="bgr").view_status == [ViewStatus.BAD_CALIBRATION] * 4
+    )
+
+
+def test_rois_from_3d_turn_the_person_upright(trial):
+    cameras, _ = trial
+    cam = cameras[2]
+    # A skeleton standing 3 m in front of the camera, then the same lying along the image's x.
+    centre = cam.center + 3000.0 * cam.R[2]
+    height = np.linspace(-900.0, 800.0, len(JOINT_NAMES))  # along the body, pelvis at 0
+    height[PELVIS], height[JOINT_NAMES.index("thorax")] = 0.0, 500.0
+    up = -cam.R[1]  # the camera's "up" (image -y) in the world
+    standing = centre + height[:, None] * up
+    lying = centre + height[:, None] * cam.R[0]  # head towards the image's +x
+    rois = rois_from_3d(standing, PELVIS, [cam, None])
+    assert np.isnan(rois[1]).all()
+    cx, cy, side, angle = rois[0]
+    assert abs(angle) < 1e-6
+    uv = cam.project(standing, distort=False)
+    assert side > np.ptp(uv[:, 1]) and np.allclose([cx, cy], uv[PELVIS])
+    angle_lying = rois_from_3d(lying, PELVIS, [cam])[0, 3]
+    assert angle_lying == pytest.approx(math.pi / 2, abs=1e-6)
+
+
+def test_auto_precision_keeps_blazepose_in_fp32_even_where_bf16_is_native(monkeypatch):
+    import lt_core.precision
+
+    monkeypatch.setattr(lt_core.precision, "cpu_has_bf16", lambda: True)
+    assert PosePipeline(PipelineConfig(model="blazepose_alg")).precision == "fp32"
+    assert lt_core.precision.resolve_precision("auto", "cpu") == "bf16"  # other models do take it
+
+
+def test_evaluate_footage_scores_the_default_pipeline(tmp_path):
+    import json
+
+    from lt_core.tools import evaluate_footage
+
+    out = tmp_path / "real"
+    assert (
+        evaluate_footage.main(
+            ["--trial", "balancing", "--frames", "2", "--out", str(out), "--methods", "default"]
+        )
+        == 0
+    )
+    report = json.loads(out.with_suffix(".json").read_text())
+    (row,) = report["methods"]
+    assert row["method"].startswith("default (blazepose_") and row["frames"] == 2
+    assert row["frames_with_skeleton"] == 2 and row["views_off_subject"] == 0
+    assert row["limb_median_mm"] < 60.0 and row["detector_frames"] == 1
+    assert "| default (blazepose_" in out.with_suffix(".md").read_text()
+
+
+def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis(trial, reference):
+    cameras, frames = trial
+    pipe = PosePipeline(PipelineConfig(model="blazepose_vol_softmax"))
+    assert pipe.model.uses_cube and pipe.model_config.method == "volumetric"
+    results = [pipe.process(images, cameras, color_order="bgr") for images in frames[:2]]
+    assert [r.box_source for r in results] == ["coarse", "tracking"]
+    errors = evaluate_against_reference(np.stack([r.keypoints_3d for r in results]), reference[:2])
+    assert errors["failures"] == 0 and errors["median"] < 60.0, errors
