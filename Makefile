@@ -3,11 +3,12 @@ SHELL := /bin/bash
 .DEFAULT_GOAL := help
 ENV := source tools/env.sh &&
 
-.PHONY: help setup demo demo-core test test-core lint bench bench-ros clean
+.PHONY: help setup demo demo-real demo-core test test-core lint bench bench-ros clean
 
 help:
 	@echo "make demo       set up (first time: a few minutes) and run the ROS demo on built-in data"
 	@echo "make test       set up and run all tests"
+	@echo "make demo-real  the ROS demo on the vendored REAL footage (4 cameras 1088x1920), default pipeline"
 	@echo "make lint       ruff lint and format check (CI runs it before the tests)"
 	@echo "make demo-core  the core library's demo (no ROS): triangulation baselines, pipeline timing"
 	@echo "make bench      speed benchmarks (prints Markdown tables)"
@@ -18,6 +19,9 @@ setup:
 
 demo: setup
 	@$(ENV) python -m learnable_triangulation.demo --out out/demo
+
+demo-real: setup
+	@$(ENV) python -m learnable_triangulation.demo --out out/demo --footage balancing
 
 demo-core: setup
 	@$(ENV) python -m lt_core.tools.demo --out out/demo-core

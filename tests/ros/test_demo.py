@@ -60,6 +60,22 @@ def test_demo_with_the_shipped_weights(tmp_path, ros_test_env):
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"
 
 
+def test_demo_on_real_footage_scores_the_default_pipeline_against_the_reference(tmp_path, ros_test_env):
+    """--footage: the vendored real videos -> bag (with the reference 3D as ground truth) -> the
+    node's default real-image pipeline -> recorded skeletons, error, pictures on the real frames."""
+    out = tmp_path / "demo"
+    result = _run_demo(out, ros_test_env, "--footage", "balancing", "--precision", "fp32")
+    assert result.returncode == 0, result.stdout + result.stderr
+    run_dir = next((out / "runs").iterdir())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["settings"]["model"] == "blazepose_alg" and summary["lost_outputs"] == 0, summary
+    assert "real footage" in summary["settings"]["clip"] and summary["settings"]["rate"] == 0.1
+    assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 120.0, summary
+    assert "RANDOMLY INITIALISED" not in (run_dir / "node.log").read_text()  # BlazePose: built in
+    assert (run_dir / "demo.png").stat().st_size > 10_000 and (run_dir / "demo.gif").stat().st_size > 10_000
+    assert not _leftover_processes(str(run_dir)), "the demo left processes running"
+
+
 def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     # A preset without shipped weights runs with a random initialisation: the pipeline, the
     # processes and the report work; accuracy is the other test's business.

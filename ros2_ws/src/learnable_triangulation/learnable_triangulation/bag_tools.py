@@ -142,6 +142,27 @@ def _camera_connections(conn, topic_names: dict, compressed: bool) -> tuple[dict
     return images, infos
 
 
+def ground_truth_message(points_m: np.ndarray, ns: int, method: str = "ground_truth"):
+    """(J, 3) world joints in metres (NaN: unknown) -> the ``lt_msgs/Skeleton3D`` of
+    ``/ground_truth/skeleton`` at stamp ``ns``."""
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import Header
+
+    from lt_core.skeleton import JOINT_NAMES
+    from lt_msgs.msg import Skeleton3D
+
+    sk = Skeleton3D()
+    sk.header = Header(stamp=_stamp(ns), frame_id=WORLD_FRAME)
+    sk.joint_names = list(JOINT_NAMES[: len(points_m)])
+    valid = np.isfinite(points_m).all(axis=1)
+    sk.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points_m]
+    sk.confidences = [1.0 if v else 0.0 for v in valid]
+    sk.valid = [bool(v) for v in valid]
+    sk.method = method
+    sk.model = ""
+    return sk
+
+
 def _stamp(ns: int):
     """Integer nanoseconds -> ``builtin_interfaces/Time``."""
     from builtin_interfaces.msg import Time
@@ -197,7 +218,6 @@ def write_h36m_bag(
     Returns a summary dict (frames, cameras, topics, path).
     """
     import cv2
-    from geometry_msgs.msg import Point
     from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import StoragePlugin, Writer
     from sensor_msgs.msg import CompressedImage
@@ -205,8 +225,6 @@ def write_h36m_bag(
     from tqdm import tqdm
 
     from lt_core.datasets import h36m_format as fmt
-    from lt_core.skeleton import JOINT_NAMES
-    from lt_msgs.msg import Skeleton3D
 
     from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
 
@@ -295,15 +313,7 @@ def write_h36m_bag(
                 info.header = header
                 writer.write(info_conns[cam], ns, serialize_message(info))
             kp_m = np.asarray(row["keypoints"], dtype=np.float64) / 1000.0
-            sk = Skeleton3D()
-            sk.header = Header(stamp=stamp(ns), frame_id=WORLD_FRAME)
-            sk.joint_names = list(JOINT_NAMES[: len(kp_m)])
-            sk.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in kp_m]
-            sk.confidences = [1.0] * len(kp_m)
-            sk.valid = [bool(np.isfinite(p).all()) for p in kp_m]
-            sk.method = "ground_truth"
-            sk.model = ""
-            writer.write(gt_conn, ns, serialize_message(sk))
+            writer.write(gt_conn, ns, serialize_message(ground_truth_message(kp_m, ns)))
     return {
         "path": str(out),
         "frames": int(len(rows)),
@@ -369,6 +379,7 @@ def write_video_bag(
     rate: float | None = None,
     jpeg_quality: int = 90,
     max_frames: int | None = None,
+    reference_m: np.ndarray | None = None,
     progress: bool = True,
 ) -> dict:
     """Write N synchronised videos and their calibration as an MCAP rosbag2 bag at ``out``.
@@ -384,6 +395,9 @@ def write_video_bag(
             rgb8 ``Image`` on ``/<camera>/image_raw``.
         rate: frame rate of the stamps (Hz); default the videos' own (which must agree).
         max_frames: write at most this many frames.
+        reference_m: optional (F, J, 3) reference 3D of the videos' frames, metres (NaN where
+            unknown), written on ``/ground_truth/skeleton`` with each frame's stamp (``lt-bag eval``
+            and the demo score against it).
 
     Topics: per camera the image and ``/<camera>/camera_info``, and ``/camera_rig``
     (``lt_msgs/CameraRig``, metres) once at the first stamp. Frame i is stamped ``i / rate``.
@@ -488,6 +502,7 @@ def write_video_bag(
             img_conns = [img_by_name[n] for n in names]
             info_conns = [info_by_name[n] for n in names]
             rig_conn = conn(RIG_TOPIC, "lt_msgs/msg/CameraRig")
+            gt_conn = conn(GT_TOPIC, "lt_msgs/msg/Skeleton3D") if reference_m is not None else None
             stamp = _stamp
 
             rig_msg = cameras_to_rig(cameras, Header(stamp=stamp(0), frame_id=WORLD_FRAME))
@@ -514,6 +529,8 @@ def write_video_bag(
                     info = infos[c]
                     info.header = header
                     writer.write(info_conns[c], ns, serialize_message(info))
+                if gt_conn is not None and i < len(reference_m):
+                    writer.write(gt_conn, ns, serialize_message(ground_truth_message(reference_m[i], ns)))
                 written += 1
     finally:
         for r in readers:

@@ -14,6 +14,13 @@
 4. Writes pictures: the skeleton reprojected on the four camera images beside a 3D view (PNG)
    and an animated GIF of the clip; ``report.md`` and ``summary.json``.
 
+``--footage balancing`` (``make demo-real``) plays REAL footage instead: the vendored Pose2Sim
+trial's four 1088x1920 videos (``lt-bag from-video``, two of them encoder-cropped to 1080 wide and
+padded back) with its reference 3D (``lt_core.tools.reference3d``) on the ground-truth topic, the
+node on its default real-image pipeline (``blazepose_alg``), played at 0.1x by default so that
+the 2-core pipeline sees a good part of the frames (a live camera would simply drop the others);
+the pictures show the skeleton on the real frames.
+
 ``--duration S`` loops the bag for S seconds (the performance benchmark of the README: 4 cameras
 at 1000x1000 and 25 Hz) and also samples the node's resident memory to show it stays flat.
 
@@ -31,6 +38,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -184,6 +192,115 @@ def prepare_bag(root: Path, progress: bool = True, transport: str = "raw") -> tu
             progress=progress,
         )
     return bag, cameras
+
+
+@dataclass
+class DemoClip:
+    """What a demo run plays and how its frames are shown.
+
+    ``truth_mm`` (F, J, 3): the ground truth (rendered clip) or the reference (real footage) of
+    each frame, mm, NaN where unknown; ``images(indices)`` -> {frame: per camera RGB image at the
+    calibrated size}; ``calibration``: the cameras (mm) in ``cameras`` (ROS names) order.
+    """
+
+    bag: Path
+    cameras: list[str]
+    calibration: list
+    truth_mm: np.ndarray
+    images: Callable[[Sequence[int]], dict]
+    title: str
+
+
+def rendered_clip(out: Path, frames: int, seed: int, transport: str, progress: bool = True) -> DemoClip:
+    """The rendered held-out clip and its bag (both reused when present)."""
+    import cv2
+
+    from lt_core.camera import cameras_from_h36m_labels
+    from lt_core.datasets import h36m_format as fmt
+
+    root = prepare_data(out, frames, seed, progress=progress)
+    bag, ros_names = prepare_bag(root, progress=progress, transport=transport)
+    labels = fmt.load_labels(root / fmt.LABELS_FILENAME)
+    subject, action = labels["subject_names"][0], labels["action_names"][0]
+    cams = cameras_from_h36m_labels(labels)[subject]
+    names = list(labels["camera_names"])
+    table = labels["table"]
+    rows = table[(table["subject_idx"] == 0) & (table["action_idx"] == 0)]
+
+    def images(indices):
+        out_images = {}
+        for r in indices:
+            views = []
+            for c in names:
+                path = fmt.image_path(root, subject, action, c, int(rows["frame_idx"][r]))
+                img = cv2.imread(str(path))
+                if img is None:
+                    raise DemoError(f"cannot read the image of camera {c}, frame {int(rows['frame_idx'][r])}")
+                views.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+            out_images[r] = views
+        return out_images
+
+    truth = rows["keypoints"].reshape(len(rows), -1, 3).astype(np.float64)
+    return DemoClip(bag, ros_names, [cams[c] for c in names], truth, images, "the held-out motion 01_03")
+
+
+def footage_clip(
+    out: Path, trial: str, transport: str, frames: int | None, progress: bool = True
+) -> DemoClip:
+    """Real footage (the vendored Pose2Sim trial) as a bag with its reference 3D on the ground
+    truth topic (``lt_core.tools.reference3d``: OpenPose's 2D of the same videos, triangulated)."""
+    import cv2
+
+    from lt_core.camera import encoder_crop_padding, load_rig
+    from lt_core.datasets.pose2sim import demo_trial
+    from lt_core.datasets.video import VideoReader
+    from lt_core.tools.reference3d import reference_for_trial
+
+    info = demo_trial(trial)
+    names = list(info.camera_names)
+    by_name = {c.name: c.with_unit("mm") for c in load_rig(info.calibration_toml, unit="m")}
+    cameras = [by_name[n] for n in names]
+    reference_m = reference_for_trial(trial)["points"]
+    count = len(reference_m) if frames is None else min(frames, len(reference_m))
+    bag = out / f"footage-{trial}-{count}f{'-jpeg' if transport == 'compressed' else ''}.bag"
+    if not (bag / "metadata.yaml").is_file():
+        if bag.exists():  # an interrupted conversion of ours
+            import shutil
+
+            shutil.rmtree(bag)
+        print(f"[demo] writing the bag {bag} from the {trial} trial's videos and its reference 3D")
+        bag_tools.write_video_bag(
+            [info.videos[n] for n in names],
+            info.calibration_toml,
+            bag,
+            camera_names=names,
+            compressed=transport == "compressed",
+            max_frames=count,
+            reference_m=reference_m[:count],
+            progress=progress,
+        )
+
+    def images(indices):
+        wanted, got = set(indices), {}
+        readers = [VideoReader(info.videos[n]) for n in names]
+        try:
+            for f in range(max(wanted) + 1 if wanted else 0):
+                frame = [r.read() for r in readers]
+                if f in wanted:
+                    views = []
+                    for bgr, cam in zip(frame, cameras):
+                        pad = encoder_crop_padding(cam, bgr.shape[1], bgr.shape[0]) or (0, 0)
+                        bgr = cv2.copyMakeBorder(bgr, 0, pad[1], 0, pad[0], cv2.BORDER_CONSTANT, value=0)
+                        views.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+                    got[f] = views
+        finally:
+            for r in readers:
+                r.close()
+        return got
+
+    ros_names = [bag_tools.ros_camera_name(n) for n in names]
+    title = f"real footage (Pose2Sim {trial} trial)"
+    return DemoClip(bag, ros_names, cameras, reference_m[:count] * 1000.0, images, title)
 
 
 # --- the ROS session ------------------------------------------------------------------------
@@ -454,85 +571,69 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
     return out
 
 
-def draw(recording: dict, root: Path, run_dir: Path, gif_frames: int = 40) -> list[Path]:
+def draw(recording: dict, clip: DemoClip, run_dir: Path, gif_frames: int = 40) -> list[Path]:
     """PNG (a middle frame: views + 3D) and GIF (the clip), from the recording and the images."""
-    import cv2
-
-    from lt_core.camera import cameras_from_h36m_labels
-    from lt_core.datasets import h36m_format as fmt
     from lt_core.tools.visualize import overlay_views, save_figure, save_gif
     from lt_core.units import from_metres
 
-    labels = fmt.load_labels(root / fmt.LABELS_FILENAME)
-    subject, action = labels["subject_names"][0], labels["action_names"][0]
-    cams = cameras_from_h36m_labels(labels)[subject]
-    names = list(labels["camera_names"])
-    table = labels["table"]
-    rows = table[(table["subject_idx"] == 0) & (table["action_idx"] == 0)]
-    truth_rows = rows["keypoints"].reshape(len(rows), -1, 3).astype(np.float64)
+    truth_rows = clip.truth_mm
     shown = [s for s in recording["skeletons"] if s.stamp_ns in recording["truth"] and s.valid.any()]
     if not shown:
         return []
 
-    def mm(skeleton):  # the dataset's unit
+    def mm(skeleton):  # the clip's unit
         return from_metres(skeleton.positions_m, "mm")
 
-    def frame_of(s):  # the dataset row whose ground truth is the recorded one (stamps are restamped)
+    def frame_of(s):  # the clip's frame whose ground truth is the recorded one (stamps are restamped)
         gt = mm(recording["truth"][s.stamp_ns])
-        return int(np.argmin(((truth_rows - gt[None]) ** 2).sum(axis=(1, 2))))
+        return int(np.argmin(np.nansum((truth_rows - gt[None]) ** 2, axis=(1, 2))))
+
+    step = max(1, len(shown) // gif_frames)
+    middle = shown[len(shown) // 2]
+    animated = shown[::step][:gif_frames]
+    frames = clip.images(sorted({frame_of(s) for s in [middle, *animated]}))
 
     def views(s, width):
         r = frame_of(s)
-        images = []
-        for c in names:
-            img = cv2.imread(str(fmt.image_path(root, subject, action, c, int(rows["frame_idx"][r]))))
-            if img is None:
-                raise DemoError(
-                    f"cannot read the image of camera {c}, frame {int(rows['frame_idx'][r])} in {root}"
-                )
-            images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-        return overlay_views(
-            images,
-            [cams[c] for c in names],
+        tiled = overlay_views(
+            frames[r],
+            clip.calibration,
             mm(s),
             truth_rows[r],
             valid=s.valid,
             tile_width=width,
-            labels=[bag_tools.ros_camera_name(c) for c in names],
-        ), r
+            labels=clip.cameras,
+        )
+        return tiled, r
 
-    paths = []
-    middle = shown[len(shown) // 2]
     tiled, r = views(middle, 480)
-    err = np.linalg.norm(mm(middle) - truth_rows[r], axis=1)[middle.valid].mean()
-    paths.append(
+    both = middle.valid & np.isfinite(truth_rows[r]).all(axis=1)
+    err = np.linalg.norm(mm(middle) - truth_rows[r], axis=1)[both].mean()
+    paths = [
         save_figure(
             run_dir / "demo.png",
             tiled,
             mm(middle),
             truth_rows[r],
             valid=middle.valid,
-            title=f"triangulation_node on the held-out motion 01_03 (frame {int(rows['frame_idx'][r])}): "
-            f"estimate orange, truth white/grey, {err:.0f} mm",
-        )
-    )
-    step = max(1, len(shown) // gif_frames)
-    paths.append(
-        save_gif([views(s, 240)[0] for s in shown[::step][:gif_frames]], run_dir / "demo.gif", fps=8)
-    )
+            title=f"triangulation_node on {clip.title} (frame {r}): estimate orange, "
+            f"{'truth' if 'held-out' in clip.title else 'reference'} white/grey, {err:.0f} mm",
+        ),
+        save_gif([views(s, 240)[0] for s in animated], run_dir / "demo.gif", fps=8),
+    ]
     return paths
 
 
 def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -> str:
     lat = summary["latency_ms"]
     lines = [
-        "# lt-demo: triangulation_node on the held-out motion",
+        f"# lt-demo: triangulation_node on {settings.get('clip', 'the held-out motion')}",
         "",
         f"Settings: {json.dumps(settings)}",
         "",
         "| metric | value |",
         "|---|---|",
-        f"| MPJPE vs ground truth (valid joints) | {summary['mpjpe_mm']:.1f} mm "
+        f"| MPJPE vs ground truth / reference (valid joints) | {summary['mpjpe_mm']:.1f} mm "
         f"over {summary['matched_with_truth']} skeletons |",
         f"| output rate (after the first {summary['steady_state_after_s']:g} s) | "
         f"{summary['output_rate_hz']:.1f} Hz |",
@@ -565,13 +666,22 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="lt-demo", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="working folder (default out/demo)")
-    ap.add_argument("--frames", type=int, default=150, help="frames of the clip, at 25 Hz (default 150: 6 s)")
+    ap.add_argument(
+        "--frames",
+        type=int,
+        help="frames of the rendered clip at 25 Hz (default 150: 6 s), or of the footage",
+    )
+    ap.add_argument(
+        "--footage",
+        choices=("balancing", "static"),
+        help="play the vendored REAL footage (Pose2Sim trial, 4 cameras 1088x1920) instead of a rendered "
+        "clip, scored against its reference 3D; the node then runs blazepose_alg by default",
+    )
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument(
         "--model",
-        default="live_alg",
-        help="node model preset (default live_alg: this demo plays rendered images, which the "
-        "renderer-trained presets know; live_vol_softmax is more accurate and about 3x slower)",
+        help="node model preset (default live_alg for the rendered clip, which the renderer-trained "
+        "presets know; blazepose_alg, the node's default, for --footage)",
     )
     ap.add_argument(
         "--precision",
@@ -599,7 +709,12 @@ def main(argv=None) -> int:
         default=DEFAULT_TRANSPORT,
         help=f"images in the bag: raw rgb8 Image or JPEG CompressedImage (default {DEFAULT_TRANSPORT})",
     )
-    ap.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    ap.add_argument(
+        "--rate",
+        type=float,
+        help="playback speed factor (default 1; 0.1 for --footage: 60 fps of 4 1088x1920 cameras are "
+        "6 sets/s at that speed, about what the real-image pipeline processes on 2 cores)",
+    )
     ap.add_argument("--duration", type=float, help="loop the bag this many seconds (performance run)")
     ap.add_argument(
         "--warmup",
@@ -612,7 +727,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pictures", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    if args.frames < 10:
+    if args.model is None:
+        args.model = "blazepose_alg" if args.footage else "live_alg"
+    if args.rate is None:
+        args.rate = 0.1 if args.footage else 1.0
+    if args.frames is None and not args.footage:
+        args.frames = 150
+    if args.frames is not None and args.frames < 10:
         ap.error("--frames must be at least 10")
     if args.threads < 0:
         ap.error("--threads must be 0 (torch's default) or positive")
@@ -624,13 +745,17 @@ def main(argv=None) -> int:
         ap.error("--domain-id must be 0..232")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        root = prepare_data(args.out, args.frames, args.seed, progress=not args.no_progress)
-        bag, cameras = prepare_bag(root, progress=not args.no_progress, transport=args.transport)
+        if args.footage:
+            clip = footage_clip(args.out, args.footage, args.transport, args.frames, not args.no_progress)
+        else:
+            clip = rendered_clip(args.out, args.frames, args.seed, args.transport, not args.no_progress)
+        bag, cameras = clip.bag, clip.cameras
         run_dir = args.out / "runs" / time.strftime("%Y%m%d-%H%M%S")
         while run_dir.exists():
             run_dir = run_dir.with_name(run_dir.name + "-1")
         run_dir.mkdir(parents=True)
         settings = {
+            "clip": clip.title,
             "model": args.model,
             "precision": args.precision,
             "weights": args.weights or "(shipped)",
@@ -659,7 +784,7 @@ def main(argv=None) -> int:
         recording = read_recording(session.recorded)
         warmup = args.warmup if args.warmup is not None else (30.0 if args.duration else 1.0)
         summary = summarize(recording, session, warmup_s=warmup)
-        pictures = [] if args.no_pictures else draw(recording, root, run_dir)
+        pictures = [] if args.no_pictures else draw(recording, clip, run_dir)
         print(report(summary, run_dir, settings, pictures))
         print(f"[demo] report, pictures and the recorded bag: {run_dir}")
     except (DemoError, bag_tools.BagToolError, FileNotFoundError, ValueError) as exc:
