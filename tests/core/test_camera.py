@@ -854,3 +854,17 @@ def test_units():
         with pytest.raises(units.UnitError, match="unit must be one of"):
             units.to_metres(1.0, bad)
     assert issubclass(units.UnitError, ValueError)
+
+
+def test_pad_to_camera_restores_encoder_crops_only():
+    from lt_core.camera import pad_to_camera
+
+    cam = Camera(name="c", K=[[500.0, 0, 544], [0, 500.0, 960], [0, 0, 1]], width=1088, height=1920)
+    image = np.full((1920, 1080, 3), 7, np.uint8)
+    padded = pad_to_camera(image, cam)
+    assert padded.shape == (1920, 1088, 3) and (padded[:, :1080] == 7).all() and (padded[:, 1080:] == 0).all()
+    same = np.zeros((1920, 1088, 3), np.uint8)
+    assert pad_to_camera(same, cam) is same
+    assert pad_to_camera(np.zeros((1920, 1060, 3), np.uint8), cam) is None  # 28 px: not a crop
+    assert pad_to_camera(np.zeros((1920, 1080, 3), np.uint8), cam, max_pad=0) is None
+    assert pad_to_camera(np.zeros((1920, 1090, 3), np.uint8), cam) is None  # larger than calibrated

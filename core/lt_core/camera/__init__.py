@@ -33,6 +33,8 @@ from lt_core.camera.model import (
     CameraError,
     check_camera_list,
     encoder_crop_padding,
+    pad_right_bottom,
+    pad_to_camera,
     stack_projection_matrices,
 )
 
@@ -65,5 +67,7 @@ __all__ = [
     "MAX_ENCODER_CROP_PX",
     "check_camera_list",
     "encoder_crop_padding",
+    "pad_right_bottom",
+    "pad_to_camera",
     "stack_projection_matrices",
 ]

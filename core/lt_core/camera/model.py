@@ -682,6 +682,20 @@ def encoder_crop_padding(
     return pad if 0 <= pad[0] <= max_pad and 0 <= pad[1] <= max_pad else None
 
 
+def pad_right_bottom(image: np.ndarray, pad: tuple[int, int]) -> np.ndarray:
+    """``image`` with ``pad = (columns, rows)`` of black added on its right and bottom."""
+    if pad == (0, 0):
+        return image
+    return cv2.copyMakeBorder(image, 0, int(pad[1]), 0, int(pad[0]), cv2.BORDER_CONSTANT, value=0)
+
+
+def pad_to_camera(image: np.ndarray, camera: Camera, max_pad: int = MAX_ENCODER_CROP_PX) -> np.ndarray | None:
+    """``image`` at ``camera``'s size: as it is, padded back when it is an encoder's crop of the
+    calibrated frame (:func:`encoder_crop_padding`), else None (no safe reading of it)."""
+    pad = encoder_crop_padding(camera, image.shape[1], image.shape[0], max_pad)
+    return None if pad is None else pad_right_bottom(image, pad)
+
+
 def check_camera_list(cameras: Iterable[Camera]) -> list[Camera]:
     """``cameras`` as a list, checked to be non-empty Cameras that share one unit."""
     cameras = list(cameras)

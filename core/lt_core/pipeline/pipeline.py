@@ -34,11 +34,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
-from ..camera import MAX_ENCODER_CROP_PX, Camera, check_camera_list, encoder_crop_padding
+from ..camera import MAX_ENCODER_CROP_PX, Camera, check_camera_list, pad_to_camera
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..models.weights import default_weights_path
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
@@ -255,7 +254,7 @@ class PosePipeline:
                 status[i] = ViewStatus.BAD_CALIBRATION
             else:
                 try:
-                    rgb[i] = self._fit_to_camera(as_three_channel_uint8(image), camera)
+                    rgb[i] = pad_to_camera(as_three_channel_uint8(image), camera, self.config.max_pad_px)
                 except ValueError:
                     status[i] = ViewStatus.BAD_IMAGE
                 if rgb[i] is None and status[i] == ViewStatus.OK:
@@ -285,16 +284,6 @@ class PosePipeline:
         return result
 
     # -- stages ------------------------------------------------------------------------------------
-    def _fit_to_camera(self, image: np.ndarray, camera: Camera) -> np.ndarray | None:
-        """``image`` at ``camera``'s size (padded when it is an encoder's crop of it), or None."""
-        h, w = image.shape[:2]
-        if (h, w) == (camera.height, camera.width):
-            return image
-        pad = encoder_crop_padding(camera, w, h, self.config.max_pad_px)
-        if pad is None:
-            return None
-        return cv2.copyMakeBorder(image, 0, pad[1], 0, pad[0], cv2.BORDER_CONSTANT, value=0)
-
     def _locate_boxes(self, rgb, cameras, boxes, color_order, timings) -> tuple[np.ndarray, str]:
         """(N, 4) axis-aligned person boxes (pinhole plane) and where they came from."""
         n = len(rgb)

@@ -411,7 +411,7 @@ def write_video_bag(
     from std_msgs.msg import Header
     from tqdm import tqdm
 
-    from lt_core.camera import CalibrationFileError, load_rig
+    from lt_core.camera import CalibrationFileError, load_rig, pad_right_bottom
     from lt_core.datasets.video import VideoFileError, VideoReader
 
     from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
@@ -515,8 +515,7 @@ def write_video_bag(
                     break
                 ns = int(round(i / rate * NS_PER_S))
                 for c, (bgr, pad, name) in enumerate(zip(frames, pads, names, strict=True)):
-                    if pad != (0, 0):
-                        bgr = cv2.copyMakeBorder(bgr, 0, pad[1], 0, pad[0], cv2.BORDER_CONSTANT, value=0)
+                    bgr = pad_right_bottom(bgr, pad)
                     header = Header(stamp=stamp(ns), frame_id=f"{name}_optical_frame")
                     if compressed:
                         ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])

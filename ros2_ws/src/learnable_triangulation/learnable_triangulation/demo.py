@@ -251,7 +251,7 @@ def footage_clip(
     truth topic (``lt_core.tools.reference3d``: OpenPose's 2D of the same videos, triangulated)."""
     import cv2
 
-    from lt_core.camera import encoder_crop_padding, load_rig
+    from lt_core.camera import load_rig, pad_to_camera
     from lt_core.datasets.pose2sim import demo_trial
     from lt_core.datasets.video import VideoReader
     from lt_core.tools.reference3d import reference_for_trial
@@ -289,9 +289,11 @@ def footage_clip(
                 if f in wanted:
                     views = []
                     for bgr, cam in zip(frame, cameras):
-                        pad = encoder_crop_padding(cam, bgr.shape[1], bgr.shape[0]) or (0, 0)
-                        bgr = cv2.copyMakeBorder(bgr, 0, pad[1], 0, pad[0], cv2.BORDER_CONSTANT, value=0)
-                        views.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+                        fitted = pad_to_camera(bgr, cam)
+                        if fitted is None:
+                            size = f"{bgr.shape[1]}x{bgr.shape[0]}"
+                            raise DemoError(f"{cam.name}: a {size} frame does not fit its calibration")
+                        views.append(cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB))
                     got[f] = views
         finally:
             for r in readers:
