@@ -19,6 +19,7 @@ from lt_core.camera import (
     Camera,
     CameraError,
     DistortionError,
+    check_intrinsics_plausible,
     distort,
     distort_pixels,
     project_camera_frame,
@@ -26,6 +27,7 @@ from lt_core.camera import (
     undistort,
     undistort_pixels,
 )
+from lt_core.camera.model import FOCAL_RANGE_PER_SIDE, MAX_SKEW_PER_FX, PRINCIPAL_POINT_MARGIN
 from lt_core.geometry.projection import project_points
 
 SIZES = [(640, 480), (800, 600), (1000, 1000), (960, 720)]
@@ -810,8 +812,8 @@ INFO_OK = {
         ({"k": [0.0] + INFO_OK["k"][1:]}, {}, "zero focal length"),
         ({"k": [0.0] * 9}, {}, "zero focal length"),
         ({"k": INFO_OK["k"][:8]}, {}, r"info\['k'\] must have 9 elements"),
-        ({"p": [1.0] * 11}, {}, r"info\['p'\] must have 12 elements"),
-        ({"r": [1.0] * 8}, {}, r"info\['r'\] must have 9 elements"),
+        ({"p": [1.0] * 11}, {"use_rectified": True}, r"info\['p'\] must have 12 elements"),
+        ({"r": [1.0] * 8}, {"use_rectified": True}, r"info\['r'\] must have 9 elements"),
         ({"d": [0.1, np.inf]}, {}, r"info\['d'\] contains NaN or inf"),
         ({"d": [0.1] * 6}, {}, "takes at most 5"),
         ({"distortion_model": "fisheye"}, {}, "'fisheye' is not supported"),
@@ -838,6 +840,258 @@ def test_camera_info_missing_field():
     del info["k"]
     with pytest.raises(CameraError, match="missing field 'k'"):
         Camera.from_camera_info(info)
+
+
+# --- CameraInfo hardening: only the used fields, numbers only, plausible intrinsics -----------
+
+NAN_ROW = [math.nan] * 3
+
+
+def _k(fx=800.0, fy=800.0, cx=320.0, cy=240.0, skew=0.0) -> list[float]:
+    return [fx, skew, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+
+
+def _p(K: list[float], fourth=(0.0, 0.0, 0.0)) -> list[float]:
+    rows = np.array(K, dtype=np.float64).reshape(3, 3)
+    return np.hstack([rows, np.array(fourth, dtype=np.float64)[:, None]]).reshape(-1).tolist()
+
+
+@pytest.mark.parametrize("use_rectified", [False, True])
+@pytest.mark.parametrize(
+    "intrinsics, match",
+    [
+        # The fuzzer's finding: accepted, it gave reprojection errors of 3e28 px.
+        (_k(fx=1e30, fy=1e30), r"fx = 1e\+30 px is implausible for a 640x480 image"),
+        (_k(fy=1e30), r"fy = 1e\+30 px is implausible"),
+        # Focal length in mm (a 4 mm lens), not pixels.
+        (_k(fx=4.0, fy=4.0), "fx = 4 px is implausible"),
+        (_k(fx=8e5, fy=8e5), "fx = 800000 px is implausible"),  # a calibration in um
+        (_k(fx=-800.0), "fx = -800 px is implausible"),
+        (_k(cx=-1000.0), "cx = -1000 px is implausible"),
+        (_k(cy=1e6), "cy = 1e\\+06 px is implausible"),
+        (_k(skew=200.0), "skew = 200 px is implausible for fx = 800 px"),
+        (_k(skew=-200.0), "skew = -200 px is implausible"),
+    ],
+)
+def test_camera_info_implausible_intrinsics_are_rejected(intrinsics, match, use_rectified):
+    field = "p" if use_rectified else "k"
+    info = {**INFO_OK, "k": intrinsics, "p": _p(intrinsics)}
+    with pytest.raises(CameraError, match=rf"info\['{field}'\]: {match}"):
+        Camera.from_camera_info(info, use_rectified=use_rectified)
+
+
+def test_camera_info_focal_in_mm_of_a_full_hd_camera_is_rejected():
+    info = {**INFO_OK, "width": 1920, "height": 1080, "k": _k(fx=4.0, fy=4.0, cx=960.0, cy=540.0)}
+    with pytest.raises(CameraError, match=r"fx = 4 px is implausible for a 1920x1080 image \(expected 96"):
+        Camera.from_camera_info(info)
+
+
+def test_camera_info_plausibility_is_judged_on_the_calibrated_size():
+    # A 64x48 roi far from the centre of a long lens: its principal point lies far outside the
+    # roi and the focal length is 60 times its size, yet the calibration is a sound one.
+    K = _k(fx=3800.0, fy=3800.0)
+    roi = {"x_offset": 560, "y_offset": 420, "width": 64, "height": 48, "do_rectify": False}
+    cam = Camera.from_camera_info({**INFO_OK, "k": K, "roi": roi})
+    assert (cam.width, cam.height) == (64, 48) and cam.cx == pytest.approx(320.0 - 560.0)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"p": [math.nan] * 12},
+        {"p": [1.0] * 11},
+        {"p": [math.inf, 0.0, 0.0] + [0.0] * 9},
+        {"p": "not a matrix"},
+        {"p": None},
+        {"r": NAN_ROW * 3},
+        {"r": [2.0] * 9},  # not a rotation
+        {"r": [1.0] * 8},
+        {"r": None},
+    ],
+)
+def test_raw_camera_ignores_the_rectified_fields(change):
+    ref = Camera.from_camera_info(INFO_OK)
+    assert Camera.from_camera_info({**INFO_OK, **change}) == ref
+    # Absent altogether.
+    info = {k: v for k, v in INFO_OK.items() if k not in ("r", "p")}
+    assert Camera.from_camera_info(info) == ref
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"k": [math.nan] + INFO_OK["k"][1:]}, r"info\['k'\] contains NaN or inf"),
+        ({"k": INFO_OK["k"][:4] + [math.inf] + INFO_OK["k"][5:]}, r"info\['k'\] contains NaN or inf"),
+        ({"d": [0.1, math.nan, 0.0, 0.0, 0.0]}, r"info\['d'\] contains NaN or inf"),
+        ({"d": [-math.inf]}, r"info\['d'\] contains NaN or inf"),
+    ],
+)
+def test_raw_camera_rejects_non_finite_intrinsics_and_distortion(change, match):
+    with pytest.raises(CameraError, match=match):
+        Camera.from_camera_info({**INFO_OK, **change})
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"k": [math.nan] * 9},
+        {"k": [1.0] * 8},
+        {"k": None},
+        {"d": [math.nan] * 5},
+        {"d": [0.1] * 20},
+        {"distortion_model": "fisheye"},
+        {"distortion_model": 3},
+        # P's fourth column (the stereo baseline term) is not used.
+        {"p": _p(sum(K_OK, []), fourth=(math.nan, math.inf, -math.inf))},
+    ],
+)
+def test_rectified_camera_ignores_the_raw_fields_and_the_fourth_column_of_p(change):
+    ref = Camera.from_camera_info(INFO_OK, use_rectified=True)
+    assert ref.distortion_model == "none" and np.array_equal(ref.K, K_OK)
+    assert Camera.from_camera_info({**INFO_OK, **change}, use_rectified=True) == ref
+    info = {k: v for k, v in INFO_OK.items() if k not in ("k", "d", "distortion_model")}
+    assert Camera.from_camera_info(info, use_rectified=True) == ref
+
+
+@pytest.mark.parametrize("index", [0, 1, 2, 4, 5, 6, 8, 9, 10])  # the 3x3 part of P, row major
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_rectified_camera_rejects_non_finite_values_in_the_3x3_part_of_p(index, bad):
+    P = _p(sum(K_OK, []))
+    P[index] = bad
+    with pytest.raises(CameraError, match=r"info\['p'\] contains NaN or inf in its first three columns"):
+        Camera.from_camera_info({**INFO_OK, "p": P}, use_rectified=True)
+    r = [math.nan] + INFO_OK["r"][1:]
+    with pytest.raises(CameraError, match=r"info\['r'\] contains NaN or inf"):
+        Camera.from_camera_info({**INFO_OK, "r": r}, use_rectified=True)
+
+
+@pytest.mark.parametrize("use_rectified", [False, True])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        "1e3",  # a string that float() would read
+        None,  # np.float64 makes it NaN
+        True,  # and booleans 1.0
+        np.bool_(False),
+        b"\x00",
+        1 + 2j,
+        [1.0, 2.0],  # a nested list
+    ],
+    ids=["str", "None", "bool", "np_bool", "bytes", "complex", "list"],
+)
+def test_camera_info_fields_take_numbers_only(bad, use_rectified):
+    field = "p" if use_rectified else "k"
+    value = list(INFO_OK[field])
+    value[1] = bad  # the skew: a zero there changes nothing, so only the type can be the error
+    with pytest.raises(CameraError, match=rf"info\['{field}'\] must (be a list of numbers|have)"):
+        Camera.from_camera_info({**INFO_OK, field: value}, use_rectified=use_rectified)
+    # Whole fields of non-numbers too.
+    for whole in (["800"] * len(value), [True] * len(value), [None] * len(value), "8" * len(value)):
+        with pytest.raises(CameraError, match=rf"info\['{field}'\] must"):
+            Camera.from_camera_info({**INFO_OK, field: whole}, use_rectified=use_rectified)
+    if not use_rectified:
+        with pytest.raises(CameraError, match=r"info\['d'\] must be a list of numbers"):
+            Camera.from_camera_info({**INFO_OK, "d": [0.1, None, 0.0, 0.0, 0.0]})
+
+
+def test_camera_info_numbers_of_any_numeric_type_are_accepted():
+    ref = Camera.from_camera_info(INFO_OK)
+    ints = {**INFO_OK, "k": [800, 0, 320, 0, 800, 240, 0, 0, 1]}
+    assert Camera.from_camera_info(ints) == ref
+    as_numpy = {**INFO_OK, "k": np.array(INFO_OK["k"], np.float32), "d": np.array(INFO_OK["d"], np.float64)}
+    assert Camera.from_camera_info(as_numpy) == ref
+    nested = {**INFO_OK, "k": K_OK, "d": array.array("d", INFO_OK["d"])}
+    assert Camera.from_camera_info(nested) == ref
+
+
+def _plausible_calibrations():
+    from lt_core.camera import load_h36m_camera_parameters, load_qualisys_calibration, load_toml_rig
+    from lt_core.datasets.pose2sim import demo_trial
+    from lt_core.synth.rigs import h36m_rig, random_rig
+
+    cams = [c for subject in load_h36m_camera_parameters().values() for c in subject.values()]
+    trial = demo_trial("static")
+    cams += load_qualisys_calibration(trial.calibration_qca) + load_toml_rig(trial.calibration_toml)
+    cams += list(h36m_rig("S9").cameras)
+    rng = np.random.default_rng(11)
+    cams += [c for _ in range(5) for c in random_rig(4, rng, image_size=None).cameras]
+    return cams
+
+
+def test_real_calibrations_are_plausible():
+    cams = _plausible_calibrations()
+    assert len(cams) > 40
+    sizes = {(c.width, c.height) for c in cams}
+    assert {(1000, 1002), (1000, 1000), (1088, 1920)} <= sizes  # Human3.6M and Pose2Sim
+    for cam in cams:
+        info = cam.to_camera_info()
+        assert Camera.from_camera_info(info, R=cam.R, t=cam.t, name=cam.name, unit=cam.unit) == cam
+        assert (
+            Camera.from_camera_info(info, R=cam.R, t=cam.t, name=cam.name, unit=cam.unit, use_rectified=True)
+            == cam.undistorted()
+        )
+
+
+def test_human36m_intrinsics_are_plausible():
+    # Human3.6M camera 54138969 (S1): 1000x1002 pixels.
+    K = [[1145.04940459, 0.0, 512.54150496], [0.0, 1143.78109572, 515.45148698], [0.0, 0.0, 1.0]]
+    check_intrinsics_plausible(K, 1000, 1002)
+    d = [-0.20709891, 0.24777518, -0.00142447, -0.0009782, -0.00307515]
+    info = {"width": 1000, "height": 1002, "distortion_model": "plumb_bob", "d": d, "k": sum(K, [])}
+    cam = Camera.from_camera_info(info)
+    assert (cam.width, cam.height) == (1000, 1002) and cam.fx == pytest.approx(1145.04940459)
+
+
+def _shifted(value: float, direction: float) -> float:
+    return float(np.nextafter(value, direction * math.inf))
+
+
+def test_check_intrinsics_plausible_boundaries():
+    width, height = 1920, 1080
+    lo, hi = (r * width for r in FOCAL_RANGE_PER_SIDE)
+    assert (lo, hi) == pytest.approx((96.0, 192000.0))
+
+    def K(fx=1000.0, fy=1000.0, cx=960.0, cy=540.0, skew=0.0):
+        return np.array(_k(fx, fy, cx, cy, skew)).reshape(3, 3)
+
+    for fx, fy in ((lo, lo), (hi, hi), (lo, hi)):
+        check_intrinsics_plausible(K(fx=fx, fy=fy), width, height)
+    for name in ("fx", "fy"):
+        for f in (_shifted(lo, -1), _shifted(hi, 1), 0.0, -1000.0, 1e30):
+            with pytest.raises(CameraError, match=rf"cal: {name} = .* implausible for a 1920x1080 image"):
+                check_intrinsics_plausible(K(**{name: f}), width, height, "cal")
+    for name, size in (("cx", width), ("cy", height)):
+        margin = PRINCIPAL_POINT_MARGIN * size
+        for c in (-margin, size + margin, 0.0, size):
+            check_intrinsics_plausible(K(**{name: c}), width, height)
+        for c in (_shifted(-margin, -1), _shifted(size + margin, 1)):
+            with pytest.raises(CameraError, match=rf"{name} = .* implausible"):
+                check_intrinsics_plausible(K(**{name: c}), width, height)
+    most = MAX_SKEW_PER_FX * 1000.0
+    for skew in (most, -most):
+        check_intrinsics_plausible(K(skew=skew), width, height)
+    for skew in (_shifted(most, 1), _shifted(-most, -1)):
+        with pytest.raises(CameraError, match="skew = .* implausible for fx = 1000 px"):
+            check_intrinsics_plausible(K(skew=skew), width, height)
+    # The larger side sets the focal range, whatever the orientation.
+    check_intrinsics_plausible(K(fx=lo, fy=lo, cx=540.0, cy=960.0), height, width)
+    # Bad arguments.
+    with pytest.raises(CameraError, match="contains non-finite"):
+        check_intrinsics_plausible(K(fx=math.nan), width, height)
+    with pytest.raises(CameraError, match=r"must have shape \(3, 3\)"):
+        check_intrinsics_plausible(np.eye(2), width, height)
+    for w, h in ((0, 1080), (1920, -1), (1920.0, 1080), (True, 1080)):
+        with pytest.raises(CameraError, match="width|height"):
+            check_intrinsics_plausible(K(), w, h)
+
+
+def test_the_camera_constructor_does_not_judge_plausibility(rng):
+    # Crops derived from a valid camera may have their principal point anywhere.
+    cam = random_camera(rng, "plumb_bob")
+    crop = cam.cropped(cam.width - 20, cam.height - 20, cam.width, cam.height)
+    with pytest.raises(CameraError, match="implausible"):
+        check_intrinsics_plausible(crop.K, crop.width, crop.height)
+    assert np.array_equal(Camera(K=crop.K, width=crop.width, height=crop.height).K, crop.K)
 
 
 # --- units ---------------------------------------------------------------------------------

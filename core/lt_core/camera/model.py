@@ -533,6 +533,16 @@ class Camera:
         without calibration) is read as the identity. An empty ``distortion_model`` or all-zero
         ``d`` means no distortion (except for "equidistant", where zero coefficients still
         describe a fisheye projection).
+
+        Only the fields of the chosen image are read and validated: for the raw image
+        ``width, height, k, d, distortion_model`` (``r`` and ``p`` are ignored entirely, even NaN,
+        missing or of the wrong length), for the rectified one ``width, height, r`` and the 3x3
+        part of ``p`` (``k, d, distortion_model`` and P's fourth column are ignored). The
+        intrinsics used must be plausible for the calibrated ``width`` x ``height``
+        (:func:`check_intrinsics_plausible`), before roi and binning.
+
+        Raises:
+            CameraError: a used field is missing, malformed, non-finite or implausible.
         """
 
         def get(key, default=None):
@@ -545,28 +555,34 @@ class Camera:
 
         width = _info_int(get("width"), "width")
         height = _info_int(get("height"), "height")
-        model = get("distortion_model", "")
-        if not isinstance(model, str):
-            raise CameraError(f"info['distortion_model'] must be a string, got {model!r}")
-        K = _info_array(get("k"), 9, "k").reshape(3, 3)
-        d = _info_array(get("d", []), None, "d")
-        r = _info_array(get("r", [0.0] * 9), 9, "r").reshape(3, 3)
-        P = _info_array(get("p", [0.0] * 12), 12, "p").reshape(3, 4)
-        if not np.any(r):
-            r = np.eye(3)
         R = np.eye(3) if R is None else _as_matrix(R, (3, 3), "R")
         t = np.zeros(3) if t is None else _as_vector(t, "t", 3)
 
+        # Only the fields that describe the chosen image are read: a driver's garbage in the
+        # other ones (NaN in P of a raw camera, say) must not cost the camera.
         if use_rectified:
+            field = "p"
+            # P's fourth column is not used (see use_rectified): only its 3x3 part must be finite.
+            P = _info_array(get("p", [0.0] * 12), 12, "p", finite=False).reshape(3, 4)
+            if not np.all(np.isfinite(P[:, :3])):
+                raise CameraError(f"info['p'] contains NaN or inf in its first three columns: {P.tolist()}")
             if not np.any(P[:, :3]):
                 raise CameraError(
                     "info['p'] is all zeros: the camera info has no rectified projection matrix"
                 )
+            r = _info_array(get("r", [0.0] * 9), 9, "r").reshape(3, 3)
+            if not np.any(r):
+                r = np.eye(3)
             check_rotation(r, "info['r']")
             intrinsics, dist, dist_model = P[:, :3].copy(), np.zeros(0), "none"
             R, t = r @ R, r @ t
         else:
-            intrinsics = K.copy()
+            field = "k"
+            model = get("distortion_model", "")
+            if not isinstance(model, str):
+                raise CameraError(f"info['distortion_model'] must be a string, got {model!r}")
+            intrinsics = _info_array(get("k"), 9, "k").reshape(3, 3)
+            d = _info_array(get("d", []), None, "d")
             # Zero polynomial coefficients are exactly the pinhole camera; a zero-coefficient
             # equidistant lens is not (it still maps angles linearly), so it keeps its model.
             if not np.any(d) and model != "equidistant":
@@ -588,11 +604,13 @@ class Camera:
             else:
                 dist, dist_model = d, model
         if intrinsics[0, 0] == 0 or intrinsics[1, 1] == 0:
-            field = "p" if use_rectified else "k"
             raise CameraError(
                 f"info[{field!r}] has a zero focal length (fx={intrinsics[0, 0]}, fy={intrinsics[1, 1]}): "
                 "is the camera calibrated?"
             )
+        # Against the calibrated size, before roi and binning: a small roi of a long lens has a
+        # focal length many times its size and may have its principal point far outside it.
+        check_intrinsics_plausible(intrinsics, width, height, f"info[{field!r}]")
 
         roi = get("roi", {})
         if not isinstance(roi, Mapping):
@@ -645,16 +663,81 @@ def _info_int(value, field: str, positive: bool = True) -> int:
     return value
 
 
-def _info_array(value, length: int | None, field: str) -> np.ndarray:
+def _info_array(value, length: int | None, field: str, finite: bool = True) -> np.ndarray:
+    """A CameraInfo list field as a flat float64 array of ``length`` elements (any if None),
+    all finite unless ``finite`` is False (the caller checks the part it uses)."""
     try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+        raw = np.asarray(value)
+        # Numbers only: float64 conversion would also turn strings ("1e3") and None (NaN) into
+        # floats, and booleans into 0 / 1. numpy makes a list that mixes booleans with numbers a
+        # numeric array, so a list's elements are looked at themselves.
+        if raw.dtype.kind not in "iuf" or (not isinstance(value, np.ndarray) and _has_bool(value)):
+            raise TypeError(f"got {value!r}")
+        arr = raw.astype(np.float64).reshape(-1)
     except (TypeError, ValueError) as exc:
         raise CameraError(f"info[{field!r}] must be a list of numbers: {exc}") from None
     if length is not None and arr.size != length:
         raise CameraError(f"info[{field!r}] must have {length} elements, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         raise CameraError(f"info[{field!r}] contains NaN or inf: {arr.tolist()}")
     return arr
+
+
+def _has_bool(value) -> bool:
+    return any(isinstance(x, (bool, np.bool_)) for x in np.asarray(value, dtype=object).reshape(-1))
+
+
+# Plausible intrinsics, relative to the calibrated image size. Generous: they are meant to catch
+# garbage (a fuzzed 1e30, focal lengths in mm or um instead of pixels), not to judge a lens.
+# Focal length over the larger image side: a 220-degree circular fisheye inside the short side of
+# a 16:9 frame has about 0.15, a full-frame fisheye about 0.35; an 800 mm lens on a 36 mm sensor 22,
+# the longest superzoom (539 mm on a 6.2 mm wide sensor) 87. A focal length in mm (4 for 1400 px)
+# falls below, one scaled x1000 far above.
+FOCAL_RANGE_PER_SIDE = (0.05, 100.0)
+# The principal point within the image enlarged by this fraction of its size on every side: off-
+# centre crops of a calibrated frame and shift lenses move it, not by half an image.
+PRINCIPAL_POINT_MARGIN = 0.5
+# |skew| / fx: pixel axes 5.7 degrees from perpendicular; real sensors have 0 (a calibration
+# estimates it within a few 1e-3).
+MAX_SKEW_PER_FX = 0.1
+
+
+def check_intrinsics_plausible(K, width: int, height: int, argument: str = "K") -> None:
+    """Raise ``CameraError`` unless the (3, 3) intrinsics ``K`` are finite and plausible for a
+    ``width`` x ``height`` image: fx and fy within ``FOCAL_RANGE_PER_SIDE`` times the larger
+    image side, the principal point within the image enlarged by ``PRINCIPAL_POINT_MARGIN`` of
+    its size on each side, |skew| at most ``MAX_SKEW_PER_FX`` x fx. ``argument`` names K in the
+    message.
+
+    Meant for calibrations read from outside (``Camera.from_camera_info`` calls it); the
+    ``Camera`` constructor does not, so cameras derived from a valid one (crops, whose principal
+    point may lie anywhere relative to the crop) stay valid.
+    """
+    width, height = _as_int(width, "width"), _as_int(height, "height")
+    K = _as_matrix(K, (3, 3), argument)
+    side = max(width, height)
+    lo, hi = (r * side for r in FOCAL_RANGE_PER_SIDE)
+    for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
+        if not lo <= f <= hi:
+            raise CameraError(
+                f"{argument}: {name} = {f:.6g} px is implausible for a {width}x{height} image "
+                f"(expected {lo:.6g} .. {hi:.6g} px, {FOCAL_RANGE_PER_SIDE[0]:g} .. "
+                f"{FOCAL_RANGE_PER_SIDE[1]:g} x its larger side)"
+            )
+    for name, c, size in (("cx", K[0, 2], width), ("cy", K[1, 2], height)):
+        margin = PRINCIPAL_POINT_MARGIN * size
+        if not -margin <= c <= size + margin:
+            raise CameraError(
+                f"{argument}: {name} = {c:.6g} px is implausible for a {width}x{height} image "
+                f"(expected {-margin:.6g} .. {size + margin:.6g} px: the principal point within "
+                f"{PRINCIPAL_POINT_MARGIN:g} image sizes of the image)"
+            )
+    skew = K[0, 1]
+    if abs(skew) > MAX_SKEW_PER_FX * K[0, 0]:
+        raise CameraError(
+            f"{argument}: skew = {skew:.6g} px is implausible for fx = {K[0, 0]:.6g} px "
+            f"(expected |skew| <= {MAX_SKEW_PER_FX:g} x fx)"
+        )
 
 
 def _rebuild_camera(fields: dict) -> Camera:

@@ -1,6 +1,7 @@
 """Inference pipeline: synchronised images + cameras -> 3D skeleton (see pipeline.py)."""
 
 from .pipeline import PipelineConfig, PosePipeline, PoseResult
+from .plausibility import REJECTION_REASONS, PlausibilityLimits, check_plausibility
 from .preprocess import (
     box_around_points,
     boxes_from_3d,
@@ -15,6 +16,9 @@ __all__ = [
     "PipelineConfig",
     "PoseResult",
     "PosePipeline",
+    "PlausibilityLimits",
+    "REJECTION_REASONS",
+    "check_plausibility",
     "box_around_points",
     "boxes_from_3d",
     "crop_view",

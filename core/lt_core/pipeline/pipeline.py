@@ -18,6 +18,9 @@ Per frame:
    exp(-e^2 / (2 sigma^2)), e being the distance (pixels of the original image) between the
    reprojected 3D joint and that view's 2D detection, sigma a fraction of the view's box size.
    This is method independent, so RANSAC, algebraic and volumetric results read the same way.
+5. Plausibility (:mod:`lt_core.pipeline.plausibility`): a joint stays valid only inside the
+   capture volume, in front of and agreeing with at least two of its views, and with human bone
+   lengths; what was removed is counted by reason in ``PoseResult.rejected``.
 
 Missing views (``None`` images), views without a camera (``None``), images whose size does not
 match their camera, and cameras that cannot see the person are excluded and reported per view as a
@@ -43,6 +46,7 @@ from ..models.weights import default_weights_path
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
 from ..skeleton import JOINT_NAMES, PELVIS
 from .blazepose import SubjectFinder, crop_patch, patch_to_pinhole, roi_box, rois_from_3d
+from .plausibility import PlausibilityLimits, capture_volume, check_plausibility, view_support
 from .preprocess import (
     as_three_channel_uint8,
     box_around_points,
@@ -82,6 +86,14 @@ class PipelineConfig:
     min_tracked_confidence: float = 0.3  # mean joint confidence needed to keep tracking
     agreement_sigma: float = 0.05  # sigma of the confidence term, as a fraction of the box side
     min_joint_confidence: float = 0.05  # joints below this are reported invalid
+    # Geometric plausibility (lt_core.pipeline.plausibility): a joint is valid only inside the
+    # capture volume, supported by min(2, views) views and with human bone lengths.
+    plausibility: bool = True
+    capture_volume_m: list[float] | None = None  # (xmin, ymin, zmin, xmax, ymax, zmax), world, m
+    capture_margin_m: float = 10.0  # else the camera centres' box enlarged by this, m
+    max_reprojection: float = 0.25  # a view supports a joint within this fraction of its box side
+    bone_tolerance: float = 1.6  # factor a bone may be off the person's scale ...
+    bone_slack_m: float = 0.08  # ... plus this, m
     max_threads: int | None = None  # torch intra-op threads (None: leave torch's default)
 
     @classmethod
@@ -123,7 +135,19 @@ class PipelineConfig:
             raise ValueError(f"box_margin must be >= 1, got {self.box_margin}")
         if not 0.0 < self.agreement_sigma:
             raise ValueError(f"agreement_sigma must be > 0, got {self.agreement_sigma}")
+        self.plausibility_limits.validate()
         get_config(self.model, **self.model_overrides)  # unknown preset or field -> ValueError
+
+    @property
+    def plausibility_limits(self) -> PlausibilityLimits:
+        volume = self.capture_volume_m
+        return PlausibilityLimits(
+            capture_volume_m=tuple(volume) if volume is not None else None,
+            capture_margin_m=self.capture_margin_m,
+            max_reprojection=self.max_reprojection,
+            bone_tolerance=self.bone_tolerance,
+            bone_slack_m=self.bone_slack_m,
+        )
 
 
 @dataclass
@@ -145,6 +169,8 @@ class PoseResult:
     joint_names: tuple[str, ...] = JOINT_NAMES
     timings_ms: dict = field(default_factory=dict)
     reason: str = ""  # why the result is invalid, when it is
+    # Joints the plausibility rules made invalid, by reason (plausibility.REJECTION_REASONS).
+    rejected: dict = field(default_factory=dict)
 
     @property
     def is_valid(self) -> bool:
@@ -450,25 +476,41 @@ class PosePipeline:
 
         # Multi-view agreement in original-image pixels (pinhole plane: distortion would only
         # bend both sides of the comparison the same way).
+        used_cams = [cameras[i] for i in usable]
         errors = np.full((len(usable), j), np.nan)
         for k, i in enumerate(usable):
             detected = patch_to_pinhole(kp2d_patch[k], patch_cams[k], cameras[i])
             kp2d_all[i] = (
                 cameras[i].distort_points(detected) if cameras[i].distortion_model != "none" else detected
             )
-            with np.errstate(invalid="ignore"):
+            with np.errstate(invalid="ignore", over="ignore"):
                 projected = cameras[i].project(np.where(valid[:, None], points, 0.0), distort=False)
-            errors[k] = np.linalg.norm(projected - detected, axis=1)
+                errors[k] = np.linalg.norm(projected - detected, axis=1)
             view_used[i] = True
         box_sides = np.array([view_boxes[i, 2] - view_boxes[i, 0] for i in usable])
         sigma = self.config.agreement_sigma * box_sides[:, None]
-        agreement = np.exp(-0.5 * (errors / sigma) ** 2)
+        with np.errstate(invalid="ignore", over="ignore"):
+            agreement = np.exp(-0.5 * (errors / sigma) ** 2)
         agreement[~np.isfinite(agreement)] = 0.0
         confidences = np.where(valid, agreement.mean(axis=0), 0.0)
-        # Reprojection errors over every joint the model triangulated, before the agreement gate:
-        # they are what tells a user which camera disagrees.
+        rejected: dict[str, int] = {}
+        if self.config.plausibility and valid.any():
+            support = view_support(points, errors, used_cams, box_sides, self.config.max_reprojection)
+            # The whole rig's volume (every calibrated camera, used or not): two cameras side by
+            # side bound no volume in front of them.
+            rig = [c for c in cameras if c is not None]
+            volume = capture_volume(rig, self.config.plausibility_limits, unit)
+            check = check_plausibility(points, valid, support, volume, self.config.plausibility_limits, unit)
+            valid, rejected = check.valid, check.rejected
+            invalid.reason = check.reason
+            confidences = np.where(valid, confidences, 0.0)
+        # Reprojection errors over every plausible joint the model triangulated, before the
+        # agreement gate: they are what tells a user which camera disagrees. A joint's error is
+        # capped at the image diagonal (one that projects off the image, or to infinity near the
+        # camera plane, is as wrong as can be), so the figure stays finite and in range.
         for k, i in enumerate(usable):
-            e = errors[k][valid]
+            diagonal = float(np.hypot(cameras[i].width, cameras[i].height))
+            e = np.where(np.isfinite(errors[k][valid]), np.minimum(errors[k][valid], diagonal), diagonal)
             reproj[i] = float(e.mean()) if e.size else np.nan
         valid &= confidences >= self.config.min_joint_confidence
         points[~valid] = np.nan
@@ -476,8 +518,14 @@ class PosePipeline:
 
         result = invalid
         result.keypoints_3d, result.confidences, result.valid = points, confidences, valid
-        if not valid.any():
-            result.reason = "no joint passed the multi-view agreement check (no person visible?)"
+        result.rejected = rejected
+        if not valid.any() and not result.reason:
+            removed = {k: v for k, v in rejected.items() if v}
+            result.reason = (
+                f"no plausible joint (rejected: {removed})"
+                if removed
+                else "no joint passed the multi-view agreement check (no person visible?)"
+            )
         return result
 
 
