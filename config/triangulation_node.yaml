@@ -33,7 +33,9 @@
     sync_queue_size: 10
     max_rate: 0.0                 # output cap in Hz, 0 = none
     publish_markers: true
-    camera_timeout: 1.0           # a camera silent this long is missing; the others carry on
+    # A camera silent this long is missing; one whose stamps fit no set for this long is stale
+    # (left out until they fit again); the others carry on.
+    camera_timeout: 1.0
     # One-Euro smoothing of the joints (restarts when tracking is lost).
     temporal_filter: false
     filter_min_cutoff: 1.0        # Hz

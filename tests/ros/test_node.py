@@ -458,8 +458,10 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     n = h.count(h.skeletons)
     h.wait_outputs(1, after=n, pred=lambda s: all(c.used and c.state == OK for c in s.cameras))
 
-    # 4. Unsynchronised: stamps 60 and 120 ms apart with a 20 ms slop, nothing can be matched.
-    h.offset_ns.update(cam1=60_000_000, cam2=120_000_000)
+    # 4. Unsynchronised: stamps 35 and 70 ms off with a 20 ms slop at 10 Hz, nothing can be matched
+    # (no two cameras within 30 ms of each other, even across frames: 70 ms is 30 ms before the
+    # next frame, far from the slop whatever the timer's jitter).
+    h.offset_ns.update(cam1=35_000_000, cam2=70_000_000)
     sync = h.wait_status("synchronization", lambda st: st.level == DiagnosticStatus.WARN)
     assert "no synchronised set" in sync.message
     sets_before = int(values(sync)["sets_received"])

@@ -190,7 +190,7 @@ def test_camera_missing_after_timeout_and_back():
 
 
 def test_stale_camera_is_the_odd_one_out_for_long_enough():
-    mon = ns.CameraMonitor(["a", "b", "c"], timeout=0.5)
+    mon = ns.CameraMonitor(["a", "b", "c"], timeout=0.5, slop=0.02)
     for name in "abc":
         mon.set_calibration(name, object())
 
@@ -202,14 +202,159 @@ def test_stale_camera_is_the_odd_one_out_for_long_enough():
 
     feed(0.0, 0.0)
     assert mon.state("c", 0.0)[0] == OK
-    feed(0.1, 5.0)  # c's stamps now 5 s behind: suspicious, not yet stale
+    feed(0.1, 5.0)  # c's stamps now 5 s behind; its fitting stamp at 0.0 is still recent
     assert mon.state("c", 0.1)[0] == OK and mon.live_cameras(0.1) == ("a", "b", "c")
-    feed(0.7, 5.0)
-    assert mon.state("c", 0.7)[0] == STALE
-    assert mon.live_cameras(0.7) == ("a", "b")
-    assert mon.state("a", 0.7)[0] == OK
-    feed(0.8, 0.0)  # stamps line up again
-    assert mon.state("c", 0.8)[0] == OK and mon.live_cameras(0.8) == ("a", "b", "c")
+    feed(1.2, 5.0)  # the fitting stamp is older than STAMP_HISTORY_S: the grace starts
+    assert mon.state("c", 1.2)[0] == OK and mon.live_cameras(1.2) == ("a", "b", "c")
+    feed(1.8, 5.0)
+    state, reason = mon.state("c", 1.8)
+    assert state == STALE and reason.startswith("stamps -5.0 s off the other cameras' (slop 20 ms)")
+    assert mon.live_cameras(1.8) == ("a", "b")
+    assert mon.state("a", 1.8)[0] == OK
+    feed(1.9, 0.0)  # stamps line up again
+    assert mon.state("c", 1.9)[0] == OK and mon.live_cameras(1.9) == ("a", "b", "c")
+
+
+def _calibrated_monitor(names, timeout=0.5, slop=0.02) -> ns.CameraMonitor:
+    mon = ns.CameraMonitor(names, timeout=timeout, slop=slop)
+    for name in names:
+        mon.set_calibration(name, object())
+    return mon
+
+
+def _feed_10hz(mon, k: int, offsets_ms: dict) -> float:
+    """Frame k (10 Hz, stamps on the arrival clock) of every camera in ``offsets_ms`` (None: no image)."""
+    t = k / 10
+    for name, offset in offsets_ms.items():
+        if offset is not None:
+            mon.on_image(name, k * S // 10 + offset * 1_000_000 + 1_000 * S, t)
+    mon.update(t)
+    return t
+
+
+def test_camera_off_by_more_than_the_slop_is_left_out_after_the_grace_and_taken_back():
+    # The fuzzer's case: one camera 60 ms off (3x the slop, far less than camera_timeout).
+    names = ["c0", "c1", "c2", "late"]
+    mon = _calibrated_monitor(names)
+    for k in range(10):
+        _feed_10hz(mon, k, dict(c0=0, c1=1, c2=-1, late=2))  # jitter well within the slop
+    assert mon.live_cameras(0.9) == tuple(names)
+    states = {}
+    for k in range(10, 40):
+        t = _feed_10hz(mon, k, dict(c0=0, c1=1, c2=-1, late=60))
+        states[k] = mon.state("late", t)
+    # Still live while a fitting stamp is recent (until 1.0 s after frame 9), then the grace.
+    assert all(states[k][0] == OK for k in range(10, 23))
+    assert all(states[k][0] == STALE for k in range(27, 40))
+    assert states[39][1] == "stamps +60 ms off the other cameras' (slop 20 ms): left out of synchronisation"
+    t = 3.9
+    assert mon.live_cameras(t) == ("c0", "c1", "c2")
+    assert mon.absent_status("late", t) == STALE
+    assert all(mon.state(n, t)[0] == OK for n in ("c0", "c1", "c2"))
+    # Back in time with the others: taken back at the first update after a fitting stamp.
+    t = _feed_10hz(mon, 40, dict(c0=0, c1=1, c2=-1, late=3))
+    assert mon.state("late", t) == (OK, "") and mon.live_cameras(t) == tuple(names)
+    # Off again, then silent: missing (not stale) once it has sent nothing for the timeout.
+    for k in range(41, 70):
+        t = _feed_10hz(mon, k, dict(c0=0, c1=1, c2=-1, late=-60))
+    assert mon.state("late", t)[0] == STALE and "-60 ms off" in mon.state("late", t)[1]
+    for k in range(70, 80):
+        t = _feed_10hz(mon, k, dict(c0=0, c1=1, c2=-1, late=None))
+    assert mon.state("late", t)[0] == MISSING and mon.live_cameras(t) == ("c0", "c1", "c2")
+
+
+def test_consensus_is_the_largest_group_then_the_earlier_cameras():
+    def stale_after(names, offsets_ms):
+        mon = _calibrated_monitor(names)
+        for k in range(40):
+            t = _feed_10hz(mon, k, offsets_ms)
+        return {n for n in names if mon.state(n, t)[0] == STALE}, mon.live_cameras(t)
+
+    # The larger group wins even against the first configured camera.
+    assert stale_after(["a", "b", "c", "d"], dict(a=60, b=0, c=0, d=0)) == ({"a"}, ("b", "c", "d"))
+    # A tie goes to the group of the earlier configured cameras, whatever the dict order.
+    assert stale_after(["a", "b", "c", "d"], dict(c=60, d=60, a=0, b=0)) == ({"c", "d"}, ("a", "b"))
+    assert stale_after(["c", "d", "a", "b"], dict(a=0, b=0, c=60, d=60)) == ({"a", "b"}, ("c", "d"))
+    # A minority that agrees beats cameras that agree with nobody.
+    assert stale_after(["a", "b", "c", "d"], dict(a=0, b=60, c=120, d=0)) == ({"b", "c"}, ("a", "d"))
+    # Each camera within the slop of a neighbour but the ends beyond it: the larger end group stays.
+    assert stale_after(["a", "b", "c", "d", "e"], dict(a=0, b=0, c=0, d=15, e=30)) == (
+        {"e"},
+        ("a", "b", "c", "d"),
+    )
+
+
+def test_no_consensus_no_stale_camera():
+    # Nothing can be matched (the node test's step 4: 0, 35, 70 ms at 10 Hz): no camera is to
+    # blame; all stay live and the synchronisation diagnostics report that no set forms.
+    mon = _calibrated_monitor(["a", "b", "c"])
+    for k in range(40):
+        t = _feed_10hz(mon, k, dict(a=0, b=35, c=70))
+    assert mon.live_cameras(t) == ("a", "b", "c")
+    assert all(mon.state(n, t) == (OK, "") for n in "abc")
+
+
+def test_stamp_history_is_bounded_by_age_and_count():
+    mon = ns.CameraMonitor(["a", "b"], timeout=0.5, slop=0.02)
+    for k in range(1000):  # 1 kHz for 1 s: more than STAMP_HISTORY_MAX images
+        mon.on_image("a", k * 1_000_000 + S, k / 1000)
+    assert len(mon.records["a"].stamps) == ns.STAMP_HISTORY_MAX
+    assert mon.records["a"].stamps[-1] == (0.999, 999 * 1_000_000 + S)  # the newest are kept
+    for k in range(50):  # 10 Hz for 5 s: only the last STAMP_HISTORY_S seconds
+        mon.on_image("b", k * S // 10 + S, k / 10)
+    assert len(mon.records["b"].stamps) <= ns.STAMP_HISTORY_S * 10 + 1
+    assert all(arrival >= 4.9 - ns.STAMP_HISTORY_S for arrival, _ in mon.records["b"].stamps)
+    mon.update(10.0)  # trimmed on updates too: a silent camera keeps none
+    assert not mon.records["a"].stamps and not mon.records["b"].stamps
+
+
+def test_bad_stamps_are_counted_and_named():
+    mon = ns.CameraMonitor(["a", "b"], timeout=0.5, slop=0.02)
+    for name in "ab":
+        mon.set_calibration(name, object())
+    assert mon.on_bad_stamp("b", ns.stamp_problem(-3, 0), 0.0) == 1
+    state, reason = mon.state("b", 0.1)
+    assert state == MISSING and "negative stamp (sec -3)" in reason and "1 so far" in reason
+    for k in range(1, 11):
+        mon.on_image("a", k * S // 10 + S, k / 10)
+        assert mon.on_bad_stamp("b", ns.stamp_problem(0, 0), k / 10) == k + 1
+    state, reason = mon.state("b", 1.0)
+    assert state == MISSING and "zero stamp" in reason and "11 so far" in reason
+    assert mon.live_cameras(1.0) == ("a",) and mon.records["b"].received == 0
+    snap = mon.snapshot(1.0)["b"]
+    assert snap["bad_stamps"] == 11 and "zero stamp" in snap["stamp_problem"]
+    # A camera with usable images and a few bad ones is ok; the last bad stamp shows for a while.
+    mon.on_image("b", 11 * S // 10 + S, 1.1)
+    assert mon.state("b", 1.1) == (OK, "") and mon.snapshot(1.1)["b"]["stamp_problem"]
+    mon.on_image("b", 17 * S // 10 + S, 1.7)
+    assert mon.snapshot(1.7)["b"]["stamp_problem"] == "" and mon.snapshot(1.7)["b"]["bad_stamps"] == 11
+    # Silent long after its last bad stamp: plainly missing.
+    assert mon.state("b", 5.0)[1].startswith("no image for")
+
+
+def test_stamp_problem():
+    assert ns.stamp_problem(1_700_000_000, 5) == ""
+    assert ns.stamp_problem(0, 1) == ""  # simulation time starts at 0
+    assert ns.stamp_problem(3, 999_999_999) == ""
+    assert "negative" in ns.stamp_problem(-1, 0)
+    assert "negative" in ns.stamp_problem(-1, 2_000_000_000)
+    assert "nanosec 1000000000" in ns.stamp_problem(5, 1_000_000_000)
+    assert "10^9" in ns.stamp_problem(5, 4_294_967_295)
+    assert "zero stamp" in ns.stamp_problem(0, 0)
+
+
+def test_matching_groups():
+    ms = 1_000_000
+    stamps = {"a": [0, 100 * ms], "b": [5 * ms, 105 * ms], "c": [60 * ms, 160 * ms]}
+    groups = ns.matching_groups(stamps, 20 * ms)
+    assert groups == {frozenset("ab"), frozenset("b"), frozenset("c")}
+    # The spread must be strictly below the slop, as the synchroniser matches.
+    assert ns.matching_groups({"a": [0], "b": [20 * ms]}, 20 * ms) == {frozenset("a"), frozenset("b")}
+    assert frozenset("ab") in ns.matching_groups({"a": [0], "b": [20 * ms]}, 20 * ms + 1)
+    # Unsorted input, a chain of cameras each within the slop of the next.
+    chain = {"e": [30 * ms], "d": [15 * ms], "a": [0], "b": [1 * ms]}
+    assert max(ns.matching_groups(chain, 20 * ms), key=len) == frozenset("abd")
+    assert ns.matching_groups({}, 20 * ms) == set() and ns.matching_groups({"a": []}, 1) == set()
 
 
 def test_two_cameras_out_of_sync_are_not_stale():
@@ -327,6 +472,13 @@ def test_camera_diagnostic_levels():
     ):
         entry = diag.camera_diagnostic("node", "cam0", {**info, "state": state, "reason": "why"})
         assert entry.level == level and entry.message == f"{state}: why"
+    assert dict(ok.values)["bad_stamps"] == "0"
+    # An ok camera with images dropped for their stamps just now: a warning naming the problem.
+    dropped = diag.camera_diagnostic("node", "cam0", {**info, "bad_stamps": 4, "stamp_problem": "zero stamp"})
+    assert dropped.level == diag.LEVEL_WARN and "zero stamp" in dropped.message
+    assert dict(dropped.values)["bad_stamps"] == "4"
+    missing = {**info, "state": MISSING, "reason": "images dropped", "stamp_problem": "zero stamp"}
+    assert diag.camera_diagnostic("node", "cam0", missing).level == diag.LEVEL_ERROR
 
 
 def _info(**changes) -> diag.NodeInfo:

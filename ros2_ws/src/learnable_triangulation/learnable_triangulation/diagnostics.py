@@ -103,9 +103,19 @@ def _fmt(value: Any) -> str:
 
 
 def camera_diagnostic(prefix: str, name: str, info: Mapping[str, Any]) -> DiagnosticEntry:
-    """Status of one camera from a ``CameraMonitor.snapshot`` entry."""
+    """Status of one camera from a ``CameraMonitor.snapshot`` entry.
+
+    The level is the state's; an ok camera that had images dropped for their stamps in the last
+    ``camera_timeout`` seconds (``stamp_problem``) is a warning that says so.
+    """
     state = ViewStatus(info["state"])
     message = str(state) if not info["reason"] else f"{state}: {info['reason']}"
+    level = VIEW_STATUS_ROS[state].level
+    # .get: snapshots of an older CameraMonitor (and hand-made ones) lack the stamp counters.
+    stamp_problem = info.get("stamp_problem", "")
+    if state == ViewStatus.OK and stamp_problem:
+        level = max(level, LEVEL_WARN)
+        message = f"{state}: some images dropped for their stamps (last: {stamp_problem})"
     values = (
         ("state", str(state)),
         ("input_rate_hz", _fmt(info["rate_hz"])),
@@ -114,8 +124,9 @@ def camera_diagnostic(prefix: str, name: str, info: Mapping[str, Any]) -> Diagno
         ("camera_info_received", _fmt(info["camera_info_received"])),
         ("last_image_age_s", _fmt(info["last_image_age_s"])),
         ("time_jumps", _fmt(info["time_jumps"])),
+        ("bad_stamps", _fmt(info.get("bad_stamps", 0))),
     )
-    return DiagnosticEntry(VIEW_STATUS_ROS[state].level, f"{prefix}: camera {name}", message, name, values)
+    return DiagnosticEntry(level, f"{prefix}: camera {name}", message, name, values)
 
 
 def pipeline_diagnostics(

@@ -1,9 +1,10 @@
 """Synchronisation over the *live* cameras only: a ``message_filters``-style
 ``ApproximateTimeSynchronizer`` over the cameras that deliver, rebuilt when that set changes.
 
-A camera silent for ``camera_timeout`` seconds (missing), or whose stamps have been off from the
-other cameras' for that long (stale: ``CameraMonitor``), is left out so the others keep producing
-sets; it is taken back at its next image. At start-up the cameras come up one by one, so the
+A camera silent for ``camera_timeout`` seconds (missing), or none of whose stamps could be matched
+with the other cameras' within ``sync_slop`` for that long (stale: ``CameraMonitor``), is left out
+so the others keep producing sets; it is taken back at its next image (missing) or at the first
+check after one of its stamps fits again (stale). At start-up the cameras come up one by one, so the
 first synchroniser waits (up to ``camera_timeout`` after the first image) for all of them rather
 than matching sets of the first few.
 

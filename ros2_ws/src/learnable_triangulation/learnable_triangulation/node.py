@@ -16,9 +16,11 @@ How it works
     synchroniser plumbing and the worker thread. Images are matched by header stamp with
     ``message_filters.ApproximateTimeSynchronizer`` (or this package's stand-in, ``time_sync``;
     a set's stamp spread is strictly below ``sync_slop``). The synchroniser waits only for the
-    *live* cameras: a camera silent for ``camera_timeout`` seconds (missing), or whose stamps have
-    been off from the other cameras' by more than ``camera_timeout`` for that long (stale), is left
-    out and the synchroniser is rebuilt over the others; it is taken back at its next image. The
+    *live* cameras: a camera silent for ``camera_timeout`` seconds (missing), or none of whose
+    stamps fitted the other cameras' within ``sync_slop`` for that long (stale: a clock or stamp
+    offset), is left out and the synchroniser is rebuilt over the others; it is taken back at its
+    next image (missing) or once a stamp fits again (stale). Images with negative, unnormalised or
+    zero stamps are dropped before synchronisation (warned, counted per camera). The
     synchroniser callback only stores the newest complete set (an older unprocessed one is
     replaced and counted as dropped); the worker thread decodes the set into one view per camera
     (``conversions.decode_views``), hands all N to ``set_processor.SetProcessor`` (pipeline,
@@ -115,7 +117,7 @@ class TriangulationNode(Node):
         if overridden:
             log.info(f"node parameters override pipeline_config values: {', '.join(overridden)}")
         mf, mf_native = message_filters_module()
-        self._monitor = ns.CameraMonitor(settings.cameras, settings.camera_timeout)
+        self._monitor = ns.CameraMonitor(settings.cameras, settings.camera_timeout, settings.sync_slop)
         self._calibration = CalibrationTracker(
             settings, pipeline.model_config.unit, self._monitor, extrinsics, log
         )
@@ -203,7 +205,18 @@ class TriangulationNode(Node):
     # == inputs and synchronisation (executor thread) ================================================
     def _on_image(self, msg, name: str) -> None:
         now = time.monotonic()
-        if self._monitor.on_image(name, stamp_to_ns(msg.header.stamp), now):
+        stamp = msg.header.stamp
+        problem = ns.stamp_problem(stamp.sec, stamp.nanosec)
+        if problem:
+            # Before the monitor and the synchroniser: such a stamp would read as a time jump (a
+            # tracking reset) or sit in the synchroniser's queues matching nothing.
+            count = self._monitor.on_bad_stamp(name, problem, now)
+            self._camera_logs[name].warning(
+                f"camera {name}: image dropped before synchronisation: {problem} ({count} so far)",
+                throttle_duration_sec=THROTTLE_S,
+            )
+            return
+        if self._monitor.on_image(name, stamp_to_ns(stamp), now):
             self._stats.time_jumps += 1
             self._processor.request_reset()
             self._camera_logs[name].warning(

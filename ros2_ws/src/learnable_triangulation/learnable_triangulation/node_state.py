@@ -4,9 +4,10 @@
   problem is reported, not only the first) before anything is subscribed; the ``method`` rule
   is ``lt_core.models.resolve_preset``.
 - ``build_pipeline``: the ``PosePipeline`` those settings ask for.
-- ``CameraMonitor``: per-camera arrival times, rates, stamps, calibration and per-frame problems,
-  and from them each camera's state (a ``lt_core.pipeline.ViewStatus``: ok / missing / stale /
-  bad_calibration / bad_image) and the set of cameras the synchroniser should wait for.
+- ``CameraMonitor``: per-camera arrival times, rates, recent stamps, calibration and per-frame
+  problems, and from them each camera's state (a ``lt_core.pipeline.ViewStatus``: ok / missing /
+  stale / bad_calibration / bad_image) and the set of cameras the synchroniser should wait for.
+- ``stamp_problem``: the header stamps an image is dropped for before synchronisation.
 - ``describe_rebuild``: the log line of a synchroniser rebuilt over other cameras.
 - ``LatestSlot``: the one-item hand-over from the synchroniser callback to the worker thread.
 - ``RateMeter``, ``LatencyStats``: the numbers of the diagnostics.
@@ -44,6 +45,14 @@ SYNC_SLOP_PROBLEM = (
 # A stamp more than this far behind the camera's previous one is a time jump (bag loop, clock
 # reset), not reordering.
 TIME_JUMP_S = 1.0
+# The recent stamps kept per camera to judge whether it can be synchronised (by arrival time, and at
+# most that many: bounded memory whatever the frame rate). Several frames of a camera, because with
+# periodic streams the nearest frame of the others matters, not their last one; and short, because
+# one fitting stamp in it keeps a camera live for that long after its stamps went off (the grace,
+# camera_timeout, only starts then).
+STAMP_HISTORY_S = 1.0
+STAMP_HISTORY_MAX = 64
+NS_PER_S = 1_000_000_000
 
 
 class ConfigError(ValueError):
@@ -52,6 +61,44 @@ class ConfigError(ValueError):
     def __init__(self, problems: Sequence[str]):
         self.problems = list(problems)
         super().__init__("invalid parameters:\n  - " + "\n  - ".join(self.problems))
+
+
+def stamp_problem(sec: int, nanosec: int) -> str:
+    """Why an image with this header stamp (``builtin_interfaces/Time`` fields) must not reach the
+    synchroniser; "" if it may.
+
+    Negative seconds (before 1970, or a wrapped clock) and ``nanosec`` of a second or more (not a
+    normalised Time: ``sec * 10**9 + nanosec`` would silently move it by seconds) are no instant to
+    match; a zero stamp is a driver that never set it (small non-zero stamps are fine: simulation
+    time starts at 0).
+    """
+    if sec < 0:
+        return f"negative stamp (sec {sec})"
+    if not 0 <= nanosec < NS_PER_S:
+        return f"stamp nanosec {nanosec} is not below 10^9"
+    if sec == 0 and nanosec == 0:
+        return "zero stamp (header.stamp never set)"
+    return ""
+
+
+def matching_groups(stamps: Mapping[str, Sequence[int]], slop_ns: int) -> set[frozenset[str]]:
+    """The sets of cameras whose stamps (per camera, integer ns) can be matched together: for every
+    stamp, the cameras with a stamp in [stamp, stamp + slop) (a spread strictly below the slop, as
+    the synchroniser matches). Every set of cameras that could form a set is part of one of them."""
+    items = sorted((s, name) for name, camera_stamps in stamps.items() for s in camera_stamps)
+    groups: set[frozenset[str]] = set()
+    end = 0
+    for i, (start, _) in enumerate(items):
+        end = max(end, i)
+        while end < len(items) and items[end][0] - start < slop_ns:
+            end += 1
+        groups.add(frozenset(name for _, name in items[i:end]))
+    return groups
+
+
+def _duration(ns: float) -> str:
+    """'+60 ms', '-5.0 s': milliseconds up to a second."""
+    return f"{ns / 1e6:+.0f} ms" if abs(ns) < NS_PER_S else f"{ns / NS_PER_S:+.1f} s"
 
 
 def expand_topic(pattern: str, camera: str) -> str:
@@ -396,42 +443,63 @@ class CameraRecord:
 
     name: str
     rate: RateMeter = field(default_factory=RateMeter)
-    received: int = 0  # images
+    received: int = 0  # images with a usable stamp (those offered to the synchroniser)
     matched: int = 0  # images that were part of a synchronised set
     last_arrival: float | None = None
     last_stamp_ns: int | None = None
+    # (arrival, stamp_ns) of the recent images: what staleness is judged by (see STAMP_HISTORY_S).
+    stamps: deque = field(default_factory=lambda: deque(maxlen=STAMP_HISTORY_MAX))
     calibration: Any = None  # lt_core Camera in the model's unit, or None
     calibration_problem: str = "no camera_info received yet"
     info_received: int = 0
     frame_state: ViewStatus = ViewStatus.OK  # from the last set this camera was part of
     frame_problem: str = ""
     frame_time: float | None = None
-    stale_since: float | None = None  # first time the stamps looked off (stale after camera_timeout)
+    stale_since: float | None = None  # first update that found its stamps unmatchable
     stale: bool = False
+    stale_reason: str = ""
     time_jumps: int = 0
+    bad_stamps: int = 0  # images dropped before synchronisation for their stamp (stamp_problem)
+    bad_stamp_problem: str = ""  # the last one's
+    bad_stamp_time: float | None = None
 
 
 class CameraMonitor:
     """Per-camera state from arrivals, stamps, calibrations and per-frame results.
 
     States, in order of precedence:
-      missing          no image for ``timeout`` seconds (or none yet);
-      stale            images arrive, but their stamps have been more than ``timeout`` seconds
-                       away from the majority of the other cameras' stamps for ``timeout``
-                       seconds (a camera with a wrong clock or a huge delay: never matchable);
+      missing          no image with a usable stamp for ``timeout`` seconds (or none yet; the
+                       reason names dropped images with bad stamps, ``on_bad_stamp``);
+      stale            images arrive, but for ``timeout`` seconds (the grace) none of their recent
+                       stamps (``STAMP_HISTORY_S``) could be matched within ``slop`` with the
+                       consensus: the largest group of cameras (at least two) whose stamps can be
+                       matched together, on a tie the one whose cameras come first in ``names``.
+                       A camera with a wrong clock, or stamps a constant offset off: waiting for it
+                       would stop every set;
       bad_calibration  no valid camera_info / no extrinsics, or the image size does not match
                        the camera_info;
       bad_image        the last image could not be decoded (and that was less than ``timeout``
                        seconds ago);
       ok.
 
-    Missing and stale cameras are left out of synchronisation (``live_cameras``) so the others
-    keep producing sets; they are taken back as soon as they are healthy again. Thread-safe.
+    Without a consensus (fewer than two cameras, or no two whose stamps match) no camera is
+    stale: there is no telling which one is off, and the synchroniser's diagnostics say that no set
+    forms. Missing and stale cameras are left out of synchronisation (``live_cameras``) so the
+    others keep producing sets; a missing camera is taken back at its next image, a stale one at
+    the first ``update`` after one of its stamps fits the consensus again. Thread-safe.
+
+    Args:
+        names: the configured cameras.
+        timeout: ``camera_timeout``, seconds.
+        slop: the synchroniser's ``sync_slop``, seconds (a set's stamp spread is below it).
     """
 
-    def __init__(self, names: Sequence[str], timeout: float):
+    def __init__(self, names: Sequence[str], timeout: float, slop: float = NodeSettings.sync_slop):
         self.names = tuple(names)
         self.timeout = float(timeout)
+        self.slop = float(slop)
+        self._slop_ns = int(round(self.slop * NS_PER_S))
+        self._order = {n: i for i, n in enumerate(self.names)}
         self._lock = threading.RLock()
         self.records = {n: CameraRecord(n) for n in self.names}
 
@@ -447,7 +515,18 @@ class CameraMonitor:
             if jumped:
                 rec.time_jumps += 1
             rec.last_stamp_ns = stamp_ns
+            rec.stamps.append((now, stamp_ns))
+            self._trim(rec, now)
             return jumped
+
+    def on_bad_stamp(self, name: str, problem: str, now: float) -> int:
+        """Count an image dropped for its stamp (``stamp_problem``: no arrival, the camera is
+        missing if all its images are such); returns the camera's count of them."""
+        with self._lock:
+            rec = self.records[name]
+            rec.bad_stamps += 1
+            rec.bad_stamp_problem, rec.bad_stamp_time = problem, now
+            return rec.bad_stamps
 
     def set_calibration(self, name: str, camera: Any, problem: str = "") -> None:
         """The camera (None with a ``problem`` when its calibration is unusable)."""
@@ -500,36 +579,61 @@ class CameraMonitor:
 
     # -- evaluation ----------------------------------------------------------------------------
     def update(self, now: float) -> None:
-        """Re-evaluate staleness (call periodically)."""
+        """Re-evaluate staleness (call periodically: the grace and the taking back happen here)."""
         with self._lock:
-            arriving = [
-                r for r in self.records.values() if self._arriving(r, now) and r.last_stamp_ns is not None
-            ]
-            limit = int(self.timeout * 1e9)
+            judged = []
             for rec in self.records.values():
-                if rec not in arriving or len(arriving) < 3:
-                    # With fewer than three cameras there is no majority to tell which is off.
-                    rec.stale_since, rec.stale = None, False
+                self._trim(rec, now)
+                if not self._arriving(rec, now):
+                    rec.stale_since, rec.stale, rec.stale_reason = None, False, ""  # missing instead
+                elif rec.stamps:
+                    judged.append(rec)
+                # An arriving camera with no recent stamp (slower than STAMP_HISTORY_S) keeps its
+                # state until its next image: there is nothing new to judge it by.
+            consensus = self._consensus(judged)
+            for rec in judged:
+                if not consensus or rec.name in consensus:
+                    rec.stale_since, rec.stale, rec.stale_reason = None, False, ""
                     continue
-                others = [r.last_stamp_ns for r in arriving if r is not rec]
-                agreeing = sum(abs(s - rec.last_stamp_ns) <= limit for s in others)
-                off = agreeing == 0 and self._others_agree(others, limit)
-                if not off:
-                    rec.stale_since, rec.stale = None, False
-                elif rec.stale_since is None:
+                if rec.stale_since is None:
                     rec.stale_since = now
-                elif now - rec.stale_since >= self.timeout:
+                if now - rec.stale_since >= self.timeout:
                     rec.stale = True
+                    rec.stale_reason = self._stale_reason(rec, consensus)
 
-    @staticmethod
-    def _others_agree(stamps: Sequence[int], limit: int) -> bool:
-        """Whether a strict majority of ``stamps`` lie within ``limit`` of their median."""
-        median = float(np.median(stamps))
-        close = sum(abs(s - median) <= limit for s in stamps)
-        return close * 2 > len(stamps)
+    def _trim(self, rec: CameraRecord, now: float) -> None:
+        while rec.stamps and rec.stamps[0][0] < now - STAMP_HISTORY_S:
+            rec.stamps.popleft()
+
+    def _consensus(self, recs: Sequence[CameraRecord]) -> frozenset[str]:
+        """The largest group of cameras whose recent stamps can be matched within the slop (a tie
+        goes to the group of the earlier configured cameras: deterministic, and stable from one
+        update to the next); empty if no two cameras match."""
+        groups = matching_groups({r.name: [s for _, s in r.stamps] for r in recs}, self._slop_ns)
+        best = min(groups, key=lambda g: (-len(g), sorted(self._order[n] for n in g)), default=frozenset())
+        return best if len(best) >= 2 else frozenset()
+
+    def _stale_reason(self, rec: CameraRecord, consensus: frozenset[str]) -> str:
+        # The offset to the consensus cameras' images that arrived closest to this camera's newest:
+        # the frame it belongs to (the nearest stamp could be a neighbouring frame's).
+        arrival, stamp = rec.stamps[-1]
+        peers = [
+            min(self.records[n].stamps, key=lambda e: abs(e[0] - arrival))[1]
+            for n in sorted(consensus, key=self._order.__getitem__)
+        ]
+        slop = f"{self.slop * 1e3:g} ms" if self.slop < 1.0 else f"{self.slop:g} s"
+        return (
+            f"stamps {_duration(stamp - float(np.median(peers)))} off the other cameras' (slop {slop}): "
+            "left out of synchronisation"
+        )
 
     def _arriving(self, rec: CameraRecord, now: float) -> bool:
         return rec.last_arrival is not None and now - rec.last_arrival <= self.timeout
+
+    def _bad_stamp_note(self, rec: CameraRecord, now: float) -> str:
+        """The last bad stamp if it was less than ``timeout`` seconds ago, else ''."""
+        recent = rec.bad_stamp_time is not None and now - rec.bad_stamp_time <= self.timeout
+        return rec.bad_stamp_problem if recent else ""
 
     def live_cameras(self, now: float) -> tuple[str, ...]:
         """Cameras the synchroniser should wait for (configured order): arriving and not stale."""
@@ -540,16 +644,17 @@ class CameraMonitor:
         """(state, reason) of one camera."""
         with self._lock:
             rec = self.records[name]
+            bad_stamp = self._bad_stamp_note(rec, now)
+            dropped = f"images dropped for their stamps ({rec.bad_stamps} so far, last: {bad_stamp})"
             if rec.last_arrival is None:
-                return ViewStatus.MISSING, "no image received yet"
+                return ViewStatus.MISSING, dropped if bad_stamp else "no image received yet"
             silent = now - rec.last_arrival
             if silent > self.timeout:
-                return ViewStatus.MISSING, f"no image for {silent:.1f} s (camera_timeout {self.timeout:g} s)"
+                usable = " with a usable stamp" if bad_stamp else ""
+                why = f": {dropped}" if bad_stamp else f" (camera_timeout {self.timeout:g} s)"
+                return ViewStatus.MISSING, f"no image{usable} for {silent:.1f} s{why}"
             if rec.stale:
-                return (
-                    ViewStatus.STALE,
-                    "image stamps are more than camera_timeout away from the other cameras'",
-                )
+                return ViewStatus.STALE, rec.stale_reason
             if rec.calibration is None:
                 return ViewStatus.BAD_CALIBRATION, rec.calibration_problem
             recent = rec.frame_time is not None and now - rec.frame_time <= self.timeout
@@ -566,7 +671,8 @@ class CameraMonitor:
             return {n: self.state(n, now) for n in self.names}
 
     def snapshot(self, now: float) -> dict[str, dict[str, Any]]:
-        """Per camera: state, reason, rate (Hz), counters, age of the last image."""
+        """Per camera: state, reason, rate (Hz), counters, age of the last image, and the last bad
+        stamp (``stamp_problem``, '' unless one came in the last ``timeout`` seconds)."""
         with self._lock:
             out = {}
             for n, rec in self.records.items():
@@ -582,6 +688,8 @@ class CameraMonitor:
                     if rec.last_arrival is not None
                     else math.inf,
                     "time_jumps": rec.time_jumps,
+                    "bad_stamps": rec.bad_stamps,
+                    "stamp_problem": self._bad_stamp_note(rec, now),
                 }
             return out
 
