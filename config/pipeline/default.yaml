@@ -17,3 +17,11 @@ min_tracked_confidence: 0.3
 agreement_sigma: 0.05          # confidence: exp(-e^2 / 2 sigma^2), sigma = 0.05 x crop side
 min_joint_confidence: 0.05
 max_threads: null
+# Geometric plausibility (lt_core.pipeline.plausibility): a joint is valid only inside the capture
+# volume, in front of and agreeing with min(2, views) views, and with human bone lengths.
+plausibility: true
+capture_volume_m: null         # [xmin, ymin, zmin, xmax, ymax, zmax] in the world frame, m; null:
+capture_margin_m: 10.0         # the box of the rig's camera centres enlarged by this, m
+max_reprojection: 0.25         # a view supports a joint within this fraction of its crop side
+bone_tolerance: 1.6            # a bone may be this factor off the person's scale ...
+bone_slack_m: 0.08             # ... plus this, m

@@ -198,6 +198,23 @@ _CHILD_LOGS = pytest.StashKey[list]()
 _OUTPUT_TAIL = 20_000  # characters of a child's output shown in a failure report
 
 
+@pytest.fixture
+def harness_factory(ros_node, wait_for):
+    """``make(cameras, **kwargs)``: test_node's camera publisher and output listener (``Harness``)
+    on this test's node, closed after the test."""
+    from .test_node import Harness  # imports rclpy: only once ros_test_env has set the environment
+
+    made = []
+
+    def make(cameras, **kwargs):
+        made.append(Harness(ros_node, cameras, wait_for, **kwargs))
+        return made[-1]
+
+    yield make
+    for h in made:
+        h.close()
+
+
 def _read_tail(path: Path) -> str:
     try:
         text = path.read_text(errors="replace")

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
 import types
+import zlib
 
 import cv2
 import numpy as np
@@ -17,14 +20,18 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker
 
 from learnable_triangulation.conversions import (
+    MAX_IMAGE_PIXELS,
     SUPPORTED_ENCODINGS,
     ImageConversionError,
     camera_from_camera_info,
     camera_info_to_dict,
     camera_to_camera_info,
     cameras_to_rig,
+    compressed_image_size,
     compressed_image_to_numpy,
     decode_images,
+    decode_views,
+    image_size,
     image_to_numpy,
     ns_to_duration,
     ns_to_stamp,
@@ -38,8 +45,8 @@ from learnable_triangulation.conversions import (
     rotation_to_quaternion,
     stamp_to_ns,
 )
-from lt_core.camera.model import Camera, CameraError
-from lt_core.pipeline import PoseResult
+from lt_core.camera.model import FOCAL_RANGE_PER_SIDE, Camera, CameraError
+from lt_core.pipeline import PoseResult, ViewStatus
 from lt_core.skeleton import BONES, JOINT_NAMES
 from lt_msgs.msg import CameraContribution, CameraRig, Skeleton3D
 
@@ -296,14 +303,376 @@ def test_decode_images_keeps_order_and_puts_errors_in_place(threads):
     assert decode_images([], pool=None) == []
 
 
-def test_truncated_jpeg_is_rejected_or_decoded_not_crashing():
-    full = numpy_to_compressed(smooth_image(), format="jpeg").data
-    for n in (10, len(full) // 4, len(full) // 2):
+# Compressed images: the size from the header, truncation, decompression bombs.
+
+
+def encoded(array: np.ndarray, kind: str) -> CompressedImage:
+    """``array`` encoded by OpenCV: "jpeg", "progressive" (JPEG), "restart" (JPEG with a restart
+    marker after every MCU) or "png"."""
+    ext, params = {
+        "jpeg": (".jpg", []),
+        "progressive": (".jpg", [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]),
+        "restart": (".jpg", [cv2.IMWRITE_JPEG_RST_INTERVAL, 1]),
+        "png": (".png", []),
+    }[kind]
+    ok, buf = cv2.imencode(ext, array, params)
+    assert ok
+    return CompressedImage(format="png" if kind == "png" else "jpeg", data=buf.tobytes())
+
+
+def png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+MAX_SIDE = math.isqrt(MAX_IMAGE_PIXELS)
+
+
+@functools.cache
+def png_bomb(width: int, height: int) -> bytes:
+    """A valid 8-bit grey PNG of ``width`` x ``height`` zeros: signature, IHDR, one IDAT, IEND.
+    The rows (filter byte 0, then zeros) are streamed through zlib a block at a time, so neither
+    the decoded image nor its filtered stream is ever held here; 20000 x 20000 (400 MB decoded)
+    is about 390 kB."""
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)  # 8 bit, grey, no interlace
+    compressor = zlib.compressobj(9)
+    rows_per_block = max(1, 1_000_000 // (width + 1))
+    block = bytes((width + 1) * rows_per_block)
+    parts = []
+    for first in range(0, height, rows_per_block):
+        n = min(rows_per_block, height - first)
+        parts.append(compressor.compress(block if n == rows_per_block else bytes((width + 1) * n)))
+    parts.append(compressor.flush())
+    return (
+        PNG_SIGNATURE
+        + png_chunk(b"IHDR", ihdr)
+        + png_chunk(b"IDAT", b"".join(parts))
+        + png_chunk(b"IEND", b"")
+    )
+
+
+def with_png_size(png: bytes, width: int, height: int) -> bytes:
+    """``png`` with the width and height of its IHDR replaced (and its CRC fixed)."""
+    ihdr = struct.pack(">II", width, height) + png[24:29]
+    return png[:16] + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr)) + png[33:]
+
+
+def with_jpeg_size(jpeg: bytes, width: int, height: int) -> bytes:
+    """``jpeg`` with the size in its (first) frame header replaced."""
+    sof = min(i for i in (jpeg.find(b"\xff\xc0"), jpeg.find(b"\xff\xc2")) if i >= 0)
+    return jpeg[: sof + 5] + struct.pack(">HH", height, width) + jpeg[sof + 9 :]
+
+
+def must_not_decode(*args, **kwargs):
+    raise AssertionError("cv2.imdecode was called")
+
+
+@SETTINGS
+@given(
+    width=st.integers(1, 300),
+    height=st.integers(1, 300),
+    channels=st.sampled_from([1, 3, 4]),
+    kind=st.sampled_from(["jpeg", "progressive", "restart", "png", "png16"]),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_property_compressed_image_size_is_the_decoded_size(width, height, channels, kind, seed):
+    if kind not in ("png", "png16") and channels == 4:
+        channels = 3  # JPEG has no alpha
+    shape = (height, width) if channels == 1 else (height, width, channels)
+    rng = np.random.default_rng(seed)
+    if kind == "png16":
+        msg = encoded(rng.integers(0, 2**16, shape, dtype=np.uint16), "png")
+    else:
+        msg = encoded(rng.integers(0, 256, shape, dtype=np.uint8), kind)
+    assert compressed_image_size(msg) == image_size(msg) == (width, height)
+    img, order = compressed_image_to_numpy(msg)
+    assert img.shape[:2] == (height, width) and img.dtype == np.uint8
+    assert order == ("mono" if channels == 1 else "bgr") and img.ndim == (2 if channels == 1 else 3)
+
+
+def test_image_size_of_a_raw_image_is_its_fields():
+    msg = Image(encoding="rgb8", width=30_000, height=20_000, step=90_000)  # no data: not decoded
+    assert image_size(msg) == (30_000, 20_000)
+
+
+def test_jpeg_variants_that_libjpeg_reads_are_accepted():
+    bgr = smooth_image(37, 53)
+    jpeg = bytes(encoded(bgr, "jpeg").data)
+    variants = {
+        # Fill bytes 0xFF may precede any marker.
+        "fill bytes": jpeg[:2] + b"\xff\xff\xff" + jpeg[2:],
+        # Bytes after the end-of-image marker are ignored (by libjpeg too).
+        "trailing bytes": jpeg + b"\x00garbage\xff\xd9\xff",
+        # A comment and an application segment before the frame header.
+        "segments": jpeg[:2] + b"\xff\xfe\x00\x07hello" + b"\xff\xeb\x00\x04\x01\x02" + jpeg[2:],
+    }
+    for what, data in variants.items():
+        msg = CompressedImage(format="jpeg", data=data)
+        assert compressed_image_size(msg) == (53, 37), what
+        img, order = compressed_image_to_numpy(msg)
+        assert img.shape == (37, 53, 3) and order == "bgr", what
+
+
+@pytest.mark.parametrize("kind", ["jpeg", "progressive", "png"])
+def test_every_truncation_is_rejected_with_a_clear_message(kind):
+    """libjpeg decodes a truncated JPEG without error (grey where data is missing): every prefix of
+    a valid image must be refused by the header check, each with a message saying where it stops."""
+    full = bytes(encoded(smooth_image(), kind).data)
+    sos = full.find(b"\xff\xda")  # a JPEG's first scan
+    sof = full.find(b"\xff\xc2" if kind == "progressive" else b"\xff\xc0")
+
+    def expected(n: int) -> tuple[str, ...]:
+        if n == 0:
+            return ("has no data",)
+        if n < (len(PNG_SIGNATURE) if kind == "png" else 2):
+            return ("neither JPEG nor PNG data",)
+        if kind == "png":
+            return ("PNG truncated in its header",) if n < 33 else ("PNG is truncated: no IEND chunk",)
+        if n < sos + 2:  # up to the scan's marker
+            return (
+                f"JPEG truncated in its headers at byte {n}",
+                f"JPEG frame header at byte {sof} is truncated",
+            )
+        return ("JPEG is truncated: no end-of-image marker after its scan",)
+
+    # A PNG with "IEND" but not all of its CRC is left to libpng (below).
+    checked = len(full) - 4 if kind == "png" else len(full)
+    for n in range(checked):
+        msg = CompressedImage(format=kind, data=full[:n])
+        for call in (compressed_image_size, compressed_image_to_numpy):
+            with pytest.raises(ImageConversionError) as info:
+                call(msg)
+            text = str(info.value)
+            assert text.startswith(f"compressed image (format {kind!r}"), text
+            assert any(s in text for s in expected(n)), (n, len(full), text)
+    for n in range(checked, len(full)):
+        with pytest.raises(ImageConversionError, match="corrupt or unsupported data"):
+            compressed_image_to_numpy(CompressedImage(format=kind, data=full[:n]))
+    assert compressed_image_size(CompressedImage(format=kind, data=full)) == (64, 48)
+
+
+def small_jpeg() -> bytes:
+    return bytes(encoded(smooth_image(), "jpeg").data)
+
+
+def _replace_first(marker: bytes, new: bytes) -> bytes:
+    jpeg = small_jpeg()
+    i = jpeg.index(marker)
+    return jpeg[:i] + new + jpeg[i + len(marker) :]
+
+
+def _without_frame_header() -> bytes:
+    jpeg = small_jpeg()
+    i = jpeg.index(b"\xff\xc0")
+    return jpeg[:i] + jpeg[i + 2 + int.from_bytes(jpeg[i + 2 : i + 4], "big") :]
+
+
+@pytest.mark.parametrize(
+    "fmt,make,pattern",
+    [
+        ("bmp", lambda: cv2.imencode(".bmp", smooth_image())[1].tobytes(), "neither JPEG nor PNG data"),
+        ("tiff", lambda: cv2.imencode(".tiff", smooth_image())[1].tobytes(), "neither JPEG nor PNG data"),
+        ("webp", lambda: cv2.imencode(".webp", smooth_image())[1].tobytes(), "neither JPEG nor PNG data"),
+        ("jpeg", lambda: b"GIF89a" + bytes(40), "neither JPEG nor PNG data"),
+        ("png", lambda: bytes(range(256)), "neither JPEG nor PNG data"),
+        # image_transport's compressedDepth: a 12-byte header before the PNG.
+        (
+            "16UC1; compressedDepth png",
+            lambda: bytes(12) + bytes(encoded(smooth_image(), "png").data),
+            "compressedDepth images are not 8-bit images",
+        ),
+        (
+            "png",
+            lambda: PNG_SIGNATURE + png_chunk(b"tEXt", b"a" * 13) + bytes(40),
+            "does not start with its IHDR",
+        ),
+        ("png", lambda: with_png_size(png_bomb(4, 4), 0, 4), r"invalid size 0x4"),
+        ("png", lambda: with_png_size(png_bomb(4, 4), 2**31, 4), r"invalid size 2147483648x4"),
+        (
+            "jpeg",
+            lambda: with_jpeg_size(small_jpeg(), 64, 0),
+            "gives the size 64x0",
+        ),
+        (
+            "jpeg",
+            _without_frame_header,
+            r"no frame header \(SOF\)",
+        ),
+        (
+            "jpeg",
+            lambda: _replace_first(b"\xff\xdb", b"\x12\xdb"),
+            "no marker at byte 2",
+        ),
+        (
+            "jpeg",
+            lambda: _replace_first(b"\xff\xdb", b"\xff\xd8"),
+            "unexpected marker 0xFFD8 at byte 2",
+        ),
+        ("jpeg", lambda: b"\xff\xd8\xff\xe0\x00\x01" + bytes(50), "0xFFE0 at byte 2 has length 1"),
+    ],
+)
+def test_data_that_is_not_a_whole_jpeg_or_png_is_named(fmt, make, pattern, monkeypatch):
+    msg = CompressedImage(format=fmt, data=make())
+    monkeypatch.setattr(cv2, "imdecode", must_not_decode)  # all refused from the header
+    for call in (compressed_image_size, compressed_image_to_numpy):
+        with pytest.raises(ImageConversionError, match=pattern) as info:
+            call(msg)
+        assert f"compressed image (format {fmt!r}, {len(msg.data)} bytes) could not be decoded" in str(
+            info.value
+        )
+
+
+def test_png_bomb_builder_makes_valid_pngs():
+    # The builder checked on a size libpng may decode here: a black image.
+    img, order = compressed_image_to_numpy(CompressedImage(format="png", data=png_bomb(301, 203)))
+    assert order == "mono" and img.shape == (203, 301) and not img.any()
+
+
+@pytest.mark.parametrize("kind", ["png", "jpeg"])
+def test_bomb_over_max_image_pixels_is_rejected_without_decoding(kind, monkeypatch):
+    if kind == "png":
+        data = png_bomb(20_000, 20_000)
+        assert len(data) < 500_000  # 400 MB once decoded
+    else:  # a small JPEG whose frame header claims 20000 x 20000
+        data = with_jpeg_size(small_jpeg(), 20_000, 20_000)
+    msg = CompressedImage(format=kind, data=data)
+    assert compressed_image_size(msg) == (20_000, 20_000)
+    monkeypatch.setattr(cv2, "imdecode", must_not_decode)
+    pattern = (
+        rf"compressed image \(format '{kind}', {len(data)} bytes\) is 20000x20000, 400 megapixels: "
+        r"more than MAX_IMAGE_PIXELS \(100 megapixels\), not decoded"
+    )
+    with pytest.raises(ImageConversionError, match=pattern):
+        compressed_image_to_numpy(msg)
+    # In a set: the error in place, the other image decoded.
+    bomb_out, raw_out = decode_images([msg, numpy_to_image(smooth_image(), "bgr8")])
+    assert isinstance(bomb_out, ImageConversionError) and "MAX_IMAGE_PIXELS" in str(bomb_out)
+    assert raw_out[0].shape == (48, 64, 3)
+    # A camera as large as the bomb does not make it decodable.
+    big = make_camera().replace(width=20_000, height=20_000)
+    (view,) = decode_views([msg], [big], [ViewStatus.MISSING])
+    assert view.status == ViewStatus.BAD_IMAGE and "MAX_IMAGE_PIXELS" in view.reason and view.image is None
+
+
+def test_max_image_pixels_is_inclusive(monkeypatch):
+    assert MAX_SIDE * MAX_SIDE == MAX_IMAGE_PIXELS
+    jpeg = small_jpeg()
+    at_limit = CompressedImage(format="jpeg", data=with_jpeg_size(jpeg, MAX_SIDE, MAX_SIDE))
+    over = CompressedImage(format="jpeg", data=with_jpeg_size(jpeg, MAX_SIDE + 1, MAX_SIDE))
+    # At the limit the decoder is called. (libjpeg would decode this forged header to 300 MB of
+    # grey with only a warning: the header check cannot see a frame larger than its data.)
+    calls = []
+
+    def no_decode(buf, flags):
+        calls.append(len(buf))
+        return None
+
+    monkeypatch.setattr(cv2, "imdecode", no_decode)
+    with pytest.raises(ImageConversionError, match="corrupt or unsupported data"):
+        compressed_image_to_numpy(at_limit)
+    assert calls == [len(at_limit.data)]
+    with pytest.raises(ImageConversionError, match=r"is 10001x10000, .* more than MAX_IMAGE_PIXELS"):
+        compressed_image_to_numpy(over)
+    assert len(calls) == 1
+
+
+@pytest.mark.parametrize(
+    "encoding,width,height,step",
+    [
+        ("rgb8", 20_000, 20_000, 60_000),
+        ("mono8", MAX_SIDE + 1, MAX_SIDE, MAX_SIDE + 1),
+        ("uyvy", 2**31, 1, 0),
+    ],
+)
+def test_raw_image_over_max_image_pixels_is_rejected_before_its_data(encoding, width, height, step):
+    msg = raw_image(encoding, width, height, step, b"")  # no data: the size check comes first
+    pattern = rf"{encoding} image is {width}x{height}, .* megapixels: more than MAX_IMAGE_PIXELS"
+    with pytest.raises(ImageConversionError, match=pattern):
+        image_to_numpy(msg)
+    # At the limit the data is checked (and found missing).
+    with pytest.raises(ImageConversionError, match="truncated, 0 bytes"):
+        image_to_numpy(raw_image("mono8", MAX_SIDE, MAX_SIDE, MAX_SIDE, b""))
+
+
+def exif_orientation(orientation: int) -> bytes:
+    """A JPEG APP1 segment holding an EXIF block with just an orientation tag."""
+    # TIFF header (big-endian, IFD at 8), one entry: tag 0x0112, SHORT, count 1, value; no next IFD.
+    exif = b"Exif\x00\x00MM\x00\x2a" + struct.pack(">IHHHIHHI", 8, 1, 0x0112, 3, 1, orientation, 0, 0)
+    return b"\xff\xe1" + struct.pack(">H", len(exif) + 2) + exif
+
+
+def test_exif_orientation_is_ignored_and_a_decode_off_its_header_is_refused(monkeypatch):
+    jpeg = small_jpeg()  # 64 x 48
+    rotated = CompressedImage(format="jpeg", data=jpeg[:2] + exif_orientation(6) + jpeg[2:])
+    real_imdecode = cv2.imdecode
+    # OpenCV applies the orientation by default (orientation 6: 90 degrees clockwise).
+    assert real_imdecode(np.frombuffer(rotated.data, np.uint8), cv2.IMREAD_COLOR).shape == (64, 48, 3)
+    img, _ = compressed_image_to_numpy(rotated)
+    assert compressed_image_size(rotated) == (64, 48) and img.shape == (48, 64, 3)  # as stored
+    plain, _ = compressed_image_to_numpy(CompressedImage(format="jpeg", data=jpeg))
+    np.testing.assert_array_equal(img, plain)
+    # A decoder that disagrees with the header (here: one applying the orientation) is refused.
+    monkeypatch.setattr(cv2, "imdecode", lambda buf, flags: real_imdecode(buf, cv2.IMREAD_COLOR))
+    with pytest.raises(ImageConversionError, match=r"decoded to 48x64, its header says 64x48"):
+        compressed_image_to_numpy(rotated)
+
+
+def test_png_with_a_forged_size_decodes_to_its_header_or_is_refused():
+    png = bytes(encoded(smooth_image(), "png").data)  # 64 x 48, colour
+    decoded = []
+    for width, height in [(32, 48), (65, 48), (64, 96), (64, 24), (128, 24), (64, 47)]:
+        msg = CompressedImage(format="png", data=with_png_size(png, width, height))
+        assert compressed_image_size(msg) == (width, height)
         try:
-            img, order = compressed_image_to_numpy(CompressedImage(format="jpeg", data=bytes(full[:n])))
-        except ImageConversionError:
+            img, _ = compressed_image_to_numpy(msg)
+        except ImageConversionError as exc:
+            assert "corrupt or unsupported data" in str(exc)
             continue
-        assert img.shape == (48, 64, 3) and order == "bgr"  # libjpeg may fill in a partial image
+        assert img.shape == (height, width, 3)
+        decoded.append((width, height))
+    assert (64, 24) in decoded  # fewer rows than the data holds: libpng stops early
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_decode_views_decodes_no_image_larger_than_its_camera(threads, monkeypatch):
+    import concurrent.futures
+
+    cam = make_camera()  # 1000 x 1002
+    assert 9_000 * 9_000 < MAX_IMAGE_PIXELS
+    msgs = [
+        CompressedImage(format="png", data=png_bomb(9_000, 9_000)),  # 81 MB decoded, 80 kB sent
+        CompressedImage(format="png", data=png_bomb(1_000, 1_003)),  # one row too many
+        raw_image("rgb8", 1_001, 1_002, 3_003, b""),  # would fail to decode: it has no data
+        numpy_to_image(np.zeros((1_002, 992, 3), np.uint8), "bgr8"),  # an encoder crop: decoded
+        CompressedImage(format="jpeg", data=b"\xff\xd8\xff"),
+        numpy_to_image(np.zeros((1_002, 1_000), np.uint8), "mono8"),
+        None,
+    ]
+    monkeypatch.setattr(cv2, "imdecode", must_not_decode)  # no compressed image is decoded
+    pool = concurrent.futures.ThreadPoolExecutor(threads) if threads > 1 else None
+    try:
+        views = decode_views(msgs, [cam] * len(msgs), [ViewStatus.STALE] * len(msgs), pool)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    assert [v.status for v in views] == [
+        ViewStatus.BAD_CALIBRATION,
+        ViewStatus.BAD_CALIBRATION,
+        ViewStatus.BAD_CALIBRATION,
+        ViewStatus.OK,
+        ViewStatus.BAD_IMAGE,
+        ViewStatus.OK,
+        ViewStatus.STALE,
+    ]
+    assert [v.reason for v in views[:3]] == [
+        f"image is {size} but camera_info says 1000x1002 (not decoded)"
+        for size in ("9000x9000", "1000x1003", "1001x1002")
+    ]
+    assert all(v.camera is cam for v in views)
+    assert all(v.image is None for v in views[:3] + views[4:5])
+    assert views[3].image.shape == (1_002, 992, 3) and views[3].order == "bgr"
+    assert views[5].image.shape == (1_002, 1_000) and views[5].order == "mono"
+    assert "JPEG truncated in its headers" in views[4].reason
 
 
 @pytest.mark.parametrize(
@@ -387,10 +756,12 @@ DIST_LENGTHS = {"plumb_bob": (0, 5), "rational_polynomial": (8, 8), "equidistant
 
 @st.composite
 def valid_camera_info(draw) -> dict:
-    """CameraInfo fields of a calibrated camera (any model, binning, roi)."""
+    """CameraInfo fields of a calibrated camera (any model, binning, roi), its focal lengths
+    anywhere in the plausible range for its size."""
     width, height = draw(st.integers(8, 3000)), draw(st.integers(8, 3000))
     bx, by = draw(st.integers(0, 2)), draw(st.integers(0, 2))  # 0 and 1 both mean no binning
-    fx, fy = draw(st.floats(50, 5000)), draw(st.floats(50, 5000))
+    focal = st.floats(*(r * max(width, height) for r in FOCAL_RANGE_PER_SIDE))
+    fx, fy = draw(focal), draw(focal)
     cx, cy = draw(st.floats(0, width)), draw(st.floats(0, height))
     model = draw(st.sampled_from(sorted(DIST_LENGTHS)))
     lo, hi = DIST_LENGTHS[model]

@@ -78,7 +78,8 @@ def test_demo_on_real_footage_scores_the_default_pipeline_against_the_reference(
 
 def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     # A preset without shipped weights runs with a random initialisation: the pipeline, the
-    # processes and the report work; accuracy is the other test's business.
+    # processes and the report work; accuracy is the other test's business. Random joints fall
+    # anywhere, so the node may reject some skeletons as implausible (counted, not published).
     out = tmp_path / "demo"
     result = _run_demo(
         out, ros_test_env, "--model", "tiny_alg", "--precision", "fp32", "--no-pictures", "--transport", "raw"
@@ -86,7 +87,7 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = next((out / "runs").iterdir())
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["skeletons"] >= 1 and summary["lost_outputs"] == 0, summary
+    assert summary["skeletons"] + summary["skeletons_rejected"] >= 1 and summary["lost_outputs"] == 0, summary
     assert "image_transport: raw" in (run_dir / "node_params.yaml").read_text()
     assert summary["sets_received"] >= summary["sets_processed"] >= 1
     assert "RANDOMLY INITIALISED" in (run_dir / "node.log").read_text()
@@ -112,7 +113,8 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     runs = sorted((out / "runs").iterdir())
     assert len(runs) == 2
     summary = json.loads((runs[1] / "summary.json").read_text())
-    assert summary["skeletons"] >= 1 and summary["settings"]["transport"] == "compressed", summary
+    assert summary["skeletons"] + summary["skeletons_rejected"] >= 1, summary
+    assert summary["settings"]["transport"] == "compressed", summary
     assert summary["node_threads"] == 2
     assert "image_transport: compressed" in (runs[1] / "node_params.yaml").read_text()
     # A node that cannot start (weights file missing) fails the demo with the node's own words,

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
@@ -135,10 +134,15 @@ def node_args(tmp_path: Path, params: dict, *, defaults: bool = False) -> list[s
 def base_params(tmp_path: Path, cameras: list[Camera], **extra) -> dict:
     rig = tmp_path / "rig.toml"
     save_toml_rig(cameras, rig, overwrite=True)
+    # The plumbing tests run random weights, whose joints fall anywhere: the plausibility rules
+    # would reject every skeleton (tests/ros/test_plausibility_node.py runs them on).
+    plumbing = tmp_path / "plumbing_pipeline.yaml"
+    plumbing.write_text("plausibility: false\n")
     params = dict(
         cameras=[c.name for c in cameras],
         rig_file=str(rig),
         rig_topic="",
+        pipeline_config=str(plumbing),
         model="tiny_vol_softmax",
         camera_timeout=0.6,
         sync_slop=0.02,
@@ -295,20 +299,6 @@ def values(status: DiagnosticStatus) -> dict[str, str]:
 
 def camera_states(skeleton: Skeleton3D) -> dict[str, int]:
     return {c.name: c.state for c in skeleton.cameras}
-
-
-@pytest.fixture
-def harness_factory(ros_node, wait_for):
-    made = []
-
-    def make(cameras, **kwargs) -> Harness:
-        h = Harness(ros_node, cameras, wait_for, **kwargs)
-        made.append(h)
-        return h
-
-    yield make
-    for h in made:
-        h.close()
 
 
 def start_node(spawn_ros_process, tmp_path, params, **kwargs):
@@ -645,7 +635,7 @@ def test_no_person_gives_invalid_skeleton_and_method_rule(tmp_path, spawn_ros_pr
     cams = ring_cameras(["cam0", "cam1", "cam2"])
     # A confidence threshold no joint can reach: every frame is "nobody seen" (the no-person path).
     cfg = tmp_path / "pipeline.yaml"
-    cfg.write_text("min_joint_confidence: 2.0\ncoarse_pass: true\n")
+    cfg.write_text("min_joint_confidence: 2.0\ncoarse_pass: true\nplausibility: false\n")
     params = base_params(tmp_path, cams, pipeline_config=str(cfg), method="ransac", publish_markers=True)
     proc = start_node(spawn_ros_process, tmp_path, params)
     h = harness_factory(cams)

@@ -29,6 +29,8 @@ PERIOD_NS = S // 10
 
 def make_pipeline(**config) -> PosePipeline:
     torch.manual_seed(0)  # the same random weights for every pipeline of a test
+    # Random weights put joints anywhere: the plausibility rules (tested below) would reject them.
+    config.setdefault("plausibility", False)
     return PosePipeline(PipelineConfig(model="tiny_alg", **config))
 
 
@@ -105,6 +107,29 @@ def test_too_few_views_and_stats(cameras):
     assert stats.sets_processed == 2 and stats.valid_outputs == 1
     assert stats.last_reason == "1 usable view(s), 2 needed"
     assert stats.tracking_resets == 0
+
+
+def test_implausible_skeletons_are_counted_by_reason_and_flagged_not_to_publish(cameras):
+    cams, images = cameras
+    # With the plausibility rules off, every joint is valid; the random weights' joints fall far
+    # from the figure, so with them on (and a zero confidence threshold) none is left.
+    off = SetProcessor(make_pipeline(min_joint_confidence=0.0))
+    kept = off.process(1 * S, ok_views(cameras))
+    assert kept.result.is_valid and not kept.skeleton_rejected and off.stats.skeletons_rejected == 0
+    stats = SetStats()
+    processor = SetProcessor(make_pipeline(min_joint_confidence=0.0, plausibility=True), stats)
+    for k in range(2):
+        outcome = processor.process((2 + k) * S, ok_views(cameras))
+        assert outcome.skeleton_rejected and not outcome.result.is_valid
+        assert "plausible" in outcome.result.reason, outcome.result.reason  # the rule that failed
+    per_frame = {r: n for r, n in outcome.result.rejected.items() if n}
+    assert sum(per_frame.values()) == int(kept.result.valid.sum())  # every triangulated joint, once
+    assert stats.skeletons_rejected == 2 and stats.last_rejection == outcome.result.reason
+    assert stats.last_rejection_time is not None and stats.valid_outputs == 0
+    assert {r: n for r, n in stats.joints_rejected.items() if n} == {r: 2 * n for r, n in per_frame.items()}
+    # A skeleton invalid for another reason (too few views) is not a rejection.
+    processor.process(4 * S, [View(images[0], cams[0]), View.unusable(ViewStatus.MISSING)])
+    assert stats.skeletons_rejected == 2 and stats.last_reason == "1 usable view(s), 2 needed"
 
 
 def test_reset_when_the_stamp_goes_back_or_is_requested(cameras, monkeypatch):

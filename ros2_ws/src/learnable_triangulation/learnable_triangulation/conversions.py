@@ -15,6 +15,10 @@ Images
     alive, so it stays valid after the message goes out of scope. Packed YUV 4:2:2 is converted
     to RGB (a new array). Every malformed message raises ``ImageConversionError`` naming the
     encoding and sizes, so a node can report a bad camera instead of crashing.
+    ``compressed_image_to_numpy`` reads JPEG and PNG; their size is read from the header
+    (``compressed_image_size``) and checked before anything is decoded, so a decompression bomb
+    (a few kB that decode to gigabytes) costs nothing. No image over ``MAX_IMAGE_PIXELS`` is
+    decoded, and ``decode_views`` decodes no image larger than its camera.
 
 Poses
     ``CameraCalibration.pose`` is the pose of the camera's optical frame in the world:
@@ -53,10 +57,13 @@ from lt_msgs.msg import CameraCalibration, CameraContribution, CameraRig, Skelet
 
 __all__ = [
     "ImageConversionError",
+    "MAX_IMAGE_PIXELS",
     "SUPPORTED_ENCODINGS",
     "VIEW_STATUS_ROS",
     "image_to_numpy",
     "compressed_image_to_numpy",
+    "compressed_image_size",
+    "image_size",
     "decode_images",
     "decode_views",
     "numpy_to_image",
@@ -80,6 +87,12 @@ __all__ = [
 
 class ImageConversionError(ValueError):
     """An image message that cannot be decoded (unknown encoding, bad sizes, corrupt data)."""
+
+
+# The largest image decoded: 100 megapixels, 300 MB as BGR, beyond any camera a pose pipeline
+# runs on (the largest machine-vision sensors have about 150). OpenCV's own limit is 2^30 pixels
+# (3 GB), far too late for a node that decodes every camera's images each set.
+MAX_IMAGE_PIXELS = 100_000_000
 
 
 # encoding -> (bytes per pixel, what image_to_numpy returns). Names as in ROS
@@ -138,8 +151,9 @@ def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
         converted to a new RGB array.
 
     Raises:
-        ImageConversionError: unknown encoding, zero size, ``step`` below one row of pixels,
-            data size not ``step * height``, odd width for YUV 4:2:2.
+        ImageConversionError: unknown encoding, zero size, more than ``MAX_IMAGE_PIXELS``,
+            ``step`` below one row of pixels, data size not ``step * height``, odd width for
+            YUV 4:2:2.
     """
     encoding = msg.encoding
     spec = _ENCODINGS.get(encoding)
@@ -149,6 +163,7 @@ def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
     width, height, step = int(msg.width), int(msg.height), int(msg.step)
     if width <= 0 or height <= 0:
         raise ImageConversionError(f"{encoding} image has zero size ({width}x{height})")
+    _check_pixels(f"{encoding} image", width, height)
     row = width * bpp
     if step < row:
         raise ImageConversionError(
@@ -182,30 +197,158 @@ def image_to_numpy(msg: Image) -> tuple[np.ndarray, str]:
     return img, order
 
 
-def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
-    """Decode a ``sensor_msgs/CompressedImage`` (JPEG, PNG, anything ``cv2.imdecode`` reads).
+def _check_pixels(what: str, width: int, height: int) -> None:
+    if width * height > MAX_IMAGE_PIXELS:
+        raise ImageConversionError(
+            f"{what} is {width}x{height}, {width * height / 1e6:.4g} megapixels: more than "
+            f"MAX_IMAGE_PIXELS ({MAX_IMAGE_PIXELS / 1e6:g} megapixels), not decoded"
+        )
 
-    Returns (H, W, 3) uint8 "bgr" or (H, W) uint8 "mono"; 16-bit images are scaled to 8 bit
-    and alpha is dropped. image_transport's ``compressedDepth`` format (a header before the
-    PNG) is not an 8-bit image and fails to decode.
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_MAX_SIDE = 2**31 - 1  # the PNG specification's limit on width and height
+# JPEG start-of-frame markers (baseline, extended, progressive, lossless; Huffman and arithmetic).
+# 0xC4 (DHT), 0xC8 (reserved) and 0xCC (DAC) share the range but are not frames.
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+# Markers without a length field: TEM and the restart markers RST0..7.
+_JPEG_STANDALONE = frozenset([0x01, *range(0xD0, 0xD8)])
+_JPEG_EOI = b"\xff\xd9"
+
+
+def _png_size(data: bytes) -> tuple[int, int]:
+    """Width and height from the PNG's IHDR chunk, after checking that the data reaches its end
+    (the IEND chunk)."""
+    # The IHDR chunk comes first: length 13, "IHDR", width, height (big-endian uint32), ...
+    if len(data) < 33:  # signature, chunk length and type, 13 bytes of IHDR, its CRC
+        raise ValueError(f"PNG truncated in its header ({len(data)} bytes)")
+    if data[8:16] != b"\x00\x00\x00\x0dIHDR":
+        raise ValueError("PNG does not start with its IHDR chunk")
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if not (0 < width <= _PNG_MAX_SIDE and 0 < height <= _PNG_MAX_SIDE):
+        raise ValueError(f"PNG header gives an invalid size {width}x{height}")
+    # libpng fails on a truncated PNG too, but only says "corrupt" (and allocates the image first).
+    if data.rfind(b"IEND", 33) < 0:
+        raise ValueError("PNG is truncated: no IEND chunk")
+    return width, height
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int]:
+    """Width and height from the JPEG's frame header (SOFn), after checking that the data holds
+    a scan and ends it: libjpeg decodes a truncated JPEG without error, filling the missing part
+    with grey, which would give the pipeline a broken image."""
+    n, i = len(data), 2
+    size = None
+    while True:
+        if i >= n:
+            raise ValueError(f"JPEG truncated in its headers at byte {n}")
+        if data[i] != 0xFF:
+            raise ValueError(f"JPEG has no marker at byte {i} (corrupt headers)")
+        while i < n and data[i] == 0xFF:  # a marker may be preceded by fill bytes 0xFF
+            i += 1
+        if i >= n:
+            raise ValueError(f"JPEG truncated in its headers at byte {n}")
+        marker = data[i]
+        i += 1
+        if marker in _JPEG_STANDALONE:
+            continue
+        if marker == 0xDA:  # SOS: the entropy-coded data follows
+            if size is None:
+                raise ValueError("JPEG has no frame header (SOF) before its scan")
+            break
+        if marker in (0x00, 0xD8, 0xD9):
+            raise ValueError(f"JPEG has an unexpected marker 0xFF{marker:02X} at byte {i - 2}")
+        if i + 2 > n:
+            raise ValueError(f"JPEG truncated in its headers at byte {n}")
+        length = int.from_bytes(data[i : i + 2], "big")  # counts its own two bytes
+        if length < 2:
+            raise ValueError(f"JPEG segment 0xFF{marker:02X} at byte {i - 2} has length {length}")
+        if marker in _JPEG_SOF and size is None:
+            if length < 8 or i + 7 > n:
+                raise ValueError(f"JPEG frame header at byte {i - 2} is truncated")
+            height = int.from_bytes(data[i + 3 : i + 5], "big")
+            width = int.from_bytes(data[i + 5 : i + 7], "big")
+            if width == 0 or height == 0:
+                # Height 0 means "given by a DNL marker after the scan", which libjpeg rejects.
+                raise ValueError(f"JPEG frame header gives the size {width}x{height}")
+            size = (width, height)
+        i += length
+    # Entropy-coded data cannot contain 0xFF 0xD9 (a 0xFF there is followed by 0x00 or a restart
+    # marker), so an end-of-image marker after the first scan is the end of the image; trailing
+    # bytes after it are allowed, as libjpeg ignores them.
+    if data.rfind(_JPEG_EOI, i) < 0:
+        raise ValueError("JPEG is truncated: no end-of-image marker after its scan")
+    return size
+
+
+def _compressed_size(data: np.ndarray, fmt) -> tuple[int, int]:
+    if data.size == 0:
+        raise ImageConversionError(f"compressed image (format {fmt!r}) has no data")
+    # bytes for their C-speed search (a copy: microseconds against the milliseconds of a decode).
+    buf = data.tobytes()
+    try:
+        if buf.startswith(_PNG_SIGNATURE):
+            return _png_size(buf)
+        if buf.startswith(b"\xff\xd8"):
+            return _jpeg_size(buf)
+        raise ValueError(
+            "neither JPEG nor PNG data (the formats of image_transport's compressed transport; "
+            "compressedDepth images are not 8-bit images)"
+        )
+    except ValueError as exc:
+        raise ImageConversionError(
+            f"compressed image (format {fmt!r}, {data.size} bytes) could not be decoded: {exc}"
+        ) from None
+
+
+def compressed_image_size(msg: CompressedImage) -> tuple[int, int]:
+    """(width, height) of a JPEG or PNG ``sensor_msgs/CompressedImage``, read from its header
+    without decoding it (the PNG's IHDR chunk; the JPEG's frame header, found by a scan of its
+    marker segments).
 
     Raises:
-        ImageConversionError: empty or corrupt data.
+        ImageConversionError: no data, neither JPEG nor PNG, a header that is truncated or
+            corrupt, or data that stops before the image's end (a JPEG without end-of-image
+            marker after its scan, a PNG without IEND chunk).
+    """
+    return _compressed_size(_byte_view(msg.data), msg.format)
+
+
+def image_size(msg: Image | CompressedImage) -> tuple[int, int]:
+    """(width, height) an image message decodes to, without decoding it: a raw ``Image``'s
+    fields (checked when decoded), a ``CompressedImage``'s header (``compressed_image_size``)."""
+    if isinstance(msg, CompressedImage):
+        return compressed_image_size(msg)
+    return int(msg.width), int(msg.height)
+
+
+def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
+    """Decode a JPEG or PNG ``sensor_msgs/CompressedImage`` (what image_transport's compressed
+    transport publishes).
+
+    Returns (H, W, 3) uint8 "bgr" or (H, W) uint8 "mono"; 16-bit images are scaled to 8 bit
+    and alpha is dropped. Pixels are as stored: an EXIF orientation is not applied (the
+    calibration describes the sensor's pixel grid). The size is read from the header first
+    (``compressed_image_size``): an image over ``MAX_IMAGE_PIXELS`` is not decoded.
+    image_transport's ``compressedDepth`` format (a header before the PNG) is not an 8-bit image
+    and is rejected, as is any format but JPEG and PNG.
+
+    Raises:
+        ImageConversionError: empty, truncated or corrupt data, another format, too large.
     """
     data = _byte_view(msg.data)
-    if data.size == 0:
-        raise ImageConversionError(f"compressed image (format {msg.format!r}) has no data")
+    width, height = _compressed_size(data, msg.format)
+    what = f"compressed image (format {msg.format!r}, {data.size} bytes)"
+    _check_pixels(what, width, height)
     try:
         # ANYCOLOR keeps grey images single-channel; without ANYDEPTH the result is 8 bit.
-        img = cv2.imdecode(data, cv2.IMREAD_ANYCOLOR)
+        img = cv2.imdecode(data, cv2.IMREAD_ANYCOLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     except cv2.error as exc:
-        raise ImageConversionError(
-            f"compressed image (format {msg.format!r}, {data.size} bytes) could not be decoded: {exc}"
-        ) from None
+        raise ImageConversionError(f"{what} could not be decoded: {exc}") from None
     if img is None or img.size == 0:
+        raise ImageConversionError(f"{what} could not be decoded: corrupt or unsupported data")
+    if img.shape[:2] != (height, width):
         raise ImageConversionError(
-            f"compressed image (format {msg.format!r}, {data.size} bytes) "
-            "could not be decoded: corrupt or unsupported data"
+            f"{what} decoded to {img.shape[1]}x{img.shape[0]}, its header says {width}x{height}"
         )
     if img.ndim == 2:
         return img, "mono"
@@ -250,7 +393,12 @@ def decode_views(
         absent: per camera the status of a view without message (missing or stale).
         pool: decodes the images side by side (see ``decode_images``).
 
-    An image that cannot be decoded gives a bad_image view whose reason is the error.
+    An image that cannot be decoded gives a bad_image view whose reason is the error. An image
+    larger than its camera in width or height (its size read from the message, see
+    ``image_size``) is not decoded: it gives the bad_calibration view the pipeline would give it
+    (it pads only smaller images, the encoder crops of the calibrated frame), with the same
+    reason ("image is WxH but camera_info says ...") and "(not decoded)", so a decompression bomb
+    costs nothing.
     """
     views: list[View | None] = [None] * len(msgs)
     wanted = []
@@ -260,7 +408,20 @@ def decode_views(
         elif camera is None:
             views[i] = View.unusable(ViewStatus.BAD_CALIBRATION)
         else:
-            wanted.append(i)
+            try:
+                width, height = image_size(msg)
+            except ImageConversionError as exc:
+                views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(exc), camera=camera)
+                continue
+            if width > camera.width or height > camera.height:
+                views[i] = View.unusable(
+                    ViewStatus.BAD_CALIBRATION,
+                    f"image is {width}x{height} but camera_info says {camera.width}x{camera.height} "
+                    "(not decoded)",
+                    camera=camera,
+                )
+            else:
+                wanted.append(i)
     for i, out in zip(wanted, decode_images([msgs[i] for i in wanted], pool)):
         if isinstance(out, ImageConversionError):
             views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(out), camera=cameras[i])

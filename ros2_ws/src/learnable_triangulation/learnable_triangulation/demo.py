@@ -554,6 +554,7 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "sets_received": _number(pipe.get("sets_received")),
         "sets_processed": processed,
         "sets_dropped": _number(pipe.get("sets_dropped")),
+        "skeletons_rejected": _number(pipe.get("skeletons_rejected")),  # implausible: not published
         "lost_outputs": lost_outputs(everything, pipe),
         "played_s": round(session.played_s, 1),
         "node_threads": _number(pipe.get("threads")),
@@ -645,8 +646,8 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
         f"| latency of the first output (one-time costs) | {summary['first_output_latency_ms']:.0f} ms |",
         f"| sets received / processed / dropped (newest set wins) | {summary['sets_received']:.0f} / "
         f"{summary['sets_processed']:.0f} / {summary['sets_dropped']:.0f} |",
-        f"| skeletons published / lost (processed, not published) | {summary['skeletons']} / "
-        f"{summary['lost_outputs']:.0f} |",
+        f"| skeletons published / rejected as implausible / lost (published, not recorded) | "
+        f"{summary['skeletons']} / {summary['skeletons_rejected']:.0f} / {summary['lost_outputs']:.0f} |",
         f"| played | {summary['played_s']:.0f} s |",
     ]
     if "node_rss_mb" in summary:

@@ -22,6 +22,8 @@ from learnable_triangulation.set_processor import SetStats
 from lt_core.pipeline import ViewStatus
 
 LEVEL_OK, LEVEL_WARN, LEVEL_ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+# The pipeline status warns this long (s) after a skeleton was rejected as implausible.
+REJECTION_WARN_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -189,6 +191,11 @@ def _pipeline_entry(
         ("last_invalid_reason", stats.last_reason),
         ("usable_cameras", _fmt(usable)),  # neither missing, stale nor badly calibrated
         ("min_views", _fmt(min_views)),
+        ("skeletons_rejected", _fmt(stats.skeletons_rejected)),
+        *((f"joints_rejected_{reason}", _fmt(n)) for reason, n in stats.joints_rejected.items()),
+    )
+    rejected_recently = (
+        stats.last_rejection_time is not None and now - stats.last_rejection_time <= REJECTION_WARN_S
     )
     if usable < min_views:
         level, msg = LEVEL_ERROR, f"{usable} usable camera(s), min_views is {min_views}"
@@ -196,6 +203,9 @@ def _pipeline_entry(
         level, msg = LEVEL_WARN, "random weights: the output is meaningless"
     elif stats.frame_errors and stats.last_error:
         level, msg = LEVEL_WARN, f"frame errors: {stats.last_error}"
+    elif rejected_recently:
+        n, last = stats.skeletons_rejected, stats.last_rejection
+        level, msg = LEVEL_WARN, f"implausible skeletons rejected ({n} so far, last: {last})"
     else:
         level, msg = LEVEL_OK, f"{output_rate:.1f} Hz"
     return DiagnosticEntry(level, f"{prefix}: pipeline", msg, info.device, values)

@@ -36,6 +36,14 @@ No person visible / too few views
     PoseArray with NaN positions, the markers as DELETE), so consumers can tell "nobody seen"
     from "node dead". The reason is in the diagnostics (``last_invalid_reason``).
 
+Implausible joints (``lt_core.pipeline.plausibility``)
+    A joint outside the capture volume (the rig's camera box plus ``capture_margin_m``, or the
+    pipeline config's ``capture_volume_m``), not in front of and agreeing with min(2, views) of
+    its views, or with an inhuman bone is published invalid; the reasons are counted in the
+    pipeline diagnostics (``joints_rejected_<reason>``). A skeleton left with none of the joints
+    the model triangulated is not published at all (``skeletons_rejected``, a throttled warning,
+    the pipeline status WARN for 5 s).
+
 Settings
     ``method`` picks a preset of ``model``'s family (``lt_core.models.resolve_preset``).
     ``pipeline_config`` (a PipelineConfig YAML) gives the advanced settings; ``model``/``method``,
@@ -271,6 +279,13 @@ class TriangulationNode(Node):
         had_image = [v.image is not None for v in views]
         for name, warning in self._monitor.report_set(names, had_image, outcome, now):
             self._camera_logs[name].warning(warning, throttle_duration_sec=THROTTLE_S)
+        if outcome.skeleton_rejected:
+            # Implausible as a whole (far outside the rig, no view agreeing, inhuman bones): a robot
+            # must not act on it, and an all-invalid skeleton would read as "nobody seen".
+            self.get_logger().warning(
+                f"skeleton rejected as implausible: {outcome.result.reason}", throttle_duration_sec=THROTTLE_S
+            )
+            return
         self._publish(outcome.result, item.stamp_ns)
 
     def _publish(self, result, stamp_ns: int) -> None:

@@ -13,7 +13,9 @@ order) and hands them to ``SetProcessor.process``, which
   gives (missing, stale, bad_image, bad_calibration), the others get the pipeline's (ok,
   no_person, or bad_calibration for an image whose size differs from its camera);
 - smooths the joints with the optional One-Euro filter, in the pipeline's unit;
-- counts what it did in ``SetStats``, the one place of the node's counters.
+- counts what it did in ``SetStats``, the one place of the node's counters, among them the joints
+  the pipeline's plausibility rules made invalid (by reason) and the skeletons they rejected
+  whole (no plausible joint left of those the model triangulated).
 
 Units: cameras and results in the pipeline's model unit (millimetres for every preset); the
 filter's ``beta`` is given in 1/m (the node's parameter) and converted once when the filter is built.
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -32,7 +35,7 @@ import numpy as np
 from learnable_triangulation.node_state import LatencyStats, RateMeter
 from learnable_triangulation.one_euro import OneEuroFilter
 from lt_core.camera import Camera
-from lt_core.pipeline import PosePipeline, PoseResult, ViewStatus
+from lt_core.pipeline import REJECTION_REASONS, PosePipeline, PoseResult, ViewStatus
 from lt_core.units import unit_scale
 
 COLOR_ORDERS = ("rgb", "bgr", "mono")
@@ -74,6 +77,8 @@ class SetOutcome:
 
     result: PoseResult  # all N views, in the pipeline's unit
     problems: tuple[str, ...]  # (N,) what was wrong with a view's image in this set, "" if nothing was
+    # The plausibility rules left none of the joints the model triangulated: not to be published.
+    skeleton_rejected: bool = False
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,12 @@ class SetStats:
     frame_errors: int = 0
     last_error: str = ""
     last_reason: str = ""  # why the last result was invalid ("" if it was valid)
+    # Joints made invalid by the plausibility rules, by reason (lt_core.pipeline.REJECTION_REASONS),
+    # and skeletons left with no plausible joint: what a robot must not have acted on.
+    joints_rejected: dict = field(default_factory=lambda: dict.fromkeys(REJECTION_REASONS, 0))
+    skeletons_rejected: int = 0
+    last_rejection: str = ""
+    last_rejection_time: float | None = None
     output_rate: RateMeter = field(default_factory=RateMeter)
     latency: LatencyStats = field(default_factory=LatencyStats)  # input stamp -> publication, s
     # Publication (worker thread): what a recorder should have, up to which input stamp.
@@ -177,8 +188,8 @@ class SetProcessor:
         result = dataclasses.replace(result, view_status=statuses)
         result = self._smooth(result, stamp_ns, was_tracking)
         self._last_stamp_ns = stamp_ns
-        self._count(result)
-        return SetOutcome(result, problems)
+        rejected = self._count(result)
+        return SetOutcome(result, problems, rejected)
 
     def _check_units(self, views: Sequence[View]) -> None:
         for v in views:
@@ -242,10 +253,20 @@ class SetProcessor:
         filtered = one_euro(stamp_ns * 1e-9, result.keypoints_3d, result.valid)
         return dataclasses.replace(result, keypoints_3d=filtered)
 
-    def _count(self, result: PoseResult) -> None:
+    def _count(self, result: PoseResult) -> bool:
+        """Counts ``result``; True if the plausibility rules rejected the whole skeleton."""
         self.stats.sets_processed += 1
+        rejected = {reason: n for reason, n in result.rejected.items() if n}
+        for reason, n in rejected.items():
+            self.stats.joints_rejected[reason] = self.stats.joints_rejected.get(reason, 0) + n
+        skeleton_rejected = bool(rejected) and not result.is_valid
+        if skeleton_rejected:
+            self.stats.skeletons_rejected += 1
+            self.stats.last_rejection = result.reason
+            self.stats.last_rejection_time = time.monotonic()
         if result.is_valid:
             self.stats.valid_outputs += 1
             self.stats.last_reason = ""
         else:
             self.stats.last_reason = result.reason or "no valid joint"
+        return skeleton_rejected
