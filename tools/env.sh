@@ -14,5 +14,8 @@ if [ -f "$_lt_root/ros2_ws/install/setup.bash" ]; then
 fi
 # Lossless multi-camera images over shared memory (see config/fastdds_profile.xml).
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_lt_root/config/fastdds_profile.xml}
+# ... with its reader memory policy (bounded memory under varied image sizes), which rmw_fastrtps
+# applies only when told to.
+export RMW_FASTRTPS_USE_QOS_FROM_XML=${RMW_FASTRTPS_USE_QOS_FROM_XML:-1}
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 unset _lt_root

@@ -113,6 +113,7 @@ def ros_test_env(tmp_path_factory):
     }
     if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
         values["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILE)
+        values["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"  # its reader memory policy (see the file)
     saved = {k: os.environ.get(k) for k in [*values, "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY"]}
     # Static peers or the deprecated localhost switch from the user's shell would widen or
     # contradict the discovery range.

@@ -331,7 +331,9 @@ def ros_env(run_dir: Path, domain_id: int) -> dict:
     )
     env.pop("ROS_STATIC_PEERS", None)
     env.pop("ROS_LOCALHOST_ONLY", None)
-    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_file("fastdds_profile.xml")))
+    if "FASTRTPS_DEFAULT_PROFILES_FILE" not in env:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(config_file("fastdds_profile.xml"))
+        env["RMW_FASTRTPS_USE_QOS_FROM_XML"] = "1"  # its reader memory policy (see the file)
     return env
 
 

@@ -85,6 +85,7 @@ from learnable_triangulation.conversions import (
     pose_result_to_skeleton,
     stamp_to_ns,
 )
+from learnable_triangulation.heap import HeapTrimmer
 from learnable_triangulation.live_sync import LiveSynchronizer, SyncedSet
 from learnable_triangulation.parameters import PARAMETERS, declare_parameters, topic_problems
 from learnable_triangulation.set_processor import FilterSettings, SetProcessor, SetStats
@@ -130,6 +131,7 @@ class TriangulationNode(Node):
             settings, pipeline.model_config.unit, self._monitor, extrinsics, log
         )
         self._stats = SetStats()
+        self._heap = HeapTrimmer()
         filter_values = {f.name: getattr(settings, f.name) for f in dataclasses.fields(FilterSettings)}
         self._processor = SetProcessor(pipeline, self._stats, FilterSettings(**filter_values))
         self._camera_logs = {c: log.get_child(c) for c in settings.cameras}
@@ -276,6 +278,9 @@ class TriangulationNode(Node):
             self._decoders,
         )
         outcome = self._processor.process(item.stamp_ns, views)
+        # After input of other sizes or bad views, give the freed image buffers back (heap.py).
+        self._heap.note(tuple((v.status, None if v.image is None else v.image.shape) for v in views))
+        self._heap.maybe_trim()
         had_image = [v.image is not None for v in views]
         for name, warning in self._monitor.report_set(names, had_image, outcome, now):
             self._camera_logs[name].warning(warning, throttle_duration_sec=THROTTLE_S)

@@ -1,0 +1,134 @@
+"""The node's memory is bounded by design (issue 11): each cache's bound, tested.
+
+- calibrations: one per configured camera; a new camera_info replaces the old Camera and its
+  undistortion maps (the largest per-camera cache), which are freed;
+- stamp histories, rate and latency windows: fixed-length deques (tests/ros/test_node_state.py);
+- synchroniser queues: ``sync_queue_size`` per camera (tests/ros/test_time_sync.py); the
+  hand-over to the worker: one set (``LatestSlot``, below);
+- freed image buffers: given back to the system after input that changed shape (``heap``): the
+  real ``malloc_trim`` on a heap fragmented as varied image sizes fragment it.
+
+The resident-memory figure under a whole fuzz-like run is ``bench_memory``'s (README, Benchmarks).
+"""
+
+from __future__ import annotations
+
+import gc
+import subprocess
+import sys
+import textwrap
+import weakref
+
+import numpy as np
+import pytest
+
+from learnable_triangulation import node_state as ns
+from learnable_triangulation.calibration import CalibrationTracker, Extrinsics
+from learnable_triangulation.conversions import camera_to_camera_info
+from learnable_triangulation.heap import HeapTrimmer
+
+from .test_node import ring_cameras
+
+
+class _Log:
+    """Enough of an rclpy logger for the tracker."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def get_child(self, _name):
+        return self
+
+    def info(self, msg, **_kw):
+        self.lines.append(msg)
+
+    warning = error = info
+
+
+def test_a_new_calibration_replaces_the_old_camera_and_frees_its_maps():
+    cam = ring_cameras(["a"])[0]
+    monitor = ns.CameraMonitor(["a"], timeout=1.0)
+    extrinsics = {"a": Extrinsics(np.array(cam.R), np.array(cam.t), "m", "rig_file")}
+    tracker = CalibrationTracker(ns.NodeSettings(cameras=("a",)), "mm", monitor, extrinsics, _Log())
+    earlier = []
+    for k in range(30):  # 30 sizes and distortions, as a fuzzer cycles them
+        size = (64 + 32 * k, 48 + 24 * k)
+        variant = cam.resized(*size).replace(distortion_model="plumb_bob", dist=[-0.01 * (k % 5), 0, 0, 0, 0])
+        tracker.on_camera_info("a", camera_to_camera_info(variant))
+        current = monitor.calibration("a")
+        assert (current.width, current.height) == size
+        current.undistortion_maps()  # built and cached on the Camera
+        earlier.append(weakref.ref(current))
+    gc.collect()
+    assert [r() is not None for r in earlier] == [False] * 29 + [True]  # only the current one lives
+    assert len(tracker._infos) == 1 and len(tracker._info_keys) == 1
+
+
+def test_trimmer_trims_after_a_change_at_most_once_per_interval():
+    calls = []
+    trimmer = HeapTrimmer(min_interval_s=1.0, trim=lambda: calls.append(1) or 1)
+    trimmer.note(("ok", (480, 272, 3)))
+    assert trimmer.maybe_trim(now=0.0) and trimmer.trims == 1  # the first set is a change
+    for t in np.arange(0.1, 5.0, 0.1):  # steady input: never again
+        trimmer.note(("ok", (480, 272, 3)))
+        assert not trimmer.maybe_trim(now=float(t))
+    sizes = [(48, 64, 3), (1088, 1920, 3), (240, 320, 3)]
+    trimmed = []
+    for k, t in enumerate(np.arange(5.0, 8.0, 0.1)):  # every set differs: at most 1 Hz
+        trimmer.note(("ok", sizes[k % 3]))
+        if trimmer.maybe_trim(now=float(t)):
+            trimmed.append(float(t))
+    assert len(trimmed) == 3 and all(b - a >= 1.0 - 1e-9 for a, b in zip(trimmed, trimmed[1:])), trimmed
+    trimmer.note(("ok", (480, 272, 3)))  # back to normal: one last trim, then none
+    assert trimmer.maybe_trim(now=9.0) and not trimmer.maybe_trim(now=20.0)
+    assert len(calls) == trimmer.trims == 5
+
+
+FRAGMENT = textwrap.dedent(
+    """
+    import json, sys
+    from learnable_triangulation.heap import HeapTrimmer
+
+    def rss_mb():
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("RssAnon:"):
+                    return int(line.split()[1]) / 1024.0
+
+    trim = sys.argv[1] == "trim"
+    start = rss_mb()
+    big = b"x" * (24 << 20)  # freed: glibc raises its mmap threshold to 24 MB
+    del big
+    keep, frames = [], []
+    for k in range(60):  # image buffers of many sizes, small long-lived objects between them
+        frames.append(b"x" * ((1 + k % 7) << 20))
+        keep.append(b"k" * 2000)
+    del frames
+    held = rss_mb()
+    trimmer = HeapTrimmer()
+    assert trimmer.available
+    trimmer.note("other sizes")
+    if trim:
+        assert trimmer.maybe_trim(now=0.0)
+    print(json.dumps(dict(start=start, held=held, after=rss_mb())))
+    """
+)
+
+
+@pytest.mark.skipif(not HeapTrimmer().available, reason="needs glibc's malloc_trim")
+def test_malloc_trim_returns_the_freed_image_buffers():
+    import json
+
+    def run(mode):
+        out = subprocess.run(
+            [sys.executable, "-c", FRAGMENT, mode], capture_output=True, text=True, check=True, timeout=120
+        )
+        return json.loads(out.stdout)
+
+    kept = run("keep")
+    trimmed = run("trim")
+    # Without trimming part of the freed buffers stays resident (~35 MB of 240: the case exists);
+    # trimmed, it goes back.
+    assert kept["after"] - kept["start"] > 20.0, kept
+    assert trimmed["held"] - trimmed["start"] > 20.0, trimmed
+    assert trimmed["after"] - trimmed["start"] < 5.0, trimmed
