@@ -14,10 +14,13 @@ The resident-memory figure under a whole fuzz-like run is ``bench_memory``'s (RE
 from __future__ import annotations
 
 import gc
+import math
+import os
 import subprocess
 import sys
 import textwrap
 import weakref
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -132,3 +135,66 @@ def test_malloc_trim_returns_the_freed_image_buffers():
     assert kept["after"] - kept["start"] > 20.0, kept
     assert trimmed["held"] - trimmed["start"] > 20.0, trimmed
     assert trimmed["after"] - trimmed["start"] < 5.0, trimmed
+
+
+# -- the benchmark's own checks -------------------------------------------------------------------
+
+
+def _skeleton(positions, valid, confidences=None, errors=(1.5,)):
+    from geometry_msgs.msg import Point
+
+    from lt_msgs.msg import CameraContribution, Skeleton3D
+
+    msg = Skeleton3D()
+    msg.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in positions]
+    msg.valid = list(valid)
+    msg.confidences = [0.5] * len(valid) if confidences is None else list(confidences)
+    msg.cameras = [
+        CameraContribution(name=f"c{i}", used=True, mean_reprojection_error=e) for i, e in enumerate(errors)
+    ]
+    return msg
+
+
+def test_bench_memory_names_every_absurd_figure():
+    from learnable_triangulation.bench_memory import absurd_figures, capture_box
+
+    box = capture_box(ring_cameras(["a", "b", "c"]))  # centres within 3 m of the origin, + 10 m
+    nan = [math.nan] * 3
+    assert absurd_figures(_skeleton([[0, 0, 1], nan], [True, False]), box) == []
+    cases = {
+        "joint 0 valid at [83.0, 0.0, 1.0] m": _skeleton([[83, 0, 1]], [True]),
+        "joint 0 valid at [nan, 0.0, 1.0] m": _skeleton([[math.nan, 0, 1]], [True]),
+        "joint 0 invalid but at [0.0, 0.0, 1.0]": _skeleton([[0, 0, 1]], [False]),
+        "confidence nan": _skeleton([[0, 0, 1]], [True], confidences=[math.nan]),
+        "confidence 1.5": _skeleton([[0, 0, 1]], [True], confidences=[1.5]),
+        "camera c0 reprojection error 3e+28": _skeleton([[0, 0, 1]], [True], errors=[3e28]),
+        "camera c0 reprojection error nan": _skeleton([[0, 0, 1]], [True], errors=[math.nan]),
+    }
+    for expected, msg in cases.items():
+        assert absurd_figures(msg, box) == [expected]
+    # No valid joint: an unused figure may be NaN.
+    assert absurd_figures(_skeleton([nan], [False], errors=[math.nan]), box) == []
+
+
+def test_bench_memory_runs_through_the_node(tmp_path, ros_test_env):
+    """A short run of the benchmark (its real path: the node's process, DDS, varied input)."""
+    import json
+
+    out = tmp_path / "bench"
+    args = ["--out", str(out), "--transport", "compressed", "--warmup", "6", "--cycle", "4", "--settle", "6"]
+    args += ["--window", "3", "--domain-id", ros_test_env["ROS_DOMAIN_ID"]]  # this test's own domain
+    result = subprocess.run(
+        [sys.executable, "-m", "learnable_triangulation.bench_memory", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    summary = json.loads(next(out.iterdir()).joinpath("summary.json").read_text())
+    (run,) = summary["passes"]
+    assert run["transport"] == "compressed" and run["images_published"]["cycle"] > 0, run
+    assert run["skeletons"].get("settle", 0) >= 1, run  # skeletons resume after the variants
+    assert run["skeletons_with_absurd_figures"] == 0, run["absurd_examples"]
+    assert run["rss_after_mb"] > 100.0 and run["ratio_after_to_warmup"] > 0.5, run
+    assert "Traceback" not in Path(run["node_log"]).read_text()

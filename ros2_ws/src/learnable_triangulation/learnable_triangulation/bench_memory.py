@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import threading
@@ -342,7 +343,39 @@ class PassResult:
     smaps: dict[str, dict] = field(default_factory=dict)  # phase -> breakdown at its end
     skeletons: dict[str, int] = field(default_factory=dict)  # phase -> skeletons received
     published: dict[str, int] = field(default_factory=dict)  # phase -> image messages published
+    absurd: dict[str, int] = field(default_factory=dict)  # phase -> skeletons with absurd figures
+    absurd_examples: list[str] = field(default_factory=list)  # the first few, what was wrong
     node_log: str = ""
+
+
+MAX_REPROJECTION_PX = 1e4  # the issue's bound for a published reprojection error
+VOLUME_MARGIN_M = 10.0  # the pipeline's default capture margin around the camera centres
+
+
+def capture_box(cameras, margin_m: float = VOLUME_MARGIN_M) -> np.ndarray:
+    """(2, 3) the camera centres' box enlarged by ``margin_m`` (cameras in metres)."""
+    centres = np.array([c.center for c in cameras], dtype=np.float64)
+    return np.stack([centres.min(0) - margin_m, centres.max(0) + margin_m])
+
+
+def absurd_figures(msg, box: np.ndarray) -> list[str]:
+    """What is absurd in one published Skeleton3D: a valid joint non-finite or outside ``box``
+    (metres), an invalid joint not NaN, a confidence non-finite or outside [0, 1], a used
+    camera's reprojection error non-finite (while joints are valid), negative or over 1e4 px."""
+    problems = []
+    any_valid = any(msg.valid)
+    for j, (p, ok) in enumerate(zip(msg.positions, msg.valid)):
+        xyz = np.array([p.x, p.y, p.z])
+        if ok and not (np.all(np.isfinite(xyz)) and np.all(xyz >= box[0]) and np.all(xyz <= box[1])):
+            problems.append(f"joint {j} valid at {np.round(xyz, 2).tolist()} m")
+        elif not ok and not np.all(np.isnan(xyz)):
+            problems.append(f"joint {j} invalid but at {xyz.tolist()}")
+    problems += [f"confidence {c}" for c in msg.confidences if not (math.isfinite(c) and 0.0 <= c <= 1.0)]
+    for cam in msg.cameras:
+        e = cam.mean_reprojection_error
+        if cam.used and any_valid and not (math.isfinite(e) and 0.0 <= e <= MAX_REPROJECTION_PX):
+            problems.append(f"camera {cam.name} reprojection error {e}")
+    return problems
 
 
 def write_rig(path: Path, footage: Footage) -> Path:
@@ -410,9 +443,16 @@ def run_pass(args, footage: Footage, transport: str, run_dir: Path) -> PassResul
         image_pubs = [node.create_publisher(image_type, f"/{c}/image_raw{suffix}", 5) for c in CAMERAS]
         info_pubs = [node.create_publisher(CameraInfo, f"/{c}/camera_info", 5) for c in CAMERAS]
 
-        def on_skeleton(_msg):
+        box = capture_box(footage.cameras)
+
+        def on_skeleton(msg):
             if phase[0] in counts:
                 counts[phase[0]] += 1
+            problems = absurd_figures(msg, box)
+            if problems:
+                result.absurd[phase[0]] = result.absurd.get(phase[0], 0) + 1
+                if len(result.absurd_examples) < 5:
+                    result.absurd_examples.append(f"{phase[0]}: {'; '.join(problems[:3])}")
 
         node.create_subscription(
             Skeleton3D,
@@ -533,6 +573,8 @@ def summarize(result: PassResult, window: float) -> dict:
         "threads": max((s.get("Threads", 0) for s in result.samples), default=0),
         "smaps_mb": result.smaps,
         "skeletons": result.skeletons,
+        "skeletons_with_absurd_figures": sum(result.absurd.values()),
+        "absurd_examples": result.absurd_examples,
         "images_published": result.published,
         "node_log": result.node_log,
     }
@@ -548,8 +590,9 @@ def report(summaries: list[dict], settings: dict) -> str:
         f"Settings: {json.dumps(settings)}",
         "",
         "| transport | RSS after warm-up | peak during cycle | RSS after | after / warm-up | "
-        "anon / file / shm after warm-up | anon / file / shm after | skeletons warm-up / cycle / settle |",
-        "|---|---:|---:|---:|---:|---|---|---|",
+        "anon / file / shm after warm-up | anon / file / shm after | skeletons warm-up / cycle / settle | "
+        "with absurd figures |",
+        "|---|---:|---:|---:|---:|---|---|---|---:|",
     ]
     for s in summaries:
         a, b = s["by_kind_after_warmup_mb"], s["by_kind_after_mb"]
@@ -560,8 +603,11 @@ def report(summaries: list[dict], settings: dict) -> str:
             f"{s['rss_after_mb']:.0f} MB | {s['ratio_after_to_warmup']:.2f} | "
             f"{a['RssAnon']:.0f} / {a['RssFile']:.0f} / {a['RssShmem']:.0f} | "
             f"{b['RssAnon']:.0f} / {b['RssFile']:.0f} / {b['RssShmem']:.0f} | "
-            f"{k.get('warmup', 0)} / {k.get('cycle', 0)} / {k.get('settle', 0)} |"
+            f"{k.get('warmup', 0)} / {k.get('cycle', 0)} / {k.get('settle', 0)} | "
+            f"{s['skeletons_with_absurd_figures']} |"
         )
+    for s in summaries:
+        lines += [f"- {s['transport']}, absurd: {example}" for example in s["absurd_examples"]]
     lines += ["", "Resident MB by mapping at the end of each phase (/proc/<pid>/smaps):", ""]
     lines += ["| transport | phase | heap | anonymous (mappings) | shm | file |"]
     lines += ["|---|---|---:|---:|---:|---:|"]
