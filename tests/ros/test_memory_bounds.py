@@ -67,24 +67,29 @@ def test_a_new_calibration_replaces_the_old_camera_and_frees_its_maps():
     assert len(tracker._infos) == 1 and len(tracker._info_keys) == 1
 
 
-def test_trimmer_trims_after_a_change_at_most_once_per_interval():
+def test_trimmer_trims_while_input_changes_and_once_after_it_settles():
     calls = []
     trimmer = HeapTrimmer(min_interval_s=1.0, trim=lambda: calls.append(1) or 1)
-    trimmer.note(("ok", (480, 272, 3)))
-    assert trimmer.maybe_trim(now=0.0) and trimmer.trims == 1  # the first set is a change
-    for t in np.arange(0.1, 5.0, 0.1):  # steady input: never again
-        trimmer.note(("ok", (480, 272, 3)))
-        assert not trimmer.maybe_trim(now=float(t))
+
+    def run(start, stop, key_of):
+        """Sets every 0.1 s from ``start`` to ``stop``; the times it trimmed."""
+        trimmed = []
+        for k, t in enumerate(np.arange(start, stop, 0.1)):
+            t = round(float(t), 3)
+            trimmer.note(key_of(k), now=t)
+            if trimmer.maybe_trim(now=t):
+                trimmed.append(t)
+        return trimmed
+
+    normal = ("ok", (480, 272, 3))
+    # The first set is a change: trimmed at once, and once more a second later (steady by then).
+    assert run(0.0, 5.0, lambda k: normal) == [0.0, 1.0]
     sizes = [(48, 64, 3), (1088, 1920, 3), (240, 320, 3)]
-    trimmed = []
-    for k, t in enumerate(np.arange(5.0, 8.0, 0.1)):  # every set differs: at most 1 Hz
-        trimmer.note(("ok", sizes[k % 3]))
-        if trimmer.maybe_trim(now=float(t)):
-            trimmed.append(float(t))
-    assert len(trimmed) == 3 and all(b - a >= 1.0 - 1e-9 for a, b in zip(trimmed, trimmed[1:])), trimmed
-    trimmer.note(("ok", (480, 272, 3)))  # back to normal: one last trim, then none
-    assert trimmer.maybe_trim(now=9.0) and not trimmer.maybe_trim(now=20.0)
-    assert len(calls) == trimmer.trims == 5
+    changing = run(5.0, 8.0, lambda k: ("ok", sizes[k % 3]))  # every set differs: at most 1 Hz
+    assert changing == [5.0, 6.0, 7.0], changing
+    # Back to normal at 8.0: one trim at the change's next second, one after a steady second.
+    assert run(8.0, 20.0, lambda k: normal) == [8.0, 9.0], trimmer.trims
+    assert len(calls) == trimmer.trims == 7
 
 
 FRAGMENT = textwrap.dedent(
@@ -181,8 +186,8 @@ def test_bench_memory_runs_through_the_node(tmp_path, ros_test_env):
     import json
 
     out = tmp_path / "bench"
-    args = ["--out", str(out), "--transport", "compressed", "--warmup", "6", "--cycle", "4", "--settle", "6"]
-    args += ["--window", "3", "--domain-id", ros_test_env["ROS_DOMAIN_ID"]]  # this test's own domain
+    args = ["--out", str(out), "--transport", "compressed", "--warmup", "6", "--cycle", "3", "--settle", "5"]
+    args += ["--rounds", "2", "--window", "3", "--domain-id", ros_test_env["ROS_DOMAIN_ID"]]  # its own domain
     result = subprocess.run(
         [sys.executable, "-m", "learnable_triangulation.bench_memory", *args],
         capture_output=True,
@@ -194,7 +199,8 @@ def test_bench_memory_runs_through_the_node(tmp_path, ros_test_env):
     summary = json.loads(next(out.iterdir()).joinpath("summary.json").read_text())
     (run,) = summary["passes"]
     assert run["transport"] == "compressed" and run["images_published"]["cycle"] > 0, run
-    assert run["skeletons"].get("settle", 0) >= 1, run  # skeletons resume after the variants
+    assert run["images_published"]["cycle2"] > 0 and len(run["rss_after_each_round_mb"]) == 2, run
+    assert run["skeletons"]["settle"] >= 1 and run["skeletons"]["settle2"] >= 1, run  # they resume
     assert run["skeletons_with_absurd_figures"] == 0, run["absurd_examples"]
     assert run["rss_after_mb"] > 100.0 and run["ratio_after_to_warmup"] > 0.5, run
     assert "Traceback" not in Path(run["node_log"]).read_text()

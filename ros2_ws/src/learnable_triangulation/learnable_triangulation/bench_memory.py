@@ -1,7 +1,7 @@
 """The node's resident memory under varied bad input: bounded, and back once valid input returns.
 
     python -m learnable_triangulation.bench_memory --out out/bench_memory
-        [--transport raw compressed] [--warmup 20] [--cycle 45] [--settle 25] [--rate 10]
+        [--transport raw compressed] [--warmup 20] [--cycle 45] [--settle 25] [--rounds 1] [--rate 10]
         [--node-env NAME=VALUE ...]
 
 For each transport (``raw`` sensor_msgs/Image, ``compressed`` CompressedImage) it starts
@@ -18,9 +18,11 @@ the real-image pipeline ``blazepose_alg``, 4 cameras) and the vendored Pose2Sim 
    not decoded; a few pixels smaller: padded), unknown encodings, zero and huge declared sizes,
    truncated data, invalid camera_info, corrupt / truncated / random / oversized compressed
    data, and bursts of several images of one camera;
-3. settle (``--settle`` s): valid sets again, as in the warm-up.
+3. settle (``--settle`` s): valid sets again, as in the warm-up;
+   ``--rounds N`` repeats 2 and 3 N times (RSS after each round: a plateau or a leak).
 
-It samples the node's ``/proc/<pid>/status`` (VmRSS, RssAnon, RssFile, RssShmem, threads) twice a
+Every skeleton the node publishes is checked for absurd figures (``absurd_figures``). It samples
+the node's ``/proc/<pid>/status`` (VmRSS, RssAnon, RssFile, RssShmem, threads) twice a
 second, takes ``/proc/<pid>/smaps`` at the end of each phase (resident memory by mapping: the
 main heap, anonymous mappings, Fast DDS shared-memory segments, files), and counts the node's
 skeletons. RSS "after warm-up" and "after" are the means of each phase's last
@@ -48,7 +50,17 @@ import numpy as np
 
 from . import demo
 
-PHASES = ("warmup", "cycle", "settle")
+
+def phase_plan(warmup: float, cycle: float, settle: float, rounds: int = 1) -> list[tuple[str, float]]:
+    """(name, seconds) of every phase: the warm-up, then ``rounds`` x (variants, valid again);
+    the first round's phases are named "cycle" and "settle", later ones "cycle2", "settle2", ..."""
+    plan = [("warmup", warmup)]
+    for r in range(rounds):
+        suffix = "" if r == 0 else str(r + 1)
+        plan += [(f"cycle{suffix}", cycle), (f"settle{suffix}", settle)]
+    return plan
+
+
 DEFAULT_DOMAIN_ID = 74  # the demo's is 73: both may run at once
 CAMERAS = ("cam0", "cam1", "cam2", "cam3")
 VALID_SIZE = (272, 480)  # (width, height): a quarter of the footage's 1088x1920
@@ -417,7 +429,8 @@ def run_pass(args, footage: Footage, transport: str, run_dir: Path) -> PassResul
     context = rclpy.context.Context()
     rclpy.init(context=context)
     node = proc = executor = spinner = None
-    counts = {p: 0 for p in PHASES}
+    plan = phase_plan(args.warmup, args.cycle, args.settle, args.rounds)
+    counts = {name: 0 for name, _ in plan}
     phase = ["start"]
     try:
         proc = demo.ManagedProcess(
@@ -479,7 +492,7 @@ def run_pass(args, footage: Footage, transport: str, run_dir: Path) -> PassResul
         t0 = time.monotonic()
         tick = 0
         next_sample = t0
-        for name, seconds in (("warmup", args.warmup), ("cycle", args.cycle), ("settle", args.settle)):
+        for name, seconds in plan:
             phase[0] = name
             end = time.monotonic() + seconds
             published = 0
@@ -501,7 +514,7 @@ def run_pass(args, footage: Footage, transport: str, run_dir: Path) -> PassResul
                 stamp_ns = time.time_ns()
                 per_camera = (
                     [inputs.variant(rng, i) for i in range(len(CAMERAS))]
-                    if name == "cycle"
+                    if name.startswith("cycle")
                     else inputs.valid(tick)
                 )
                 for i, msgs in enumerate(per_camera):
@@ -562,12 +575,15 @@ def summarize(result: PassResult, window: float) -> dict:
         values = [s[key] for s in samples if s["t"] >= end - window and key in s]
         return round(float(np.mean(values)), 1)
 
-    warm, cycle, settle = phase("warmup"), phase("cycle"), phase("settle")
+    settles = {s["phase"] for s in result.samples if s["phase"].startswith("settle")}
+    settles = sorted(settles, key=lambda name: int(name[len("settle") :] or 1))
+    warm, cycle, settle = phase("warmup"), phase("cycle"), phase(settles[-1] if settles else "settle")
     out = {
         "transport": result.transport,
         "rss_after_warmup_mb": tail_mean(warm),
         "rss_peak_during_cycle_mb": round(max((s["VmRSS"] for s in cycle), default=float("nan")), 1),
-        "rss_after_mb": tail_mean(settle),
+        "rss_after_mb": tail_mean(settle),  # after the last round
+        "rss_after_each_round_mb": [tail_mean(phase(name)) for name in settles],
         "by_kind_after_warmup_mb": {k: tail_mean(warm, k) for k in ("RssAnon", "RssFile", "RssShmem")},
         "by_kind_after_mb": {k: tail_mean(settle, k) for k in ("RssAnon", "RssFile", "RssShmem")},
         "threads": max((s.get("Threads", 0) for s in result.samples), default=0),
@@ -607,6 +623,8 @@ def report(summaries: list[dict], settings: dict) -> str:
             f"{s['skeletons_with_absurd_figures']} |"
         )
     for s in summaries:
+        rounds = " / ".join(f"{m:.0f}" for m in s["rss_after_each_round_mb"])
+        lines += [f"- {s['transport']}: RSS after each round {rounds} MB"]
         lines += [f"- {s['transport']}, absurd: {example}" for example in s["absurd_examples"]]
     lines += ["", "Resident MB by mapping at the end of each phase (/proc/<pid>/smaps):", ""]
     lines += ["| transport | phase | heap | anonymous (mappings) | shm | file |"]
@@ -628,6 +646,7 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=float, default=20.0, help="seconds of valid sets first (default 20)")
     ap.add_argument("--cycle", type=float, default=45.0, help="seconds of varied input (default 45)")
     ap.add_argument("--settle", type=float, default=25.0, help="seconds of valid sets after (default 25)")
+    ap.add_argument("--rounds", type=int, default=1, help="variants + valid rounds (default 1)")
     ap.add_argument("--window", type=float, default=8.0, help="seconds averaged at each phase's end")
     ap.add_argument("--rate", type=float, default=10.0, help="sets published per second (default 10)")
     ap.add_argument("--sample-period", type=float, default=0.5)
@@ -638,6 +657,8 @@ def main(argv=None) -> int:
         "--domain-id", type=int, default=int(os.environ.get("LT_BENCH_DOMAIN_ID", DEFAULT_DOMAIN_ID))
     )
     args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
     if min(args.warmup, args.cycle, args.settle, args.window, args.rate) <= 0:
         ap.error("--warmup, --cycle, --settle, --window and --rate must be positive")
     if any("=" not in kv for kv in args.node_env):
@@ -647,7 +668,8 @@ def main(argv=None) -> int:
         run_dir = run_dir.with_name(run_dir.name + "-1")
     run_dir.mkdir(parents=True)
     settings = {
-        k: getattr(args, k) for k in ("transport", "warmup", "cycle", "settle", "window", "rate", "seed")
+        k: getattr(args, k)
+        for k in ("transport", "warmup", "cycle", "settle", "rounds", "window", "rate", "seed")
     }
     settings.update(node_env=args.node_env, cameras=len(CAMERAS), valid_size=VALID_SIZE)
     try:

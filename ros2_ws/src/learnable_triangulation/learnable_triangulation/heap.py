@@ -9,9 +9,10 @@ small long-lived objects allocated between them keep the freed pages from being 
 the threshold instead (``MALLOC_MMAP_THRESHOLD_``) moved the growth into the thread arenas and
 halved the node's rate (every large buffer paid fresh page faults). ``malloc_trim(0)`` returns
 the free pages of every arena, also inside the heap, without changing how memory is allocated; it
-costs a walk of the free lists, so it runs at most once per ``min_interval_s`` and only after a set
-that differed from the one before (other image sizes, a view gone bad): steady valid input never
-pays it.
+costs a walk of the free lists, so it runs at most once per ``min_interval_s``, only while sets
+differ from the ones before (other image sizes, a view gone bad), and once more when they have
+been steady for ``min_interval_s`` (buffers still queued at the change are freed by then):
+steady valid input never pays it.
 
 Where the C library has no ``malloc_trim`` (musl, macOS) the trimmer does nothing.
 """
@@ -37,15 +38,16 @@ def _malloc_trim() -> Callable[[], int] | None:
 
 
 class HeapTrimmer:
-    """``note(key)`` once per set with a key of its shape; ``maybe_trim()`` after it. Trims (at
-    most once per ``min_interval_s``) once a key differed from the one before. One thread."""
+    """``note(key)`` once per set with a key of its shape; ``maybe_trim()`` after it. Trims at
+    most once per ``min_interval_s`` while keys change, and a last time once the key has not
+    changed for ``min_interval_s``. One thread."""
 
     def __init__(self, min_interval_s: float = 1.0, trim: Callable[[], int] | None = None):
         self.min_interval_s = float(min_interval_s)
         self._trim = trim if trim is not None else _malloc_trim()
         self._last_key: Hashable = None
         self._pending = False
-        self._last_trim = -float("inf")
+        self._last_change = self._last_trim = -float("inf")
         self.trims = 0  # how often it trimmed
         self.trim_ms = 0.0  # the time those trims took, ms
 
@@ -53,19 +55,20 @@ class HeapTrimmer:
     def available(self) -> bool:
         return self._trim is not None
 
-    def note(self, key: Hashable) -> None:
+    def note(self, key: Hashable, now: float | None = None) -> None:
         if key != self._last_key:
-            self._pending = True
-            self._last_key = key
+            self._pending, self._last_key = True, key
+            self._last_change = time.monotonic() if now is None else now
 
     def maybe_trim(self, now: float | None = None) -> bool:
-        """Trim if a set changed shape since the last trim and ``min_interval_s`` has passed."""
+        """Trim if sets changed shape and ``min_interval_s`` has passed since the last trim."""
         now = time.monotonic() if now is None else now
         if not self._pending or self._trim is None or now - self._last_trim < self.min_interval_s:
             return False
         start = time.perf_counter()
         self._trim()
         self.trim_ms += (time.perf_counter() - start) * 1000.0
-        self._pending, self._last_trim = False, now
-        self.trims += 1
+        self._last_trim, self.trims = now, self.trims + 1
+        # Steady since long enough: this was the last trim until the input changes again.
+        self._pending = now - self._last_change < self.min_interval_s
         return True
