@@ -175,6 +175,37 @@ def test_contiguous_memory_format_same_outputs(modules):
         torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-3)
 
 
+@pytest.mark.parametrize("name", MODELS)
+def test_fused_epilogues_match_the_plain_ops_and_keep_the_weights(name):
+    """Each convolution with its activation or residual add in one oneDNN call (the default) gives
+    the plain ops' outputs, with the same parameters; the plain fallback of the fused nodes
+    (here: autograd on) gives them too."""
+    from lt_core.models.tflite import _fused_conv, load_tflite
+
+    loader, size, scale, offset = MODELS[name]
+    fused = loader(_path(name))
+    plain = load_tflite(_path(name), input_scale=scale, input_offset=offset, fuse=False)
+    nodes = [n for n in fused.net.graph.nodes if n.op == "call_function" and n.target is _fused_conv]
+    unary = [n.args[7] for n in nodes]
+    residual = [n for n in nodes if n.args[9] is not None]
+    assert len(nodes) == sum(1 for n in plain.net.graph.nodes if n.op == "call_module" and "conv" in n.target)
+    assert unary.count("hardtanh") > 10 and len(residual) > 5, (unary, len(residual))
+    # No activation left on a convolution that took none: each went into its convolution's call.
+    alone = {n for n in nodes if n.args[7] == "none" and n.args[9] is None}
+    relu6 = torch.nn.functional.relu6
+    assert not any(n.target is relu6 and n.args[0] in alone for n in fused.net.graph.nodes)
+    assert list(fused.state_dict()) == list(plain.state_dict())
+    x = torch.from_numpy(_inputs("figure", size, batch=2)).permute(0, 3, 1, 2)
+    with torch.inference_mode():
+        a, b = fused(x), plain(x)
+    per_output = FP32_RTOL_PER_OUTPUT.get(name, {})
+    _check_close(a, {k: v.numpy() for k, v in b.items()}, FP32_RTOL, f"{name} fused", per_output)
+    xg = x[:1].clone().requires_grad_(True)  # autograd: the plain ops inside the fused nodes
+    fallback = fused(xg)
+    _check_close({k: v.detach() for k, v in fallback.items()}, {k: v[:1].numpy() for k, v in b.items()},
+                 FP32_RTOL, f"{name} fallback", per_output)  # fmt: skip
+
+
 def _truncated_graph(graph, n_ops: int):
     """The graph's first ``n_ops`` operators, with their last output as the graph's output."""
     return dataclasses.replace(graph, ops=graph.ops[:n_ops], outputs=[graph.ops[n_ops - 1].outputs[0]])

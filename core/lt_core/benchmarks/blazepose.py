@@ -1,7 +1,8 @@
 """BlazePose models, torch conversion vs the TFLite interpreter (``python -m lt_core.benchmarks.blazepose``).
 
 Times the landmark model (batch 1 and 4: one crop per view) and the detector (batch 1) on the
-same random [0, 1] inputs, torch (fp32, channels_last and NCHW memory) and LiteRT (XNNPACK, which
+same random [0, 1] inputs, torch (fp32: the default, channels_last memory with each convolution's
+activation or residual add fused into its oneDNN call; not fused; NCHW) and LiteRT (XNNPACK, which
 runs batch 1 graphs: batch 4 is four invocations), both with ``--threads`` threads. Prints a
 Markdown table of the median and the minimum wall-clock time per call, and the load average
 (the figures are only comparable on a quiet machine). Needs ``ai-edge-litert``
@@ -68,20 +69,26 @@ def main(argv=None) -> None:
     print(
         f"threads {args.threads}, torch {torch.__version__}, load average {os.getloadavg()[0]:.1f} (1 min)\n"
     )
-    print("| model | batch | LiteRT ms (median / min) | torch channels_last | torch NCHW | torch / LiteRT |")
-    print("|---|---|---|---|---|---|")
+    variants = (  # the default first: channels_last memory, epilogues fused into oneDNN calls
+        ("torch (default)", torch.channels_last, True),
+        ("torch, not fused", torch.channels_last, False),
+        ("torch NCHW, not fused", torch.contiguous_format, False),
+    )
+    columns = " | ".join(v[0] for v in variants)
+    print(f"| model | batch | LiteRT ms (median / min) | {columns} | default / LiteRT |")
+    print("|---|---|---|---|---|---|---|")
     for label, name, loader, size, batch, scale, offset in cases:
         x = rng.random((batch, size, size, 3), dtype=np.float32)
         lite = _litert_runner(blazepose_weights_path(name), args.threads, x * scale + offset)
         lite_t = _time(lite, args.repeats) if lite else None
         xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
         row = []
-        for fmt in (torch.channels_last, torch.contiguous_format):
-            m = modules.setdefault((name, fmt), loader(memory_format=fmt))
+        for _, fmt, fuse in variants:
+            m = modules.setdefault((name, fmt, fuse), loader(memory_format=fmt, fuse=fuse))
             with torch.inference_mode():
                 row.append(_time(lambda m=m, xt=xt: m(xt), args.repeats))
         lite_s = f"{lite_t[0]:.1f} / {lite_t[1]:.1f}" if lite_t else "n/a"
-        ratio = f"{min(r[0] for r in row) / lite_t[0]:.2f}" if lite_t else "n/a"
+        ratio = f"{row[0][0] / lite_t[0]:.2f}" if lite_t else "n/a"
         cells = " | ".join(f"{r[0]:.1f} / {r[1]:.1f}" for r in row)
         print(f"| {label} | {batch} | {lite_s} | {cells} | {ratio} |")
     print(f"\nload average after: {os.getloadavg()[0]:.1f}")

@@ -84,7 +84,10 @@ def blazepose_weights_path(name: str, *, check_sha256: bool = False) -> Path:
 
 
 def load_pose_detector(
-    path: str | os.PathLike | None = None, *, memory_format: torch.memory_format = torch.channels_last
+    path: str | os.PathLike | None = None,
+    *,
+    memory_format: torch.memory_format = torch.channels_last,
+    fuse: bool = True,
 ) -> TFLiteModule:
     """The BlazePose person detector: (B, 3, 224, 224) RGB in [0, 1] -> regressors and score logits."""
     return load_tflite(
@@ -92,11 +95,16 @@ def load_pose_detector(
         input_scale=2.0,
         input_offset=-1.0,
         memory_format=memory_format,
+        fuse=fuse,
     )
 
 
 def load_pose_landmarker(
-    path: str | os.PathLike | None = None, *, memory_format: torch.memory_format = torch.channels_last
+    path: str | os.PathLike | None = None,
+    *,
+    memory_format: torch.memory_format = torch.channels_last,
+    fuse: bool = True,
 ) -> TFLiteModule:
     """BlazePose GHUM landmarks (full): (B, 3, 256, 256) RGB crops in [0, 1] -> the five outputs."""
-    return load_tflite(path or blazepose_weights_path("pose_landmark_full"), memory_format=memory_format)
+    path = path or blazepose_weights_path("pose_landmark_full")
+    return load_tflite(path, memory_format=memory_format, fuse=fuse)
