@@ -508,6 +508,16 @@ def test_load_anipose_toml(tmp_path):
     assert load_rig(tmp_path / "calibration.toml") == cams
 
 
+def test_toml_rig_unit_inferred_only_when_nobody_says_it(tmp_path):
+    pose2sim = write(tmp_path, "Calib.toml", POSE2SIM_TOML)
+    # Pose2Sim writes metres without saying so: its cameras a few units from the origin.
+    inferred = load_toml_rig(pose2sim)
+    assert all(c.unit == "m" for c in inferred)
+    assert inferred == load_toml_rig(pose2sim, unit="m") and load_rig(pose2sim) == inferred
+    assert all(c.unit == "mm" for c in load_toml_rig(pose2sim, unit="mm"))  # the caller's word wins
+    assert all(c.unit == "mm" for c in load_toml_rig(write(tmp_path, "a.toml", ANIPOSE_TOML)))
+
+
 def test_load_pose2sim_toml(tmp_path):
     cams = load_toml_rig(write(tmp_path, "Calib.toml", POSE2SIM_TOML), unit="m")
     assert [c.name for c in cams] == ["int_cam01_img", "int_cam02_img"]

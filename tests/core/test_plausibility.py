@@ -116,6 +116,14 @@ def test_giant_skeleton_rejected_whole(clips, cameras):
     assert check(child, cameras).valid.all()
 
 
+def test_a_unit_mix_up_is_named(clips, cameras):
+    # Metre numbers read as millimetres (a Pose2Sim file loaded with unit="mm"): a 2 mm person.
+    mislabelled = [c.with_unit("m").replace(unit="mm") for c in cameras]
+    result = check(clips["01_03"][3] / 1000.0, mislabelled)
+    assert not result.valid.any() and "are the cameras in m, not mm?" in result.reason, result.reason
+    assert "load_rig(path, unit='m')" in result.reason
+
+
 def test_outside_the_volume_and_unsupported(clips, cameras):
     points = clips["01_03"][3]
     far = points + [100_000.0, 0.0, 0.0]  # the whole person 100 m away

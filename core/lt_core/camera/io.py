@@ -9,7 +9,8 @@ invalid camera parameters found in a file are reported the same way.
 
 Units: files that record their unit (our writers do) are read in it and converted to the
 ``unit`` argument when one is given; files that do not are taken to be in ``unit`` (default "mm",
-the unit of Human3.6M and of the paper's presets).
+the unit of Human3.6M and of the paper's presets; a TOML rig without ``unit`` whose cameras all
+sit within 100 units of the origin is read as metres, see ``load_toml_rig``).
 """
 
 from __future__ import annotations
@@ -526,8 +527,11 @@ def load_toml_rig(path, *, unit: str | None = None) -> list[Camera]:
     ``translation``, optional ``fisheye = true`` (equidistant, up to 4 coefficients).
 
     Units: anipose translations are in the unit of the calibration board (usually mm, the
-    default here); Pose2Sim writes metres: pass ``unit="m"`` for its files. ``[metadata] unit``
-    (written by ``save_toml_rig``) overrides the default, see the module docstring.
+    default here); Pose2Sim writes metres. ``unit`` says which (``unit="m"`` for Pose2Sim files);
+    ``[metadata] unit`` (written by ``save_toml_rig``) overrides it, see the module docstring.
+    A file that says nothing, read without ``unit``, is taken to be in mm unless every camera
+    centre lies within 100 units of the world origin (within 10 cm in mm: no capture rig):
+    then it is a metre file such as Pose2Sim's.
     """
     text, source = _read_text(path)
     try:
@@ -595,7 +599,19 @@ def load_toml_rig(path, *, unit: str | None = None) -> list[Camera]:
             cameras.append(camera.with_unit(convert_to) if convert_to else camera)
     if not cameras:
         raise CalibrationFileError(f"{source}: no camera tables found")
+    if metadata.get("unit") is None and unit is None and _looks_like_metres(cameras):
+        # Pose2Sim writes metres and says nothing: millimetres would make a 2 mm tall person.
+        cameras = [c.replace(unit="m") for c in cameras]
     return cameras
+
+
+# A TOML rig without a unit whose cameras are all this close to the world origin is in metres:
+# in millimetres they would sit within 10 cm of it, which no capture rig does.
+_METRES_IF_CENTRES_WITHIN = 100.0
+
+
+def _looks_like_metres(cameras: list[Camera]) -> bool:
+    return max(float(np.linalg.norm(c.center)) for c in cameras) < _METRES_IF_CENTRES_WITHIN
 
 
 def _toml_string(s: str) -> str:

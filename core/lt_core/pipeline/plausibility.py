@@ -247,5 +247,9 @@ def check_plausibility(
             f"implausible skeleton: its bones are {scale:.2g} times an adult's "
             f"(human: {HUMAN_SCALE[0]:g} to {HUMAN_SCALE[1]:g})"
         )
+        for factor, other in ((1e-3, "m"), (1e3, "mm")):
+            if other != unit and factor / 3.0 <= scale <= factor * 3.0:
+                # A thousand times off: the cameras' numbers are in the other unit.
+                reason += f"; are the cameras in {other}, not {unit}? (e.g. load_rig(path, unit='{other}'))"
         after_bones = np.zeros_like(after_bones)
     return PlausibilityResult(after_bones, rejected, scale, reason)
