@@ -66,6 +66,26 @@ def test_real_frames_match_the_reference(trial, reference, pipeline):
     assert "detector" in results[0].timings_ms and "detector" not in results[1].timings_ms
 
 
+def test_while_tracking_the_previous_skeleton_goes_to_the_swap_repair(trial, pipeline, monkeypatch):
+    cameras, frames = trial
+    priors = []
+    forward = pipeline.model.forward
+
+    def spy(*args, prior=None, **kwargs):
+        priors.append(None if prior is None else prior.clone())
+        return forward(*args, prior=prior, **kwargs)
+
+    monkeypatch.setattr(pipeline.model, "forward", spy)
+    pipeline.reset()
+    results = [pipeline.process(images, cameras, color_order="bgr") for images in frames[:2]]
+    assert [r.box_source for r in results] == ["coarse", "tracking"]
+    # The coarse frame (and its whole-frame pass) has none; the tracked one gets frame 0's joints
+    # in the cameras' world (mm), NaN where frame 0's joint was not valid.
+    assert all(p is None for p in priors[:-1]) and priors[-1] is not None
+    expected = np.where(results[0].valid[:, None], results[0].keypoints_3d, np.nan)
+    np.testing.assert_allclose(priors[-1][0].numpy(), expected, rtol=1e-6)
+
+
 def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
     """cam_01 shows, instead of the subject, another view's picture of a person pasted elsewhere:
     a person the other cameras cannot confirm. The subject comes from the other three views."""

@@ -87,3 +87,28 @@ def test_two_mirrored_views_of_five_are_both_found_and_no_other():
     fixed, _, swapped = fix_left_right_swaps(points, conf, proj, MIRROR)
     assert swapped.tolist() == [[True, False, False, True, False]]
     np.testing.assert_allclose(fixed.numpy(), truth.numpy())
+
+
+def test_the_previous_skeleton_judges_mirrored_views_even_with_two():
+    cams, skeleton = _cameras(4), _skeleton()
+    truth = _views(cams[:2], skeleton)[0]
+    points, conf, proj = _views(cams[:2], skeleton, swap=(1,))
+    # The person moved 3 cm since the previous frame, whose left wrist is unknown.
+    prior = torch.tensor(skeleton + 0.03)[None]
+    prior[0, JOINT_NAMES.index("left_wrist")] = float("nan")
+    fixed, _, swapped = fix_left_right_swaps(points, conf, proj, MIRROR, prior_points=prior)
+    assert swapped.tolist() == [[False, True]]  # two views alone could not tell (test above)
+    np.testing.assert_allclose(fixed.numpy(), truth.numpy())
+    # A prior that agrees with the views as read changes nothing.
+    assert not fix_left_right_swaps(truth, conf, proj, MIRROR, prior_points=prior)[2].any()
+    # With four views, the prior and the leave-one-out rounds together find both mirrored views.
+    points4, conf4, proj4 = _views(cams, skeleton, swap=(0, 2))
+    prior4 = torch.tensor(skeleton)[None]
+    _, _, swapped4 = fix_left_right_swaps(points4, conf4, proj4, MIRROR, prior_points=prior4)
+    assert swapped4.tolist() == [[True, False, True, False]]
+    # An unknown prior (all NaN) is no evidence: the views decide alone.
+    unknown = torch.full_like(prior4, float("nan"))
+    one, c1, p1 = _views(cams, skeleton, swap=(3,))
+    assert fix_left_right_swaps(one, c1, p1, MIRROR, prior_points=unknown)[2].tolist() == [
+        [False, False, False, True]
+    ]

@@ -294,6 +294,7 @@ def fix_left_right_swaps(
     mirror: Sequence[int],
     view_mask: torch.Tensor | None = None,
     *,
+    prior_points: torch.Tensor | None = None,
     min_confidence: float = 0.2,
     ratio: float = 0.5,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -306,7 +307,13 @@ def fix_left_right_swaps(
     joints as given (median over the lateral joints seen with ``min_confidence``). A swapped view
     also corrupts the others' leave-one-out estimates, so only the clearest candidate (lowest
     ratio) is mirrored per round and the rest judged again, until none is left. Needs 3 views (2
-    others to triangulate); with fewer nothing is changed.
+    others to triangulate); with fewer nothing is changed by this judge.
+
+    While tracking, ``prior_points`` (the previous frame's skeleton) is a second judge that the
+    views cannot corrupt: first every view whose mirrored joints are closer to the prior's
+    projection than ``ratio`` x its joints as given is mirrored (any number of views, also with
+    two), then the leave-one-out rounds judge the others. A reading right at the margin of one
+    judge is then decided by the other rather than by numerical noise.
 
     Args:
         points_2d: (B, V, J, 2) pixels in the images of ``proj``.
@@ -314,6 +321,7 @@ def fix_left_right_swaps(
         proj: (B, V, 3, 4).
         mirror: (J,) the index of each joint's mirror image (``lt_core.skeleton.MIRROR``).
         view_mask: (B, V) bool, False for views to leave out.
+        prior_points: (B, J, 3) world joints of the previous frame, NaN where unknown, or None.
 
     Returns:
         points_2d (B, V, J, 2) and confidences (B, V, J) with the swapped views' joints mirrored,
@@ -325,6 +333,11 @@ def fix_left_right_swaps(
     if view_mask is None:
         view_mask = torch.ones(B, V, dtype=torch.bool, device=points_2d.device)
     swapped = torch.zeros(B, V, dtype=torch.bool, device=points_2d.device)
+    if prior_points is not None:
+        seen = view_mask[..., None] & (confidences >= min_confidence) & torch.isfinite(points_2d).all(-1)
+        swapped = _prior_ratios(points_2d, seen, proj, prior_points, mirror_t, lateral) < ratio
+        points_2d = torch.where(swapped[..., None, None], points_2d[:, :, mirror_t], points_2d)
+        confidences = torch.where(swapped[..., None], confidences[:, :, mirror_t], confidences)
     if V < 3:
         return points_2d, confidences, swapped
     for _ in range(V - 2):  # each round mirrors at most one view per sample
@@ -338,6 +351,27 @@ def fix_left_right_swaps(
         points_2d = torch.where(chosen[..., None, None], points_2d[:, :, mirror_t], points_2d)
         confidences = torch.where(chosen[..., None], confidences[:, :, mirror_t], confidences)
     return points_2d, confidences, swapped
+
+
+def _ratio_of_errors(points_2d, uv, usable, mirror):
+    """(B, V): median error of the mirrored joints / of the joints as given, against ``uv``
+    (B, V, J, 2), over the ``usable`` (B, V, J) ones; inf with fewer than 4."""
+    nan = torch.full(usable.shape, float("nan"), dtype=uv.dtype, device=uv.device)
+    error = torch.where(usable, torch.linalg.vector_norm(points_2d - uv, dim=-1), nan)
+    error_mirrored = torch.where(usable, torch.linalg.vector_norm(points_2d[:, :, mirror] - uv, dim=-1), nan)
+    ratios = error_mirrored.nanmedian(dim=-1).values / error.nanmedian(dim=-1).values.clamp_min(1e-9)
+    return torch.where(usable.sum(-1) >= 4, ratios, torch.full_like(ratios, float("inf")))
+
+
+def _prior_ratios(points_2d, seen, proj, prior_points, mirror, lateral):
+    """(B, V) per view: the mirror ratio against the prior skeleton projected into it."""
+    known = torch.isfinite(prior_points).all(-1)  # (B, J)
+    X = torch.cat([torch.nan_to_num(prior_points), torch.ones_like(prior_points[..., :1])], dim=-1)
+    uvw = torch.einsum("bvij,bkj->bvki", proj, X)  # (B, V, J, 3)
+    in_front = uvw[..., 2] > 0
+    uv = uvw[..., :2] / torch.where(in_front, uvw[..., 2], torch.ones_like(uvw[..., 2]))[..., None]
+    usable = seen & seen[:, :, mirror] & lateral & (known & known[:, mirror])[:, None] & in_front
+    return _ratio_of_errors(points_2d, uv, usable & usable[:, :, mirror], mirror)
 
 
 def _mirror_ratios(points_2d, confidences, proj, mirror, lateral, view_mask, min_confidence):
@@ -355,8 +389,4 @@ def _mirror_ratios(points_2d, confidences, proj, mirror, lateral, view_mask, min
     uv = torch.einsum("bvij,bvkj->bvki", proj, X)
     uv = uv[..., :2] / uv[..., 2:]
     usable = held_out.valid & lateral & seen & seen[:, :, mirror]
-    nan = torch.full(usable.shape, float("nan"), dtype=uv.dtype, device=uv.device)
-    error = torch.where(usable, torch.linalg.vector_norm(points_2d - uv, dim=-1), nan)
-    error_mirrored = torch.where(usable, torch.linalg.vector_norm(points_2d[:, :, mirror] - uv, dim=-1), nan)
-    ratios = error_mirrored.nanmedian(dim=-1).values / error.nanmedian(dim=-1).values.clamp_min(1e-9)
-    return torch.where(usable.sum(-1) >= 4, ratios, torch.full_like(ratios, float("inf")))
+    return _ratio_of_errors(points_2d, uv, usable, mirror)

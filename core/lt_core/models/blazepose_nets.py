@@ -72,7 +72,8 @@ class BlazePoseNet(nn.Module):
 
     Before triangulating, a view whose 2D pose reads the person mirrored (BlazePose does in some
     side views: every left joint reported as the right one) is mirrored back when the other views
-    say so (``lt_core.geometry.fix_left_right_swaps``, 3 views or more).
+    say so (``lt_core.geometry.fix_left_right_swaps``, 3 views or more), or, while tracking,
+    when the previous frame's skeleton (``prior``) does.
 
     Args:
         landmarker: the converted landmark model (default: the file fetched at setup).
@@ -82,6 +83,7 @@ class BlazePoseNet(nn.Module):
     """
 
     uses_cube = False
+    uses_prior = True  # takes the previous frame's skeleton (``prior``) as a judge of mirrored views
 
     def __init__(
         self, landmarker: nn.Module | None = None, min_confidence: float = 0.2, fix_swaps: bool = True
@@ -119,10 +121,12 @@ class BlazePoseNet(nn.Module):
         view_mask: Tensor | None = None,
         cube_rotation: Tensor | None = None,
         generator: torch.Generator | None = None,
+        prior: Tensor | None = None,
     ) -> TriangulationOutput:
         """images (B, V, 3, 256, 256) RGB in [0, 1], proj_matrices (B, V, 3, 4) crop pixels,
         view_mask (B, V) bool or None; ``pelvis`` and ``cube_rotation`` are ignored (no cube),
-        ``generator`` seeds RANSAC's hypothesis sampling."""
+        ``generator`` seeds RANSAC's hypothesis sampling; ``prior`` (B, J, 3) the previous frame's
+        joints in the world of ``proj_matrices`` (NaN where unknown), while tracking."""
         if images.ndim != 5 or proj_matrices.shape != (*images.shape[:2], 3, 4):
             raise ValueError(
                 f"images must be (B, V, 3, H, W) with proj_matrices (B, V, 3, 4), got "
@@ -146,7 +150,13 @@ class BlazePoseNet(nn.Module):
             proj = proj_matrices.float()
             if self.fix_swaps:
                 keypoints_2d, confidences, swapped = fix_left_right_swaps(
-                    keypoints_2d, confidences, proj, MIRROR, view_mask, min_confidence=self.min_confidence
+                    keypoints_2d,
+                    confidences,
+                    proj,
+                    MIRROR,
+                    view_mask,
+                    prior_points=None if prior is None else prior.float(),
+                    min_confidence=self.min_confidence,
                 )
                 heatmaps = torch.where(swapped[..., None, None, None], heatmaps[:, :, self.mirror], heatmaps)
             points, valid, inliers = self._triangulate(keypoints_2d, proj, confidences, view_mask, generator)

@@ -297,12 +297,15 @@ class PosePipeline:
             if status[i] == ViewStatus.OK and not np.isfinite(view_boxes[i]).all():
                 status[i] = ViewStatus.NO_PERSON
         usable = [i for i in range(n) if status[i] == ViewStatus.OK]
-        pelvis = None
-        if box_source == "tracking" and self._previous is not None and self._previous.valid[PELVIS]:
-            pelvis = self._previous.keypoints_3d[PELVIS]
+        pelvis = prior = None
+        if box_source == "tracking" and self._previous is not None:
+            # The previous skeleton: the cube's centre, and a judge of views read mirrored.
+            prior = np.where(self._previous.valid[:, None], self._previous.keypoints_3d, np.nan)
+            if self._previous.valid[PELVIS]:
+                pelvis = self._previous.keypoints_3d[PELVIS]
 
         result = self._fine_pass(
-            rgb, cameras, view_boxes, view_rois, usable, status, color_order, pelvis, unit, timings
+            rgb, cameras, view_boxes, view_rois, usable, status, color_order, (pelvis, prior), unit, timings
         )
         result.box_source = box_source
         self._previous = result if self._trusted(result) else None
@@ -389,14 +392,17 @@ class PosePipeline:
             pose = self.model.detect_2d(images)
         return pose.keypoints_2d, pose.confidences
 
-    def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None):
+    def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None, prior=None):
         images = self._normalize(patches, color_order)
         proj_t = torch.as_tensor(proj, dtype=torch.float32, device=self.device)[None]
         pelvis_t = None
         if pelvis is not None:
             pelvis_t = torch.as_tensor(pelvis, dtype=torch.float32, device=self.device)[None]
+        extra = {}
+        if prior is not None and getattr(self.model, "uses_prior", False):
+            extra["prior"] = torch.as_tensor(prior, dtype=torch.float32, device=self.device)[None]
         with torch.inference_mode(), autocast(self.precision, self.device):
-            return self.model(images[None], proj_t, pelvis=pelvis_t)
+            return self.model(images[None], proj_t, pelvis=pelvis_t, **extra)
 
     def _crop_all(self, rgb, cameras, view_boxes, views, view_rois=None):
         """Crops of ``views`` (rotated ``view_rois`` when given, else the axis-aligned boxes)."""
@@ -435,8 +441,9 @@ class PosePipeline:
         return boxes
 
     def _fine_pass(
-        self, rgb, cameras, view_boxes, view_rois, usable, status, color_order, pelvis, unit, timings
+        self, rgb, cameras, view_boxes, view_rois, usable, status, color_order, previous, unit, timings
     ) -> PoseResult:
+        """``previous``: (pelvis, prior) of the tracked skeleton, or Nones (see ``process``)."""
         cfg = self.model_config
         n, j = len(cameras), cfg.num_joints
         kp2d_all = np.full((n, j, 2), np.nan)
@@ -466,7 +473,8 @@ class PosePipeline:
         proj = np.stack([c.projection_matrix for c in patch_cams])
         timings["crop"] = _ms(t0)
         t0 = time.perf_counter()
-        out = self._run_model(patches, proj, color_order, pelvis)
+        pelvis, prior = previous
+        out = self._run_model(patches, proj, color_order, pelvis, prior)
         timings["model"] = _ms(t0)
 
         t0 = time.perf_counter()
