@@ -297,15 +297,12 @@ class PosePipeline:
             if status[i] == ViewStatus.OK and not np.isfinite(view_boxes[i]).all():
                 status[i] = ViewStatus.NO_PERSON
         usable = [i for i in range(n) if status[i] == ViewStatus.OK]
-        pelvis = prior = None
+        prior = None
         if box_source == "tracking" and self._previous is not None:
-            # The previous skeleton: the cube's centre, and a judge of views read mirrored.
             prior = np.where(self._previous.valid[:, None], self._previous.keypoints_3d, np.nan)
-            if self._previous.valid[PELVIS]:
-                pelvis = self._previous.keypoints_3d[PELVIS]
 
         result = self._fine_pass(
-            rgb, cameras, view_boxes, view_rois, usable, status, color_order, (pelvis, prior), unit, timings
+            rgb, cameras, view_boxes, view_rois, usable, status, color_order, prior, unit, timings
         )
         result.box_source = box_source
         self._previous = result if self._trusted(result) else None
@@ -441,9 +438,10 @@ class PosePipeline:
         return boxes
 
     def _fine_pass(
-        self, rgb, cameras, view_boxes, view_rois, usable, status, color_order, previous, unit, timings
+        self, rgb, cameras, view_boxes, view_rois, usable, status, color_order, prior, unit, timings
     ) -> PoseResult:
-        """``previous``: (pelvis, prior) of the tracked skeleton, or Nones (see ``process``)."""
+        """``prior``: the tracked skeleton (J, 3), NaN where it was invalid, or None: its pelvis
+        centres the cube, all of it judges views read mirrored."""
         cfg = self.model_config
         n, j = len(cameras), cfg.num_joints
         kp2d_all = np.full((n, j, 2), np.nan)
@@ -473,7 +471,7 @@ class PosePipeline:
         proj = np.stack([c.projection_matrix for c in patch_cams])
         timings["crop"] = _ms(t0)
         t0 = time.perf_counter()
-        pelvis, prior = previous
+        pelvis = prior[PELVIS] if prior is not None and np.isfinite(prior[PELVIS]).all() else None
         out = self._run_model(patches, proj, color_order, pelvis, prior)
         timings["model"] = _ms(t0)
 
