@@ -186,12 +186,12 @@ def test_fused_epilogues_match_the_plain_ops_and_keep_the_weights(name):
     fused = loader(_path(name))
     plain = load_tflite(_path(name), input_scale=scale, input_offset=offset, fuse=False)
     nodes = [n for n in fused.net.graph.nodes if n.op == "call_function" and n.target is _fused_conv]
-    unary = [n.args[7] for n in nodes]
-    residual = [n for n in nodes if n.args[9] is not None]
+    activations = [n.args[7] for n in nodes]
+    residual = [n for n in nodes if n.args[8] is not None]
     assert len(nodes) == sum(1 for n in plain.net.graph.nodes if n.op == "call_module" and "conv" in n.target)
-    assert unary.count("hardtanh") > 10 and len(residual) > 5, (unary, len(residual))
+    assert activations.count("RELU6") > 10 and len(residual) > 5, (activations, len(residual))
     # No activation left on a convolution that took none: each went into its convolution's call.
-    alone = {n for n in nodes if n.args[7] == "none" and n.args[9] is None}
+    alone = {n for n in nodes if not n.args[7] and n.args[8] is None}
     relu6 = torch.nn.functional.relu6
     assert not any(n.target is relu6 and n.args[0] in alone for n in fused.net.graph.nodes)
     assert list(fused.state_dict()) == list(plain.state_dict())

@@ -430,6 +430,10 @@ def _relu_n1_to_1(x: Tensor) -> Tensor:
     return x.clamp_(-1.0, 1.0)
 
 
+# TFLite's fused activations (in-place where the graph owns the tensor).
+_ACTIVATION_FNS = {"RELU": F.relu_, "RELU6": F.relu6, "RELU_N1_TO_1": _relu_n1_to_1, "TANH": torch.tanh_}
+
+
 def _same_pads(size: int, k: int, s: int, d: int) -> tuple[int, int]:
     out = -(-size // s)
     total = max((out - 1) * s + (k - 1) * d + 1 - size, 0)
@@ -551,7 +555,7 @@ class _Builder:
     def activation(self, op: OpInfo, node: fx.Node, act: str) -> fx.Node:
         if act == "NONE":
             return node
-        fn = {"RELU": F.relu_, "RELU6": F.relu6, "RELU_N1_TO_1": _relu_n1_to_1, "TANH": torch.tanh_}.get(act)
+        fn = _ACTIVATION_FNS.get(act)
         if fn is None:
             raise self.err(op, f"fused activation {act}")
         if fn is F.relu6:
@@ -841,13 +845,15 @@ def _finish_outputs(gm: fx.GraphModule, graph: TFLiteGraph) -> None:
 # landmark model's time on a 2-core CPU, with the bias copy of each GEMM). oneDNN's post-ops run
 # them inside the convolution (``torch.ops.mkldnn._convolution_pointwise``, what inductor emits for
 # CPU); elsewhere (CUDA, autocast, autograd) the same node runs the plain ops.
-_UNARY_ATTRS = {  # graph activation -> oneDNN post-op and its scalars
-    F.relu6: ("hardtanh", [0.0, 6.0]),
-    F.relu_: ("relu", []),
-    _relu_n1_to_1: ("hardtanh", [-1.0, 1.0]),
-    torch.tanh_: ("tanh", []),
+# Each fused activation (by its TFLite name: fx writes names, not functions, into the code it
+# generates) as a oneDNN post-op and its scalars.
+_POST_OPS = {
+    "RELU": ("relu", []),
+    "RELU6": ("hardtanh", [0.0, 6.0]),
+    "RELU_N1_TO_1": ("hardtanh", [-1.0, 1.0]),
+    "TANH": ("tanh", []),
 }
-_UNARY_PLAIN = {"none": lambda y: y, "relu": F.relu_, "tanh": torch.tanh_}
+_ACTIVATION_NAMES = {fn: name for name, fn in _ACTIVATION_FNS.items()}
 
 
 def _onednn_usable(x: Tensor, weight: Tensor) -> bool:
@@ -868,30 +874,28 @@ def _fused_conv(
     stride: list[int],
     dilation: list[int],
     groups: int,
-    unary: str,
-    scalars: list[float],
+    activation: str = "",
     other: Tensor | None = None,
 ) -> Tensor:
-    """``act(conv2d(x) + bias)``, or ``conv2d(x) + bias + other`` (``unary`` "none") for a
-    residual: one oneDNN call on CPU in fp32, the plain ops elsewhere. ``weight`` OIHW, or
-    (O, I) for a 1x1 convolution (``_PointwiseConv``'s)."""
+    """``activation(conv2d(x) + bias)``, or ``conv2d(x) + bias + other`` for a residual: one
+    oneDNN call on CPU in fp32, the plain ops elsewhere. ``weight`` OIHW, or (O, I) for a 1x1
+    convolution (``_PointwiseConv``'s); ``activation`` a TFLite activation name, "" for none."""
     w = weight if weight.dim() == 4 else weight[:, :, None, None]
     b = None if bias is None else bias.reshape(-1)
     if _onednn_usable(x, w):
-        if other is None:
-            algorithm = "" if unary != "none" else None
-            return torch.ops.mkldnn._convolution_pointwise(
-                x, w, b, padding, stride, dilation, groups, unary, scalars, algorithm
+        if other is not None:
+            return torch.ops.mkldnn._convolution_pointwise.binary(
+                x, other, w, b, padding, stride, dilation, groups, "add", None, None, [], None
             )
-        return torch.ops.mkldnn._convolution_pointwise.binary(
-            x, other, w, b, padding, stride, dilation, groups, "add", None, None, [], None
+        attr, scalars = _POST_OPS[activation] if activation else ("none", [])
+        algorithm = "" if activation else None
+        return torch.ops.mkldnn._convolution_pointwise(
+            x, w, b, padding, stride, dilation, groups, attr, scalars, algorithm
         )
     y = F.conv2d(x, w, b, stride, padding, dilation, groups)
     if other is not None:
         return y + other
-    if unary == "hardtanh":
-        return y.clamp_(*scalars)
-    return _UNARY_PLAIN[unary](y)
+    return _ACTIVATION_FNS[activation](y) if activation else y
 
 
 def _conv_geometry(mod: nn.Module) -> tuple[list[int], list[int], list[int], int] | None:
@@ -914,14 +918,15 @@ def fuse_conv_epilogues(gm: fx.GraphModule, example: Tensor) -> dict[str, int]:
     g = gm.graph
     counts = {"activation": 0, "residual": 0, "alone": 0}
     for node in list(g.nodes):
-        geometry = _conv_geometry(gm.get_submodule(node.target)) if node.op == "call_module" else None
+        mod = gm.get_submodule(node.target) if node.op == "call_module" else None
+        geometry = _conv_geometry(mod) if mod is not None else None
         if geometry is None:
             continue
         users = list(node.users)
         use = users[0] if len(users) == 1 else None
-        unary, scalars, other, absorbed = "none", [], None, None
-        if use is not None and use.op == "call_function" and use.target in _UNARY_ATTRS:
-            (unary, scalars), absorbed = _UNARY_ATTRS[use.target], use
+        activation, other, absorbed = "", None, None
+        if use is not None and use.op == "call_function" and use.target in _ACTIVATION_NAMES:
+            activation, absorbed = _ACTIVATION_NAMES[use.target], use
         elif use is not None and use.op == "call_function" and use.target is operator.add:
             candidate = use.args[1] if use.args[0] is node else use.args[0]
             same = (
@@ -932,18 +937,15 @@ def fuse_conv_epilogues(gm: fx.GraphModule, example: Tensor) -> dict[str, int]:
             )
             if same:
                 other, absorbed = candidate, use
-        mod = gm.get_submodule(node.target)
         with g.inserting_before(absorbed or node):
             weight = g.get_attr(f"{node.target}.weight")
             bias = g.get_attr(f"{node.target}.bias") if mod.bias is not None else None
-            fused = g.call_function(
-                _fused_conv, (node.args[0], weight, bias, *geometry, unary, scalars, other)
-            )
+            fused = g.call_function(_fused_conv, (node.args[0], weight, bias, *geometry, activation, other))
         (absorbed or node).replace_all_uses_with(fused)
         if absorbed is not None:
             g.erase_node(absorbed)
         g.erase_node(node)
-        counts["activation" if unary != "none" else "residual" if other is not None else "alone"] += 1
+        counts["activation" if activation else "residual" if other is not None else "alone"] += 1
     g.lint()
     gm.recompile()
     return counts

@@ -305,21 +305,6 @@ class Inputs:
 # --- the run ---------------------------------------------------------------------------------------
 
 
-def proc_status(pid: int) -> dict[str, float]:
-    """VmRSS, RssAnon, RssFile, RssShmem (MB) and Threads of a process; {} once it is gone."""
-    out = {}
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key in ("VmRSS", "RssAnon", "RssFile", "RssShmem", "VmHWM"):
-                out[key] = int(value.split()[0]) / 1024.0
-            elif key == "Threads":
-                out[key] = int(value)
-    except OSError:
-        pass
-    return out
-
-
 def smaps_breakdown(pid: int) -> dict[str, float]:
     """Resident MB by kind of mapping: heap (the main malloc arena), anonymous (thread arenas,
     large malloc blocks, stacks, torch), shm (Fast DDS segments), file (libraries, models)."""
@@ -502,7 +487,7 @@ def run_pass(args, footage: Footage, transport: str, run_dir: Path) -> PassResul
                     raise demo.DemoError(f"the node exited with code {proc.proc.returncode}:\n{proc.tail()}")
                 now = time.monotonic()
                 if now >= next_sample:
-                    sample = proc_status(proc.pid)
+                    sample = demo.proc_status(proc.pid)
                     result.samples.append({"t": round(now - t0, 2), "phase": name, **sample})
                     next_sample = now + args.sample_period
                 if now < next_tick:

@@ -47,7 +47,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, RegionOfInterest
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from learnable_triangulation.set_processor import View
+from learnable_triangulation.set_processor import View, size_mismatch
 from lt_core.camera.model import Camera, CameraError
 from lt_core.pipeline import ViewStatus
 from lt_core.skeleton import BONES
@@ -414,12 +414,8 @@ def decode_views(
                 views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(exc), camera=camera)
                 continue
             if width > camera.width or height > camera.height:
-                views[i] = View.unusable(
-                    ViewStatus.BAD_CALIBRATION,
-                    f"image is {width}x{height} but camera_info says {camera.width}x{camera.height} "
-                    "(not decoded)",
-                    camera=camera,
-                )
+                reason = f"{size_mismatch(width, height, camera)} (not decoded)"
+                views[i] = View.unusable(ViewStatus.BAD_CALIBRATION, reason, camera=camera)
             else:
                 wanted.append(i)
     for i, out in zip(wanted, decode_images([msgs[i] for i in wanted], pool)):

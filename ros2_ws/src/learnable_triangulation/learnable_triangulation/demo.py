@@ -126,15 +126,25 @@ class ManagedProcess:
             return ""
 
 
-def rss_mb(pid: int) -> float:
-    """Resident memory of a process (Linux /proc), NaN where unavailable."""
+def proc_status(pid: int) -> dict[str, float]:
+    """VmRSS, VmHWM, RssAnon, RssFile, RssShmem (MB) and Threads of a process (Linux /proc);
+    {} once it is gone."""
+    out = {}
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
+            key, _, value = line.partition(":")
+            if key in ("VmRSS", "RssAnon", "RssFile", "RssShmem", "VmHWM"):
+                out[key] = int(value.split()[0]) / 1024.0
+            elif key == "Threads":
+                out[key] = int(value)
     except OSError:
         pass
-    return float("nan")
+    return out
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory of a process (Linux /proc), NaN where unavailable."""
+    return proc_status(pid).get("VmRSS", float("nan"))
 
 
 class DemoError(RuntimeError):

@@ -1,18 +1,17 @@
 """Freed image memory goes back to the system after input that changed shape (glibc only).
 
-Why: the node's caches are bounded by design (one calibration, one undistortion map pair and one
-stamp history per configured camera; bounded synchroniser queues; one set in hand-over), yet with
-raw ``Image`` input of many sizes glibc's heap kept ~250 MB more after the input returned to normal
-(``bench_memory``: main heap 177 -> 384 MB). glibc raises its mmap threshold to the largest
-buffer freed so far (up to 32 MB), so later multi-megabyte image buffers come from the heap, where
-small long-lived objects allocated between them keep the freed pages from being returned. Fixing
-the threshold instead (``MALLOC_MMAP_THRESHOLD_``) moved the growth into the thread arenas and
-halved the node's rate (every large buffer paid fresh page faults). ``malloc_trim(0)`` returns
-the free pages of every arena, also inside the heap, without changing how memory is allocated; it
-costs a walk of the free lists, so it runs at most once per ``min_interval_s``, only while sets
-differ from the ones before (other image sizes, a view gone bad), and once more when they have
-been steady for ``min_interval_s`` (buffers still queued at the change are freed by then):
-steady valid input never pays it.
+Why: varied image sizes leave freed multi-megabyte buffers inside glibc's heaps (glibc raises
+its mmap threshold to the largest buffer freed, up to 32 MB, so later image buffers come from the
+heap, where small long-lived objects between them keep the freed pages resident). The bigger
+plateau was live memory, Fast DDS's reader payloads (fixed in ``config/fastdds_profile.xml``);
+after that fix ``bench_memory`` showed the main heap at 185 MB at the end of the varied input and
+136 MB once valid input had settled and this trim had run. Fixing the threshold instead
+(``MALLOC_MMAP_THRESHOLD_``) only moved memory into mappings and halved the node's rate.
+``malloc_trim(0)`` returns the free pages of every arena without changing how memory is
+allocated; it costs a walk of the free lists, so it runs at most once per ``min_interval_s``,
+only while sets differ from the ones before (other image sizes, a view gone bad), and once more
+when they have been steady for ``min_interval_s`` (buffers still queued at the change are freed
+by then): steady valid input never pays it.
 
 Where the C library has no ``malloc_trim`` (musl, macOS) the trimmer does nothing.
 """
@@ -49,7 +48,6 @@ class HeapTrimmer:
         self._pending = False
         self._last_change = self._last_trim = -float("inf")
         self.trims = 0  # how often it trimmed
-        self.trim_ms = 0.0  # the time those trims took, ms
 
     @property
     def available(self) -> bool:
@@ -65,9 +63,7 @@ class HeapTrimmer:
         now = time.monotonic() if now is None else now
         if not self._pending or self._trim is None or now - self._last_trim < self.min_interval_s:
             return False
-        start = time.perf_counter()
         self._trim()
-        self.trim_ms += (time.perf_counter() - start) * 1000.0
         self._last_trim, self.trims = now, self.trims + 1
         # Steady since long enough: this was the last trim until the input changes again.
         self._pending = now - self._last_change < self.min_interval_s

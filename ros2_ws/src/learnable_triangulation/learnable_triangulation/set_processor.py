@@ -41,6 +41,11 @@ from lt_core.units import unit_scale
 COLOR_ORDERS = ("rgb", "bgr", "mono")
 
 
+def size_mismatch(width: int, height: int, camera: Camera) -> str:
+    """What is wrong with an image of ``width`` x ``height`` for ``camera`` (another size)."""
+    return f"image is {width}x{height} but camera_info says {camera.width}x{camera.height}"
+
+
 @dataclass(frozen=True)
 class View:
     """One camera's part of a set.
@@ -235,7 +240,7 @@ class SetProcessor:
                 status, problem = view.status, view.reason
             elif status == ViewStatus.BAD_CALIBRATION and view.camera is not None:
                 h, w = view.image.shape[:2]
-                problem = f"image is {w}x{h} but camera_info says {view.camera.width}x{view.camera.height}"
+                problem = size_mismatch(w, h, view.camera)
             elif status == ViewStatus.BAD_IMAGE:
                 image = view.image
                 problem = f"image of shape {image.shape} and type {image.dtype} is not 8-bit grey or colour"
