@@ -164,6 +164,38 @@ def test_batch_of_different_crops(litert, modules):
     _check_close(out, ref, FP32_RTOL, "landmarks, batch 3", FP32_RTOL_PER_OUTPUT["pose_landmark_full"])
 
 
+def test_selected_outputs_only_build_what_feeds_them(litert, modules):
+    """The 2D stage's outputs alone: the same values as the whole graph's (and LiteRT's), without
+    the segmentation decoder's operators and weights; asking for an output the graph lacks is an
+    error naming the outputs it has."""
+    from lt_core.models.blazepose import LANDMARK_OUTPUTS, TWO_D_STAGE_OUTPUTS
+
+    whole = modules["pose_landmark_full"]
+    part = load_pose_landmarker(_path("pose_landmark_full"), outputs=TWO_D_STAGE_OUTPUTS)
+    names = [LANDMARK_OUTPUTS[k] for k in TWO_D_STAGE_OUTPUTS]
+    assert part.output_names == tuple(names) == ("Identity", "Identity_1", "Identity_3")
+    assert set(part.output_shapes) == set(names)
+    n_params = [sum(p.numel() for p in m.parameters()) for m in (part, whole)]
+    n_nodes = [len(m.net.graph.nodes) for m in (part, whole)]
+    assert n_params[0] < n_params[1] and n_nodes[0] < 0.9 * n_nodes[1], (n_params, n_nodes)
+    x = np.concatenate([_inputs("figure", 256, 2), _inputs("random", 256)])
+    xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
+    with torch.inference_mode():
+        a, b = part(xt), whole(xt)
+    assert list(a) == names and all(torch.equal(a[k], b[k]) for k in a)
+    ref = _run_litert(litert, _path("pose_landmark_full"), x)
+    _check_close(a, {k: ref[k] for k in a}, FP32_RTOL, "landmarks, 2D stage outputs")
+    with pytest.raises(ValueError, match=r"segmentaton.*some of \['landmarks'"):
+        load_pose_landmarker(_path("pose_landmark_full"), outputs=("landmarks", "segmentaton"))
+    graph = read_tflite(_path("pose_landmark_full"))
+    with pytest.raises(ValueError, match=r"\['Identity_9'\] must be some of the graph's outputs \['Ident"):
+        build_tflite_module(graph, outputs=["Identity_9"])
+    with pytest.raises(ValueError, match="must be some"):
+        build_tflite_module(graph, outputs=[])
+    with pytest.raises(TypeError, match="string"):
+        build_tflite_module(graph, outputs="Identity")
+
+
 def test_contiguous_memory_format_same_outputs(modules):
     from lt_core.models.blazepose import load_pose_detector
 
@@ -204,6 +236,36 @@ def test_fused_epilogues_match_the_plain_ops_and_keep_the_weights(name):
     fallback = fused(xg)
     _check_close({k: v.detach() for k, v in fallback.items()}, {k: v[:1].numpy() for k, v in b.items()},
                  FP32_RTOL, f"{name} fallback", per_output)  # fmt: skip
+
+
+def test_packed_weights_follow_the_parameters_and_the_input_shape():
+    """The fused convolutions keep their weights in oneDNN's layout between calls; changing a
+    parameter in place, loading a state_dict or another batch size must not serve stale weights."""
+    from lt_core.models.tflite import _PACKED_WEIGHTS, load_tflite
+
+    path = _path("pose_detection")
+    fused = load_pose_detector(path)
+    plain = load_tflite(path, input_scale=2.0, input_offset=-1.0, fuse=False)
+    x = torch.from_numpy(_inputs("figure", 224, batch=2)).permute(0, 3, 1, 2)
+
+    def check(what, xs=x):
+        with torch.inference_mode():
+            a, b = fused(xs), plain(xs)
+        _check_close(a, {k: v.numpy() for k, v in b.items()}, FP32_RTOL, what)
+
+    check("first call")
+    assert sum(1 for p in fused.parameters() if p in _PACKED_WEIGHTS) > 10
+    check("batch 1", x[:1])
+    filters = [n for n, p in fused.named_parameters() if n.endswith("weight") and p.shape[0] > 16]
+    with torch.no_grad():
+        for m in (fused, plain):
+            for name in filters[:3]:
+                m.get_parameter(name).mul_(-1.5)
+    check("filters changed in place")
+    state = {k: torch.flip(v, [0]) if k in filters else v.clone() for k, v in plain.state_dict().items()}
+    for m in (fused, plain):
+        m.load_state_dict(state)
+    check("a state_dict loaded")
 
 
 def _truncated_graph(graph, n_ops: int):

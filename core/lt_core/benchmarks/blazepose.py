@@ -1,11 +1,12 @@
 """BlazePose models, torch conversion vs the TFLite interpreter (``python -m lt_core.benchmarks.blazepose``).
 
 Times the landmark model (batch 1 and 4: one crop per view) and the detector (batch 1) on the
-same random [0, 1] inputs, torch (fp32: the default, channels_last memory with each convolution's
-activation or residual add fused into its oneDNN call; not fused; NCHW) and LiteRT (XNNPACK, which
-runs batch 1 graphs: batch 4 is four invocations), both with ``--threads`` threads. Prints a
-Markdown table of the median and the minimum wall-clock time per call, and the load average
-(the figures are only comparable on a quiet machine). Needs ``ai-edge-litert``
+same random [0, 1] inputs, torch (fp32, channels_last memory, each convolution's activation or
+residual add fused into its oneDNN call: the 2D stage's module, which builds only the outputs the
+pipeline reads, then the whole graph; the whole graph not fused; NCHW) and LiteRT (XNNPACK, the
+whole graph, which it runs at batch 1: batch 4 is four invocations), both with ``--threads``
+threads. Prints a Markdown table of the median and the minimum wall-clock time per call, and the
+load average (the figures are only comparable on a quiet machine). Needs ``ai-edge-litert``
 (tools/requirements-dev.txt) for the LiteRT column.
 """
 
@@ -19,7 +20,12 @@ import time
 import numpy as np
 import torch
 
-from lt_core.models.blazepose import blazepose_weights_path, load_pose_detector, load_pose_landmarker
+from lt_core.models.blazepose import (
+    TWO_D_STAGE_OUTPUTS,
+    blazepose_weights_path,
+    load_pose_detector,
+    load_pose_landmarker,
+)
 
 
 def _time(fn, repeats: int, warmup: int = 3) -> tuple[float, float]:
@@ -60,37 +66,44 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
+    landmark = ("landmark (pose_landmark_full)", "pose_landmark_full", load_pose_landmarker, 256)
+    # The 2D stage's outputs (None: the detector's, all of them) for its first column.
     cases = [
-        ("landmark (pose_landmark_full)", "pose_landmark_full", load_pose_landmarker, 256, 1, 1.0, 0.0),
-        ("landmark (pose_landmark_full)", "pose_landmark_full", load_pose_landmarker, 256, 4, 1.0, 0.0),
-        ("detector (pose_detection)", "pose_detection", load_pose_detector, 224, 1, 2.0, -1.0),
+        (*landmark, 1, 1.0, 0.0, TWO_D_STAGE_OUTPUTS),
+        (*landmark, 4, 1.0, 0.0, TWO_D_STAGE_OUTPUTS),
+        ("detector (pose_detection)", "pose_detection", load_pose_detector, 224, 1, 2.0, -1.0, None),
     ]
     modules = {}
     print(
         f"threads {args.threads}, torch {torch.__version__}, load average {os.getloadavg()[0]:.1f} (1 min)\n"
     )
-    variants = (  # the default first: channels_last memory, epilogues fused into oneDNN calls
-        ("torch (default)", torch.channels_last, True),
-        ("torch, not fused", torch.channels_last, False),
-        ("torch NCHW, not fused", torch.contiguous_format, False),
+    variants = (  # (label, channels_last memory, fused epilogues, the 2D stage's outputs only)
+        ("torch, 2D stage", torch.channels_last, True, True),
+        ("torch, whole graph", torch.channels_last, True, False),
+        ("torch, whole, not fused", torch.channels_last, False, False),
+        ("torch NCHW, whole, not fused", torch.contiguous_format, False, False),
     )
     columns = " | ".join(v[0] for v in variants)
-    print(f"| model | batch | LiteRT ms (median / min) | {columns} | default / LiteRT |")
-    print("|---|---|---|---|---|---|---|")
-    for label, name, loader, size, batch, scale, offset in cases:
+    print(f"| model | batch | LiteRT ms (median / min) | {columns} | 2D stage / LiteRT | whole / LiteRT |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, name, loader, size, batch, scale, offset, stage_outputs in cases:
         x = rng.random((batch, size, size, 3), dtype=np.float32)
         lite = _litert_runner(blazepose_weights_path(name), args.threads, x * scale + offset)
         lite_t = _time(lite, args.repeats) if lite else None
         xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
         row = []
-        for _, fmt, fuse in variants:
-            m = modules.setdefault((name, fmt, fuse), loader(memory_format=fmt, fuse=fuse))
+        for _, fmt, fuse, stage in variants:
+            outputs = stage_outputs if stage else None
+            key = (name, fmt, fuse, outputs)
+            m = modules.setdefault(
+                key, loader(memory_format=fmt, fuse=fuse, **({"outputs": outputs} if outputs else {}))
+            )
             with torch.inference_mode():
                 row.append(_time(lambda m=m, xt=xt: m(xt), args.repeats))
         lite_s = f"{lite_t[0]:.1f} / {lite_t[1]:.1f}" if lite_t else "n/a"
-        ratio = f"{row[0][0] / lite_t[0]:.2f}" if lite_t else "n/a"
+        ratios = " | ".join(f"{row[i][0] / lite_t[0]:.2f}" if lite_t else "n/a" for i in (0, 1))
         cells = " | ".join(f"{r[0]:.1f} / {r[1]:.1f}" for r in row)
-        print(f"| {label} | {batch} | {lite_s} | {cells} | {ratio} |")
+        print(f"| {label} | {batch} | {lite_s} | {cells} | {ratios} |")
     print(f"\nload average after: {os.getloadavg()[0]:.1f}")
 
 

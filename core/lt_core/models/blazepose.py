@@ -13,6 +13,8 @@ any batch size, and return a dict keyed by the TFLite output tensor names (alias
   presence) in crop pixels (visibility / presence are logits); ``Identity_1`` (B, 1): pose flag
   (a probability); ``Identity_2`` (B, 1, 256, 256): segmentation logits; ``Identity_3``
   (B, 39, 64, 64): heatmaps; ``Identity_4`` (B, 117): 39 world landmarks (x, y, z), metres.
+  ``outputs=`` (aliases) builds only those: the 2D stage's ``TWO_D_STAGE_OUTPUTS`` leave out the
+  segmentation decoder (full resolution, 40% of the model's time on CPU) and the world landmarks.
 
 Anchors, decoding, NMS and crops are not here (see ``lt_core.pose2d``).
 """
@@ -20,6 +22,7 @@ Anchors, decoding, NMS and crops are not here (see ``lt_core.pose2d``).
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -30,6 +33,7 @@ __all__ = [
     "BLAZEPOSE_FILES",
     "DETECTOR_OUTPUTS",
     "LANDMARK_OUTPUTS",
+    "TWO_D_STAGE_OUTPUTS",
     "MEDIAPIPE_VERSION",
     "blazepose_weights_path",
     "load_pose_detector",
@@ -56,6 +60,8 @@ LANDMARK_OUTPUTS = {
     "heatmaps": "Identity_3",
     "world_landmarks": "Identity_4",
 }
+# What the 2D stage reads (lt_core.models.blazepose_nets): joints, heatmaps, the pose flag.
+TWO_D_STAGE_OUTPUTS = ("landmarks", "pose_flag", "heatmaps")
 _DATA_DIR = Path(__file__).resolve().parent.parent / "data" / "blazepose"
 
 
@@ -104,7 +110,13 @@ def load_pose_landmarker(
     *,
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
+    outputs: Sequence[str] | None = None,
 ) -> TFLiteModule:
-    """BlazePose GHUM landmarks (full): (B, 3, 256, 256) RGB crops in [0, 1] -> the five outputs."""
+    """BlazePose GHUM landmarks (full): (B, 3, 256, 256) RGB crops in [0, 1] -> the five outputs,
+    or those of ``outputs`` (keys of ``LANDMARK_OUTPUTS``; the dict stays keyed by tensor name)."""
     path = path or blazepose_weights_path("pose_landmark_full")
-    return load_tflite(path, memory_format=memory_format, fuse=fuse)
+    if outputs is not None:
+        if isinstance(outputs, str) or not set(outputs) <= set(LANDMARK_OUTPUTS):
+            raise ValueError(f"outputs {outputs!r} must be some of {list(LANDMARK_OUTPUTS)}")
+        outputs = [LANDMARK_OUTPUTS[k] for k in outputs]
+    return load_tflite(path, memory_format=memory_format, fuse=fuse, outputs=outputs)

@@ -36,7 +36,7 @@ from ..pose2d.joints import blazepose_to_h36m
 from ..pose2d.landmarks import NUM_BODY_LANDMARKS, decode_landmarks, refine_landmarks_from_heatmap
 from ..pose2d.roi import LANDMARK_INPUT_SIZE
 from ..skeleton import MIRROR, NUM_JOINTS, PELVIS
-from .blazepose import LANDMARK_OUTPUTS, load_pose_landmarker
+from .blazepose import LANDMARK_OUTPUTS, TWO_D_STAGE_OUTPUTS, load_pose_landmarker
 from .triangulation_nets import TriangulationOutput
 
 __all__ = [
@@ -76,7 +76,8 @@ class BlazePoseNet(nn.Module):
     when the previous frame's skeleton (``prior``) does.
 
     Args:
-        landmarker: the converted landmark model (default: the file fetched at setup).
+        landmarker: the converted landmark model (default: the file fetched at setup, built with
+            only the ``TWO_D_STAGE_OUTPUTS`` this net reads).
         min_confidence: views whose joint confidence is below this take no part in that joint
             (a joint BlazePose calls occluded would only pull the triangulation).
         fix_swaps: repair mirrored views (off: the plain BlazePose + DLT baseline).
@@ -89,7 +90,9 @@ class BlazePoseNet(nn.Module):
         self, landmarker: nn.Module | None = None, min_confidence: float = 0.2, fix_swaps: bool = True
     ):
         super().__init__()
-        self.landmarker = landmarker if landmarker is not None else load_pose_landmarker()
+        if landmarker is None:  # only the outputs read here: no segmentation decoder
+            landmarker = load_pose_landmarker(outputs=TWO_D_STAGE_OUTPUTS)
+        self.landmarker = landmarker
         self.min_confidence = float(min_confidence)
         self.fix_swaps = bool(fix_swaps)
         self.register_buffer("mirror", torch.as_tensor(MIRROR), persistent=False)

@@ -6,7 +6,9 @@ accessors; no TFLite runtime) and builds an equivalent :class:`TFLiteModule`:
 - input: one float tensor, **NCHW** ``(B, C, H, W)``, any batch size, the graph's H, W, C; it is
   mapped once to the graph's value range with ``input_scale * x + input_offset`` (identity unless
   given), e.g. images in [0, 1] to a detector that wants [-1, 1];
-- output: a dict keyed by the TFLite output tensor names, every graph output in the graph's order;
+- output: a dict keyed by the TFLite output tensor names, every graph output in the graph's order
+  (or those named in ``outputs=``: the operators that feed only the others are left out, e.g.
+  the landmark model's full-resolution segmentation decoder, 40% of its time);
   4D outputs are NCHW (the graph's NHWC ``(1, H, W, C)`` -> ``(B, C, H, W)``), others keep the
   graph's shape with the batch dimension free.
 
@@ -37,7 +39,7 @@ import hashlib
 import math
 import operator
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +47,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, fx, nn
+from torch.utils.weak import WeakIdKeyDictionary
 
 __all__ = [
     "TFLiteError",
@@ -825,16 +828,36 @@ class _Builder:
         self._set(op, self.fx.call_function(_depth_to_space, (self.value(op, op.inputs[0]), bs)))
 
 
-def _finish_outputs(gm: fx.GraphModule, graph: TFLiteGraph) -> None:
-    """4D outputs: the internal NCHW tensors, made contiguous (not left as channels_last views)."""
+def _output_tensors(graph: TFLiteGraph, names) -> list[int]:
+    """The graph's output tensor indices named in ``names`` (None: all), in the graph's order."""
+    available = [graph.tensors[k].name for k in graph.outputs]
+    if names is None:
+        return list(graph.outputs)
+    if isinstance(names, str):
+        raise TypeError(f"outputs must be a sequence of output names, got the string {names!r}")
+    unknown = [n for n in names if n not in available]
+    if unknown or not names:
+        raise ValueError(
+            f"{Path(graph.path).name}: outputs {list(names)} must be some of the graph's outputs {available}"
+        )
+    return [k for k in graph.outputs if graph.tensors[k].name in set(names)]
+
+
+def _finish_outputs(gm: fx.GraphModule, graph: TFLiteGraph, outputs: list[int]) -> None:
+    """Keep only ``outputs`` (tensor indices), dropping the operators that fed only the others;
+    4D outputs: the internal NCHW tensors, made contiguous (not left as channels_last views)."""
     out_node = next(n for n in gm.graph.nodes if n.op == "output")
-    outs = dict(out_node.args[0])
+    every = dict(out_node.args[0])
+    outs = {}
     with gm.graph.inserting_before(out_node):
-        for k in graph.outputs:
+        for k in outputs:
             t = graph.tensors[k]
+            outs[t.name] = every[t.name]
             if len(t.shape) == 4:
                 outs[t.name] = gm.graph.call_method("contiguous", (outs[t.name],))
     out_node.args = (outs,)
+    gm.graph.eliminate_dead_code()
+    gm.delete_all_unused_submodules()
     gm.recompile()
 
 
@@ -866,6 +889,33 @@ def _onednn_usable(x: Tensor, weight: Tensor) -> bool:
     )
 
 
+# Each weight in the blocked layout oneDNN's convolution wants for the last input shape it met:
+# unpacked, every call reorders every filter (a tenth of the landmark model's time on 2 cores).
+# Keyed by the parameter itself; repacked when its values (version counter, storage) or the input
+# shape change, so a loaded state_dict or another batch size is never served stale weights.
+_PACKED_WEIGHTS = WeakIdKeyDictionary()
+
+
+def _onednn_weight(
+    weight: Tensor,
+    w4: Tensor,
+    padding: list[int],
+    stride: list[int],
+    dilation: list[int],
+    groups: int,
+    input_shape,
+) -> Tensor:
+    """``w4`` (``weight`` as OIHW) in oneDNN's layout for an input of ``input_shape``, cached."""
+    key = (weight._version, weight.data_ptr(), tuple(input_shape))
+    hit = _PACKED_WEIGHTS.get(weight)
+    if hit is None or hit[0] != key:
+        packed = torch.ops.mkldnn._reorder_convolution_weight(
+            w4.contiguous(), padding, stride, dilation, groups, list(input_shape)
+        )
+        hit = _PACKED_WEIGHTS[weight] = (key, packed)
+    return hit[1]
+
+
 def _fused_conv(
     x: Tensor,
     weight: Tensor,
@@ -883,6 +933,7 @@ def _fused_conv(
     w = weight if weight.dim() == 4 else weight[:, :, None, None]
     b = None if bias is None else bias.reshape(-1)
     if _onednn_usable(x, w):
+        w = _onednn_weight(weight, w, padding, stride, dilation, groups, x.shape)
         if other is not None:
             return torch.ops.mkldnn._convolution_pointwise.binary(
                 x, other, w, b, padding, stride, dilation, groups, "add", None, None, [], None
@@ -958,21 +1009,24 @@ def build_tflite_module(
     input_offset: float = 0.0,
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
+    outputs: Sequence[str] | None = None,
 ) -> TFLiteModule:
     """The :class:`TFLiteModule` of a parsed graph (see the module docstring); ``fuse``: with
-    each convolution's activation or residual add in the same call (``fuse_conv_epilogues``)."""
+    each convolution's activation or residual add in the same call (``fuse_conv_epilogues``);
+    ``outputs``: the output tensor names to compute (default all; ``ValueError`` for others)."""
+    selected = _output_tensors(graph, outputs)
     gm, in_shape = _Builder(graph, memory_format).build()
-    _finish_outputs(gm, graph)
+    _finish_outputs(gm, graph, selected)
     if fuse:
         fuse_conv_epilogues(gm, torch.zeros(1, *in_shape).contiguous(memory_format=memory_format))
     shapes = {}
-    for k in graph.outputs:
+    for k in selected:
         t = graph.tensors[k]
         shapes[t.name] = (t.shape[0], t.shape[3], t.shape[1], t.shape[2]) if len(t.shape) == 4 else t.shape
     module = TFLiteModule(
         gm,
         input_shape=in_shape,
-        output_names=[graph.tensors[k].name for k in graph.outputs],
+        output_names=[graph.tensors[k].name for k in selected],
         output_shapes=shapes,
         sha256=graph.sha256,
         source=graph.path,
@@ -990,6 +1044,7 @@ def load_tflite(
     input_offset: float = 0.0,
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
+    outputs: Sequence[str] | None = None,
 ) -> TFLiteModule:
     """Read and convert a ``.tflite`` file: ``build_tflite_module(read_tflite(path), ...)``."""
     return build_tflite_module(
@@ -998,4 +1053,5 @@ def load_tflite(
         input_offset=input_offset,
         memory_format=memory_format,
         fuse=fuse,
+        outputs=outputs,
     )
