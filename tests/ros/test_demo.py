@@ -144,3 +144,19 @@ def test_lost_outputs_counts_only_up_to_the_last_reported_stamp():
     )
     assert lost_outputs(recorded, {"outputs_published": "0", "last_output_stamp_ns": ""}) == 0
     assert lost_outputs(recorded, {}) != lost_outputs(recorded, {})  # NaN without the counters
+
+
+def test_demo_resolves_auto_precision_as_the_node_does(monkeypatch):
+    """Precision "auto" on a CPU with bf16 units: bf16 for the renderer-trained presets, fp32 for BlazePose
+    (its landmarks drift in bf16), as the node's pipeline resolves it; forced values are kept."""
+    from learnable_triangulation import demo
+    from lt_core import precision
+
+    monkeypatch.setattr(precision, "cpu_has_bf16", lambda: True)
+    assert demo.node_precision("auto", "live_alg") == "bf16"
+    assert demo.node_precision("auto", "blazepose_alg") == "fp32"
+    assert demo.node_precision("bf16", "blazepose_alg") == "bf16"
+    monkeypatch.setattr(precision, "cpu_has_bf16", lambda: False)
+    assert demo.node_precision("auto", "live_alg") == "fp32"
+    with pytest.raises(ValueError, match="unknown model preset"):
+        demo.node_precision("auto", "no_such_preset")

@@ -676,8 +676,18 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
     return text
 
 
+def node_precision(requested: str, model: str) -> str:
+    """The precision the node runs ``model`` in for ``requested`` ("auto", "fp32", "bf16"), as its
+    pipeline resolves it: "auto" is bf16 only where it is native AND accurate for the model
+    (not BlazePose's). Raises ``ValueError`` for an unknown model."""
+    from lt_core.models import get_config
+    from lt_core.precision import resolve_precision
+
+    return resolve_precision(requested, bf16_accurate=get_config(model).bf16_accurate)
+
+
 def main(argv=None) -> int:
-    from lt_core.precision import PRECISIONS, resolve_precision
+    from lt_core.precision import PRECISIONS
 
     ap = argparse.ArgumentParser(prog="lt-demo", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="working folder (default out/demo)")
@@ -755,7 +765,10 @@ def main(argv=None) -> int:
     if args.decode_threads < 1:
         ap.error("--decode-threads must be positive")
     # Resolved here: the node and the report get the precision that actually runs.
-    args.precision = resolve_precision(args.precision)
+    try:
+        args.precision = node_precision(args.precision, args.model)
+    except ValueError as exc:
+        ap.error(f"--model {args.model}: {exc}")
     if not 0 <= args.domain_id <= 232:
         ap.error("--domain-id must be 0..232")
     try:
