@@ -427,6 +427,51 @@ def test_latest_slot_wakes_a_waiting_consumer_and_closes():
     assert got == ["set", None] and slot.closed
 
 
+def test_decode_schedule_takes_the_next_set_just_in_time():
+    sched = ns.DecodeSchedule()
+    assert sched.due() == -math.inf  # worker free, nothing known: at once
+    sched.decoded(0.04)
+    assert sched.due() == math.inf  # a decoded set waits for the worker: nothing more to decode
+    sched.started(10.0)
+    assert sched.due() == pytest.approx(10.0 - 0.04)  # no run measured yet: at once
+    sched.finished(10.1)
+    assert sched.process_s == pytest.approx(0.1) and sched.due() == pytest.approx(
+        10.0 - 0.04
+    )  # past: at once
+    sched.decoded(0.02)  # running mean: 0.04 + 0.2 * (0.02 - 0.04)
+    assert sched.decode_s == pytest.approx(0.036)
+    sched.started(11.0)
+    assert sched.due() == pytest.approx(11.0 + 0.1 - 0.036)  # decoded as the worker gets free
+    sched.finished(11.3)
+    assert sched.process_s == pytest.approx(0.1 + 0.2 * 0.2)
+    sched.started(20.0, min_interval=0.5)  # max_rate 2 Hz: the next start is 20.5 at the earliest
+    assert sched.due() == pytest.approx(20.5 - 0.036)
+
+
+def test_decode_schedule_waits_until_due_wakes_on_start_and_stops():
+    sched, stop = ns.DecodeSchedule(), threading.Event()
+    assert sched.wait_until_due(stop, clock=lambda: 0.0)  # due at once
+    sched.decoded(0.01)
+    results = []
+    t = threading.Thread(
+        target=lambda: results.append(sched.wait_until_due(stop, clock=lambda: 5.0, poll=30.0))
+    )
+    t.start()
+    t.join(timeout=0.2)
+    assert t.is_alive()  # a decoded set waits: not due
+    sched.started(5.0)  # the worker takes it: due (5.0 - 0.01), the waiting thread wakes
+    t.join(timeout=30.0)
+    assert results == [True]
+    sched.decoded(0.01)
+    t = threading.Thread(
+        target=lambda: results.append(sched.wait_until_due(stop, clock=lambda: 5.0, poll=0.05))
+    )
+    t.start()
+    stop.set()
+    t.join(timeout=30.0)
+    assert results == [True, False]
+
+
 def test_rate_meter_decays_when_events_stop():
     rm = ns.RateMeter(window=2.0)
     for k in range(40):

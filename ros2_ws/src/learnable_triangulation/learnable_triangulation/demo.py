@@ -54,7 +54,7 @@ DEFAULT_TRANSPORT = (
     "compressed"  # JPEG: 10x fewer bytes through DDS; the node decodes only the sets it processes
 )
 DEFAULT_THREADS = 1  # the node's torch threads in the demo: the player and DDS need the other core
-DEFAULT_DECODE_THREADS = 1  # decoding in the worker thread (see the README benchmarks)
+DEFAULT_DECODE_THREADS = 1  # the decoding thread alone (see the README benchmarks)
 
 
 # --- files the demo needs (repository checkout or installed package) -----------------------

@@ -48,7 +48,7 @@ class NodeInfo:
     precision_requested: str  # the parameter: auto | fp32 | bf16
     weights: str  # "" = random initialisation
     threads: int  # torch intra-op threads of the model
-    decode_threads: int  # threads decoding a set's images (1: the worker itself)
+    decode_threads: int  # threads decoding a set's images (1: the decoding thread alone)
     slop_s: float
     synchronizer: str
     camera_timeout: float

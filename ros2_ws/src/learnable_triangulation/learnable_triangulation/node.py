@@ -22,10 +22,13 @@ How it works
     next image (missing) or once a stamp fits again (stale). Images with negative, unnormalised or
     zero stamps are dropped before synchronisation (warned, counted per camera). The
     synchroniser callback only stores the newest complete set (an older unprocessed one is
-    replaced and counted as dropped); the worker thread decodes the set into one view per camera
-    (``conversions.decode_views``), hands all N to ``set_processor.SetProcessor`` (pipeline,
-    colour order, reset when time goes back, One-Euro filter, counters) and publishes its N-view
-    result, so the executor never blocks on the model and memory stays bounded.
+    replaced and counted as dropped); the decoding thread turns it into one view per camera
+    (``conversions.decode_views``) while the worker thread runs the model on the previous one,
+    taking it just in time for the worker (``node_state.DecodeSchedule``); the worker hands all N
+    views to ``set_processor.SetProcessor`` (pipeline, colour order, reset when time goes back,
+    One-Euro filter, counters) and publishes its N-view result. So the executor never blocks on
+    the model, decoding overlaps it, and memory stays bounded (one set waiting, one decoded, one
+    in the model).
 
     Cameras are built in the model's unit (mm) by ``calibration``, results converted to metres
     only in ``conversions``. A camera's state in a set is a ``lt_core.pipeline.ViewStatus`` (ok,
@@ -135,7 +138,9 @@ class TriangulationNode(Node):
         filter_values = {f.name: getattr(settings, f.name) for f in dataclasses.fields(FilterSettings)}
         self._processor = SetProcessor(pipeline, self._stats, FilterSettings(**filter_values))
         self._camera_logs = {c: log.get_child(c) for c in settings.cameras}
-        self._slot, self._stop = ns.LatestSlot(), threading.Event()
+        # Synchronised sets -> the decoding thread -> decoded sets -> the worker.
+        self._slot, self._decoded, self._stop = ns.LatestSlot(), ns.LatestSlot(), threading.Event()
+        self._schedule = ns.DecodeSchedule()
         self._sync = LiveSynchronizer(mf, settings, self._monitor, self._stats, self._on_set, log)
         self._max_rate = settings.max_rate
         self._start_time = time.monotonic()
@@ -149,7 +154,9 @@ class TriangulationNode(Node):
         )
         self._diag_info = diagnostics.NodeInfo.of(settings, preset, pipeline, n_decoders, mf_native)
         self._create_interfaces(settings)
+        self._decoder = threading.Thread(target=self._decode_loop, name="triangulation_decoder", daemon=True)
         self._worker = threading.Thread(target=self._work, name="triangulation_worker", daemon=True)
+        self._decoder.start()
         self._worker.start()
         message, warnings = diagnostics.start_report(settings, self._diag_info)
         log.info(message)
@@ -246,7 +253,26 @@ class TriangulationNode(Node):
         self._calibration.warn_lacking_extrinsics(now - self._start_time)
         self._sync.check(now)
 
-    # == worker thread ===============================================================================
+    # == decoding and worker threads ===============================================================
+    def _decode_loop(self) -> None:
+        while self._schedule.wait_until_due(self._stop, time.monotonic):
+            item = self._slot.take(timeout=0.2)
+            if item is None:
+                continue
+            start, names = time.monotonic(), self.settings.cameras
+            try:
+                views = decode_views(
+                    [item.msgs.get(n) for n in names],
+                    [self._monitor.calibration(n) for n in names],
+                    [self._monitor.absent_status(n, start) for n in names],
+                    self._decoders,
+                )
+            except Exception as exc:  # never let one set kill the node
+                self._log_frame_error(item, exc)
+                continue
+            self._schedule.decoded(time.monotonic() - start)
+            self._decoded.put((item, views))
+
     def _work(self) -> None:
         last_start = -math.inf
         while not self._stop.is_set():
@@ -254,29 +280,29 @@ class TriangulationNode(Node):
             if wait > 0.0:
                 self._stop.wait(wait)
                 continue
-            item = self._slot.take(timeout=0.2)
-            if item is None:
+            decoded = self._decoded.take(timeout=0.2)
+            if decoded is None:
                 continue
             last_start = time.monotonic()
+            self._schedule.started(last_start, 1.0 / self._max_rate if self._max_rate > 0.0 else 0.0)
+            item, views = decoded
             try:
-                self._process(item)
+                self._process(item, views)
             except Exception as exc:  # never let one frame kill the node
-                self._stats.record_error(exc)
-                if self._stop.is_set() or not self.context.ok():
-                    return
-                self.get_logger().error(
-                    f"frame {item.stamp_ns} failed: {self._stats.last_error}",
-                    throttle_duration_sec=THROTTLE_S,
-                )
+                self._log_frame_error(item, exc)
+            finally:
+                self._schedule.finished(time.monotonic())
 
-    def _process(self, item: SyncedSet) -> None:
-        now, names = time.monotonic(), self.settings.cameras
-        views = decode_views(
-            [item.msgs.get(n) for n in names],
-            [self._monitor.calibration(n) for n in names],
-            [self._monitor.absent_status(n, now) for n in names],
-            self._decoders,
+    def _log_frame_error(self, item: SyncedSet, exc: Exception) -> None:
+        self._stats.record_error(exc)
+        if self._stop.is_set() or not self.context.ok():
+            return
+        self.get_logger().error(
+            f"frame {item.stamp_ns} failed: {self._stats.last_error}", throttle_duration_sec=THROTTLE_S
         )
+
+    def _process(self, item: SyncedSet, views) -> None:
+        now, names = time.monotonic(), self.settings.cameras
         outcome = self._processor.process(item.stamp_ns, views)
         # After input of other sizes or bad views, give the freed image buffers back (heap.py).
         self._heap.note(tuple((v.status, None if v.image is None else v.image.shape) for v in views))
@@ -326,12 +352,14 @@ class TriangulationNode(Node):
         self._pub_diag.publish(diagnostics.diagnostic_array(entries, self.get_clock().now().to_msg()))
 
     def stop(self) -> None:
-        """Stop the worker thread (before destroy_node)."""
+        """Stop the decoding and worker threads (before destroy_node)."""
         self._stop.set()
-        self._slot.close()
-        worker = getattr(self, "_worker", None)
-        if worker is not None and worker.is_alive():
-            worker.join(timeout=3.0)  # a frame in the model finishes; the thread is a daemon
+        for slot in (getattr(self, "_slot", None), getattr(self, "_decoded", None)):
+            if slot is not None:
+                slot.close()
+        for thread in (getattr(self, "_decoder", None), getattr(self, "_worker", None)):
+            if thread is not None and thread.is_alive():
+                thread.join(timeout=3.0)  # a frame in the model finishes; the threads are daemons
         if getattr(self, "_decoders", None) is not None:
             self._decoders.shutdown(wait=False, cancel_futures=True)
 

@@ -9,7 +9,8 @@
   stale / bad_calibration / bad_image) and the set of cameras the synchroniser should wait for.
 - ``stamp_problem``: the header stamps an image is dropped for before synchronisation.
 - ``describe_rebuild``: the log line of a synchroniser rebuilt over other cameras.
-- ``LatestSlot``: the one-item hand-over from the synchroniser callback to the worker thread.
+- ``LatestSlot``: the one-item hand-overs from the synchroniser callback to the decoding thread
+  and from it to the worker; ``DecodeSchedule``: when the decoding thread takes the next set.
 - ``RateMeter``, ``LatencyStats``: the numbers of the diagnostics.
 
 Times given to these classes are ``time.monotonic()`` seconds unless a name says ``_ns`` (ROS
@@ -435,6 +436,74 @@ class LatestSlot:
     @property
     def closed(self) -> bool:
         return self._closed
+
+
+class DecodeSchedule:
+    """When the decoding thread should take the next set: just in time for the worker.
+
+    The node decodes set k + 1 while the worker runs the model on set k (decoding releases the
+    GIL, so the two overlap on two cores). Taken as soon as the worker starts, set k + 1 would wait
+    decoded for the rest of the model's run and be that much older when published; so it is taken
+    ``decode_s`` (a running mean) before the worker is expected to be free, ``process_s`` (a
+    running mean) after the worker's start, and not before ``max_rate`` allows the next start.
+    While a decoded set waits for the worker, nothing is due (the next set is taken once the
+    worker takes it); with the worker free, the next set is due at once. Thread-safe.
+    """
+
+    SMOOTHING = 0.2  # weight of the newest duration in the running means
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()  # re-entrant: due() is called under it
+        self.decode_s = 0.0  # running mean of a set's decoding, s
+        self.process_s = 0.0  # running mean of the worker's run on a set, s
+        self._busy_since: float | None = None  # the worker's start on its current set
+        self._next_start = -math.inf  # the earliest next start max_rate allows
+        self._waiting = False  # a decoded set waits for the worker
+
+    def _mean(self, mean: float, value: float) -> float:
+        return value if mean == 0.0 else mean + self.SMOOTHING * (value - mean)
+
+    def due(self) -> float:
+        """When the decoding thread should take the next set (inf: not before the worker takes
+        the one waiting)."""
+        with self._cond:
+            if self._waiting:
+                return math.inf
+            free = self._busy_since + self.process_s if self._busy_since is not None else -math.inf
+            return max(free, self._next_start) - self.decode_s
+
+    def wait_until_due(self, stop: threading.Event, clock: Callable[[], float], poll: float = 0.2) -> bool:
+        """Block until the next set is due (True) or ``stop`` is set (False); looks at ``stop`` at
+        least every ``poll`` seconds and at the schedule whenever the worker starts or finishes."""
+        while not stop.is_set():
+            with self._cond:
+                wait = self.due() - clock()
+                if wait <= 0.0:
+                    return True
+                self._cond.wait(min(wait, poll))
+        return False
+
+    def decoded(self, seconds: float) -> None:
+        """A set was decoded in ``seconds`` and handed to the worker."""
+        with self._cond:
+            self.decode_s = self._mean(self.decode_s, seconds)
+            self._waiting = True
+
+    def started(self, now: float, min_interval: float = 0.0) -> None:
+        """The worker took the decoded set at ``now``; its next start is ``min_interval`` later at
+        the earliest (``1 / max_rate``)."""
+        with self._cond:
+            self._busy_since, self._waiting = now, False
+            self._next_start = now + min_interval
+            self._cond.notify_all()
+
+    def finished(self, now: float) -> None:
+        """The worker is done with its set at ``now``."""
+        with self._cond:
+            if self._busy_since is not None:
+                self.process_s = self._mean(self.process_s, now - self._busy_since)
+            self._busy_since = None
+            self._cond.notify_all()
 
 
 @dataclass

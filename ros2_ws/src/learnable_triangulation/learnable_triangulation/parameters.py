@@ -124,8 +124,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec(
         "decode_threads",
         1,
-        "Threads decoding a set's images (OpenCV releases the GIL); 1 = in the worker "
-        "thread. More cut a set's decoding time where a core has room.",
+        "Threads decoding a set's images (OpenCV releases the GIL); 1 = the decoding thread "
+        "alone, which decodes the next set while the model runs. More cut a set's decoding time "
+        "where a core has room.",
         integer_range=_int_range(1, 64),
     ),
     ParameterSpec(

@@ -100,8 +100,10 @@ class SetStats:
     """Every counter of the node's sets, read directly by the diagnostics.
 
     Each group is written by one thread only (the executor thread's synchronisation, the worker's
-    processing); the 1 Hz diagnostics read them without a lock (single attribute reads and
-    writes are atomic in CPython). Times are ``time.monotonic()`` seconds.
+    processing; ``record_error`` also by the decoding thread, for a set whose decoding raised,
+    which is a bug: bad images become unusable views); the 1 Hz diagnostics read them without a
+    lock (single attribute reads and writes are atomic in CPython). Times are
+    ``time.monotonic()`` seconds.
     """
 
     # Synchronisation (executor thread).
