@@ -25,6 +25,7 @@
     precision: auto               # auto (bf16 where the CPU/GPU has native bf16, else fp32) | fp32 | bf16
     num_threads: 0                # torch threads, 0 = one per core; fewer leave cores to drivers
     decode_threads: 1             # threads decoding a set's images; 1 = the decoding thread alone
+    reduced_decoding: true        # while tracking, JPEGs decoded at 1/2..1/8 where the crop keeps its detail
     method: ""                    # '' = the preset's; ransac | algebraic | volumetric
     min_views: 2
     # Synchronisation: a set's stamp spread is strictly below sync_slop (> 0, as message_filters;

@@ -86,6 +86,42 @@ def test_while_tracking_the_previous_skeleton_goes_to_the_swap_repair(trial, pip
     np.testing.assert_allclose(priors[-1][0].numpy(), expected, rtol=1e-6)
 
 
+def test_tracked_frames_can_be_decoded_reduced(trial, reference, pipeline):
+    """While tracking, ``input_reduction`` says how much smaller each view's next JPEG may be
+    decoded (the crop keeps 1.25x the landmark input); processing the reduced images with the
+    reduced cameras gives the full-size skeleton (within the 2D stage's resampling)."""
+    import cv2
+
+    cameras, frames = trial
+    pipeline.reset()
+    assert pipeline.input_reduction(cameras) == [1, 1, 1, 1]  # detection reads full frames
+    first = pipeline.process(frames[0], cameras, color_order="bgr")
+    factors = pipeline.input_reduction(cameras)
+    rois = rois_from_3d(first.keypoints_3d, PELVIS, cameras)
+    for f, side in zip(factors, rois[:, 2]):
+        assert f in (1, 2, 4, 8) and side / f >= 1.25 * 256 and (f == 8 or side / (2 * f) < 1.25 * 256)
+    assert max(factors) >= 2, (factors, rois[:, 2])  # a person ~1000 px tall in these views
+    assert pipeline.input_reduction([None, *cameras[1:]])[0] == 1
+    flags = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+             8: cv2.IMREAD_REDUCED_COLOR_8}  # fmt: skip
+    jpegs = [cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 95])[1] for im in frames[1]]
+    full = pipeline.process([cv2.imdecode(j, cv2.IMREAD_COLOR) for j in jpegs], cameras, color_order="bgr")
+    pipeline.reset()
+    pipeline.process(frames[0], cameras, color_order="bgr")
+    reduced = pipeline.process(
+        [cv2.imdecode(j, flags[f]) for j, f in zip(jpegs, factors)],
+        [c.reduced(f) for c, f in zip(cameras, factors)],
+        color_order="bgr",
+    )
+    assert reduced.box_source == "tracking" and reduced.view_status == [ViewStatus.OK] * 4
+    both = full.valid & reduced.valid
+    assert both.sum() >= 15
+    gap = np.linalg.norm(full.keypoints_3d[both] - reduced.keypoints_3d[both], axis=-1)
+    assert np.median(gap) < 10.0 and gap.max() < 60.0, gap
+    errors = evaluate_against_reference(reduced.keypoints_3d[None], reference[1:2])
+    assert errors["median"] < 50.0, errors
+
+
 def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
     """cam_01 shows, instead of the subject, another view's picture of a person pasted elsewhere:
     a person the other cameras cannot confirm. The subject comes from the other three views."""

@@ -661,6 +661,38 @@ def test_cropped_and_resized_bad_input():
         cam.project(np.zeros((4, 2)))
 
 
+def test_reduced_camera_is_the_jpeg_decoders_reduced_image():
+    """A JPEG decoded at 1/f (cv2.IMREAD_REDUCED_*: ceil sizes, pixel k averaging source pixels
+    [k f, (k + 1) f)): the reduced camera projects where the image's content is."""
+    import cv2
+
+    cam = Camera(K=K_OK, width=1081, height=723, dist=[0.05, -0.01, 0.001, 0.0, 0.0])
+    X = np.array([[0.1, -0.05, 2.0], [-0.3, 0.2, 3.0]])
+    for f, flag in (
+        (2, cv2.IMREAD_REDUCED_COLOR_2),
+        (4, cv2.IMREAD_REDUCED_COLOR_4),
+        (8, cv2.IMREAD_REDUCED_COLOR_8),
+    ):
+        small = cam.reduced(f)
+        assert small.image_size == (-(-1081 // f), -(-723 // f))
+        np.testing.assert_allclose(small.project(X), (cam.project(X) + 0.5) / f - 0.5, atol=1e-9)
+        np.testing.assert_array_equal(small.dist, cam.dist)
+        # A bright block of 16 x 16 source pixels at (64, 32) decodes to the block whose pixels
+        # the reduced camera's pixel grid says it covers.
+        img = np.zeros((723, 1081, 3), np.uint8)
+        img[32:48, 64:80] = 255
+        jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 100])[1]
+        out = cv2.imdecode(jpeg, flag)
+        assert out.shape[:2] == (small.height, small.width)
+        ys, xs = np.nonzero(out[..., 0] > 128)
+        centre = np.array([xs.mean(), ys.mean()])  # in reduced pixels
+        np.testing.assert_allclose(centre, (np.array([71.5, 39.5]) + 0.5) / f - 0.5, atol=0.35)
+    assert cam.reduced(1) is cam
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(CameraError, match="factor must be"):
+            cam.reduced(bad)
+
+
 def test_stack_projection_matrices(rng):
     cams = [random_camera(rng) for _ in range(4)]
     P = stack_projection_matrices(cams)

@@ -675,6 +675,41 @@ def test_decode_views_decodes_no_image_larger_than_its_camera(threads, monkeypat
     assert "JPEG truncated in its headers" in views[4].reason
 
 
+def test_decode_views_reduces_jpegs_of_the_cameras_size_only():
+    """Asked for reductions (``PosePipeline.input_reduction``), a JPEG of its camera's size
+    decodes smaller (libjpeg's DCT scaling) with the reduced camera; PNG, raw images and encoder
+    crops (judged at full size, where the pipeline's padding tolerance is meant) decode whole."""
+    cam = make_camera()  # 1000 x 1002
+    ys, xs = np.mgrid[0:1002, 0:1000]
+    full = np.stack([xs % 128, ys % 128, (xs // 4 + ys // 4) % 128], -1).astype(np.uint8)  # <= 127
+    full[400:440, 600:640] = 255
+    msgs = [
+        encoded(full, "jpeg"),
+        encoded(full, "progressive"),
+        encoded(full[..., 0], "jpeg"),  # grey stays grey
+        encoded(full, "png"),
+        numpy_to_image(full, "bgr8"),
+        encoded(full[:, :992], "jpeg"),  # an encoder crop
+        encoded(full, "jpeg"),
+    ]
+    views = decode_views(msgs, [cam] * 7, [ViewStatus.MISSING] * 7, reductions=[4, 2, 8, 4, 4, 4, 1])
+    assert [v.status for v in views] == [ViewStatus.OK] * 7
+    assert [v.reduction for v in views] == [4, 2, 8, 1, 1, 1, 1]
+    assert [v.image.shape[:2] for v in views] == [
+        (251, 250), (501, 500), (126, 125), (1002, 1000), (1002, 1000), (1002, 992), (1002, 1000)
+    ]  # fmt: skip
+    assert views[2].order == "mono" and views[0].order == "bgr"
+    for v in views:
+        assert v.camera == (cam.reduced(v.reduction) if v.reduction > 1 else cam)
+        assert v.camera.image_size == v.image.shape[1::-1] or v.reduction == 1
+    # The white block lands where the reduced camera's pixel grid puts it.
+    ys, xs = np.nonzero(views[0].image.min(-1) > 200)
+    np.testing.assert_allclose([xs.mean(), ys.mean()], (np.array([619.5, 419.5]) + 0.5) / 4 - 0.5, atol=0.4)
+    np.testing.assert_allclose(views[0].image.astype(float).mean(), full.astype(float).mean(), atol=2.0)
+    with pytest.raises(ValueError, match="reduction must be one of"):
+        compressed_image_to_numpy(msgs[0], 3)
+
+
 @pytest.mark.parametrize(
     "array,encoding",
     [

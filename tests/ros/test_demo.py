@@ -71,6 +71,8 @@ def test_demo_on_real_footage_scores_the_default_pipeline_against_the_reference(
     assert summary["settings"]["model"] == "blazepose_alg" and summary["lost_outputs"] == 0, summary
     assert "real footage" in summary["settings"]["clip"] and summary["settings"]["rate"] == 0.1
     assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 120.0, summary
+    # While tracking, the JPEGs of these 1088x1920 views (a person ~1000 px tall) decode reduced.
+    assert summary["views_decoded_reduced"] >= 1, summary
     assert "RANDOMLY INITIALISED" not in (run_dir / "node.log").read_text()  # BlazePose: built in
     assert (run_dir / "demo.png").stat().st_size > 10_000 and (run_dir / "demo.gif").stat().st_size > 10_000
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"

@@ -536,6 +536,7 @@ def _info(**changes) -> diag.NodeInfo:
         weights="w.pt",
         threads=2,
         decode_threads=1,
+        reduced_decoding=True,
         slop_s=0.02,
         synchronizer="x",
         camera_timeout=1.0,

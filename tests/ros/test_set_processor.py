@@ -268,6 +268,35 @@ def test_decode_views_from_messages(cameras):
     assert "truncated" in views[1].reason and views[1].image is None
 
 
+def test_reduced_views_report_in_full_size_pixels(cameras, monkeypatch):
+    """A view decoded at 1/2 (``View.reduction``) with its reduced camera: the result's 2D joints
+    and reprojection errors are in the full-size image's pixels, as for the other views."""
+    import cv2
+
+    cams, images = cameras
+    full = SetProcessor(make_pipeline(min_views=2)).process(S, ok_views(cameras)).result
+    half = cv2.resize(images[1], (SIZE // 2, SIZE // 2), interpolation=cv2.INTER_AREA)
+    views = ok_views(cameras)
+    views[1] = View(half, cams[1].reduced(2), reduction=2)
+    processor = SetProcessor(make_pipeline(min_views=2))
+    raw = []
+    process = processor.pipeline.process
+    monkeypatch.setattr(
+        processor.pipeline, "process", lambda *a, **k: raw.append(process(*a, **k)) or raw[-1]
+    )
+    mixed = processor.process(S, views).result
+    assert mixed.view_status == [ViewStatus.OK] * 4
+    # The pipeline measured view 1 in its half-size pixels; the result is in full-size ones.
+    np.testing.assert_allclose(mixed.keypoints_2d[1], (raw[0].keypoints_2d[1] + 0.5) * 2 - 0.5)
+    np.testing.assert_allclose(mixed.reprojection_errors[1], raw[0].reprojection_errors[1] * 2)
+    np.testing.assert_array_equal(mixed.keypoints_2d[[0, 2, 3]], raw[0].keypoints_2d[[0, 2, 3]])
+    # ... where the same net finds the joints it finds in the full-size view (the crop resampled).
+    gap = np.abs(mixed.keypoints_2d[1] - full.keypoints_2d[1])
+    assert np.nanmedian(gap) < 4.0, np.nanmedian(gap)
+    with pytest.raises(ValueError, match="reduction must be a positive integer"):
+        View(half, cams[1], reduction=0)
+
+
 def test_processor_module_imports_no_ros():
     ros = ("rclpy", "sensor_msgs", "std_msgs", "lt_msgs")
     code = (

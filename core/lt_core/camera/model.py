@@ -456,6 +456,20 @@ class Camera:
         S = pixel_rescale_matrix(width / self.width, height / self.height, convention).numpy()
         return self._derived(K=_readonly(S @ self.K), width=width, height=height)
 
+    def reduced(self, factor: int) -> Camera:
+        """The camera of this image decoded at ``1 / factor`` of its size, as JPEG decoders
+        reduce (libjpeg's DCT scaling, OpenCV's ``IMREAD_REDUCED_*``): ``ceil(W / factor)`` x
+        ``ceil(H / factor)``, reduced pixel k covering source pixels [k f, (k + 1) f), its centre
+        at k f + (f - 1) / 2 (the "exact" convention). Distortion is unchanged (it acts on
+        normalised coordinates)."""
+        factor = _as_int(factor, "reduced: factor")
+        if factor == 1:
+            return self
+        S = pixel_rescale_matrix(1.0 / factor, 1.0 / factor, "exact").numpy()
+        return self._derived(
+            K=_readonly(S @ self.K), width=-(-self.width // factor), height=-(-self.height // factor)
+        )
+
     def undistorted(self) -> Camera:
         """The ideal pinhole camera with the same K, R, t and size."""
         return self._derived(dist=_readonly(np.zeros(0)), distortion_model="none")

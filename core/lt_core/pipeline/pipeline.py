@@ -45,7 +45,7 @@ from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..models.weights import default_weights_path
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
 from ..skeleton import JOINT_NAMES, PELVIS
-from .blazepose import SubjectFinder, crop_patch, patch_to_pinhole, roi_box, rois_from_3d
+from .blazepose import LANDMARK_INPUT_SIZE, SubjectFinder, crop_patch, patch_to_pinhole, roi_box, rois_from_3d
 from .plausibility import PlausibilityLimits, capture_volume, check_plausibility, view_support
 from .preprocess import (
     as_three_channel_uint8,
@@ -59,6 +59,10 @@ from .preprocess import (
 from .status import ViewStatus
 
 WEIGHTS_SHIPPED = "shipped"  # PipelineConfig.weights: the preset's weights, found without a path
+# PosePipeline.input_reduction: a reduced image keeps this many times the landmark model's input
+# side across the tracked crop, and is reduced at most this much (what JPEG decoders offer).
+REDUCTION_MARGIN = 1.25
+MAX_INPUT_REDUCTION = 8
 
 
 @dataclass
@@ -234,6 +238,29 @@ class PosePipeline:
     @property
     def tracking(self) -> bool:
         return self._trusted(self._previous)
+
+    def input_reduction(self, cameras: Sequence[Camera | None]) -> list[int]:
+        """Per view, the factor (1, 2, 4 or 8) by which the next image may be smaller than its
+        camera without losing what the model reads, for decoders that reduce as they decode (JPEG:
+        a quarter of the work at 1/2, and no resize). Give ``process`` the reduced image with
+        ``camera.reduced(factor)``.
+
+        Only while tracking with the BlazePose 2D stage: the crop about to be read, from the
+        tracked skeleton as ``process`` will place it, keeps at least ``REDUCTION_MARGIN`` times
+        the landmark model's input side in reduced pixels (the skeleton moves between frames;
+        the crop is resampled to that side anyway). 1 elsewhere: the detector and the other
+        presets' crops read full images. May be called from another thread than ``process``.
+        """
+        previous = self._previous  # one read: process() may replace it meanwhile
+        factors = [1] * len(cameras)
+        if self._finder is None or not self._trusted(previous):
+            return factors
+        rois = rois_from_3d(previous.keypoints_3d, self.model_config.pelvis_index, list(cameras))
+        room = rois[:, 2] / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)
+        for i, r in enumerate(room):
+            if np.isfinite(r) and r >= 2.0:
+                factors[i] = int(min(2 ** int(np.log2(r)), MAX_INPUT_REDUCTION))
+        return factors
 
     def _trusted(self, result: PoseResult | None) -> bool:
         if result is None or not self.config.track:

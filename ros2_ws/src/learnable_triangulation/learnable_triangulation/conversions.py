@@ -281,15 +281,20 @@ def _jpeg_size(data: bytes) -> tuple[int, int]:
 
 
 def _compressed_size(data: np.ndarray, fmt) -> tuple[int, int]:
+    return _compressed_header(data, fmt)[1:]
+
+
+def _compressed_header(data: np.ndarray, fmt) -> tuple[str, int, int]:
+    """("jpeg" or "png", width, height) from the header of compressed image data."""
     if data.size == 0:
         raise ImageConversionError(f"compressed image (format {fmt!r}) has no data")
     # bytes for their C-speed search (a copy: microseconds against the milliseconds of a decode).
     buf = data.tobytes()
     try:
         if buf.startswith(_PNG_SIGNATURE):
-            return _png_size(buf)
+            return ("png", *_png_size(buf))
         if buf.startswith(b"\xff\xd8"):
-            return _jpeg_size(buf)
+            return ("jpeg", *_jpeg_size(buf))
         raise ValueError(
             "neither JPEG nor PNG data (the formats of image_transport's compressed transport; "
             "compressedDepth images are not 8-bit images)"
@@ -321,9 +326,17 @@ def image_size(msg: Image | CompressedImage) -> tuple[int, int]:
     return int(msg.width), int(msg.height)
 
 
-def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
+# cv2.imdecode flag bits of a reduced decode (IMREAD_REDUCED_GRAYSCALE_2/4/8, combinable with
+# IMREAD_ANYCOLOR): the JPEG decoder scales in its DCT, doing a fraction of the work.
+_REDUCED_DECODE_BITS = {2: 16, 4: 32, 8: 64}
+REDUCTIONS = (1, *_REDUCED_DECODE_BITS)
+
+
+def compressed_image_to_numpy(msg: CompressedImage, reduction: int = 1) -> tuple[np.ndarray, str]:
     """Decode a JPEG or PNG ``sensor_msgs/CompressedImage`` (what image_transport's compressed
-    transport publishes).
+    transport publishes); a JPEG at ``1 / reduction`` of its size if asked (2, 4 or 8: libjpeg's
+    DCT scaling, ``ceil(W / reduction)`` x ``ceil(H / reduction)``, the image of
+    ``Camera.reduced(reduction)``). ``compressed_reduction`` says which reduction a message gets.
 
     Returns (H, W, 3) uint8 "bgr" or (H, W) uint8 "mono"; 16-bit images are scaled to 8 bit
     and alpha is dropped. Pixels are as stored: an EXIF orientation is not applied (the
@@ -335,20 +348,28 @@ def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
     Raises:
         ImageConversionError: empty, truncated or corrupt data, another format, too large.
     """
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
     data = _byte_view(msg.data)
-    width, height = _compressed_size(data, msg.format)
+    kind, width, height = _compressed_header(data, msg.format)
     what = f"compressed image (format {msg.format!r}, {data.size} bytes)"
     _check_pixels(what, width, height)
+    flags = cv2.IMREAD_ANYCOLOR | cv2.IMREAD_IGNORE_ORIENTATION
+    expected = (height, width)
+    if kind == "jpeg" and reduction > 1:  # OpenCV would decode a PNG whole, then resize it
+        flags |= _REDUCED_DECODE_BITS[reduction]
+        expected = (-(-height // reduction), -(-width // reduction))
     try:
         # ANYCOLOR keeps grey images single-channel; without ANYDEPTH the result is 8 bit.
-        img = cv2.imdecode(data, cv2.IMREAD_ANYCOLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+        img = cv2.imdecode(data, flags)
     except cv2.error as exc:
         raise ImageConversionError(f"{what} could not be decoded: {exc}") from None
     if img is None or img.size == 0:
         raise ImageConversionError(f"{what} could not be decoded: corrupt or unsupported data")
-    if img.shape[:2] != (height, width):
+    if img.shape[:2] != expected:
         raise ImageConversionError(
             f"{what} decoded to {img.shape[1]}x{img.shape[0]}, its header says {width}x{height}"
+            + (f" (at 1/{reduction}: {expected[1]}x{expected[0]})" if expected != (height, width) else "")
         )
     if img.ndim == 2:
         return img, "mono"
@@ -359,21 +380,40 @@ def compressed_image_to_numpy(msg: CompressedImage) -> tuple[np.ndarray, str]:
     raise ImageConversionError(f"compressed image (format {msg.format!r}) decoded to {img.shape[2]} channels")
 
 
+def decoded_reduction(msg: Image | CompressedImage, requested: int) -> int:
+    """The reduction ``msg`` decodes at when ``requested``: that for a JPEG ``CompressedImage``
+    (reduced in its decoder), 1 for PNG and raw images (reducing them would cost a resize).
+    Raises ``ImageConversionError`` for compressed data that is neither JPEG nor PNG."""
+    if requested == 1 or not isinstance(msg, CompressedImage):
+        return 1
+    return requested if _compressed_header(_byte_view(msg.data), msg.format)[0] == "jpeg" else 1
+
+
 def decode_images(
-    msgs: Sequence[Image | CompressedImage], pool: Executor | None = None
+    msgs: Sequence[Image | CompressedImage],
+    pool: Executor | None = None,
+    reductions: Sequence[int] | None = None,
 ) -> list[tuple[np.ndarray, str] | ImageConversionError]:
-    """Decode a set's images, side by side on ``pool`` (a ``concurrent.futures`` executor) if given.
+    """Decode a set's images, side by side on ``pool`` (a ``concurrent.futures`` executor) if
+    given; JPEGs at the ``reductions`` (one per message, ``compressed_image_to_numpy``) if given.
 
     Returns, per message in order, ``(image, channel order)`` as ``image_to_numpy`` /
     ``compressed_image_to_numpy`` give it, or the ``ImageConversionError`` that says why there is
     none: one bad camera does not cost the others their images.
     """
-    return list(pool.map(_decode_or_error, msgs)) if pool is not None else [_decode_or_error(m) for m in msgs]
+    reductions = [1] * len(msgs) if reductions is None else list(reductions)
+    if pool is not None:
+        return list(pool.map(_decode_or_error, msgs, reductions))
+    return [_decode_or_error(m, r) for m, r in zip(msgs, reductions, strict=True)]
 
 
-def _decode_or_error(msg: Image | CompressedImage) -> tuple[np.ndarray, str] | ImageConversionError:
+def _decode_or_error(
+    msg: Image | CompressedImage, reduction: int = 1
+) -> tuple[np.ndarray, str] | ImageConversionError:
     try:
-        return compressed_image_to_numpy(msg) if isinstance(msg, CompressedImage) else image_to_numpy(msg)
+        if isinstance(msg, CompressedImage):
+            return compressed_image_to_numpy(msg, reduction)
+        return image_to_numpy(msg)
     except ImageConversionError as exc:
         return exc
 
@@ -383,6 +423,7 @@ def decode_views(
     cameras: Sequence[Camera | None],
     absent: Sequence[ViewStatus],
     pool: Executor | None = None,
+    reductions: Sequence[int] | None = None,
 ) -> list[View]:
     """A set's ``set_processor.View``s, one per camera: its decoded image and camera.
 
@@ -392,6 +433,10 @@ def decode_views(
             not decoded (nothing could use it) and the view is bad_calibration.
         absent: per camera the status of a view without message (missing or stale).
         pool: decodes the images side by side (see ``decode_images``).
+        reductions: per camera the factor its image may be decoded smaller by (1, 2, 4, 8;
+            ``PosePipeline.input_reduction``): a JPEG of the camera's size (``decoded_reduction``)
+            then has the reduced image, the camera ``camera.reduced(factor)`` and
+            ``reduction = factor``; other images are decoded whole.
 
     An image that cannot be decoded gives a bad_image view whose reason is the error. An image
     larger than its camera in width or height (its size read from the message, see
@@ -401,7 +446,8 @@ def decode_views(
     costs nothing.
     """
     views: list[View | None] = [None] * len(msgs)
-    wanted = []
+    requested = [1] * len(msgs) if reductions is None else list(reductions)
+    wanted, factors = [], [1] * len(msgs)
     for i, (msg, camera) in enumerate(zip(msgs, cameras, strict=True)):
         if msg is None:
             views[i] = View.unusable(absent[i], camera=camera)
@@ -410,19 +456,26 @@ def decode_views(
         else:
             try:
                 width, height = image_size(msg)
+                factors[i] = decoded_reduction(msg, requested[i])
             except ImageConversionError as exc:
                 views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(exc), camera=camera)
                 continue
             if width > camera.width or height > camera.height:
                 reason = f"{size_mismatch(width, height, camera)} (not decoded)"
                 views[i] = View.unusable(ViewStatus.BAD_CALIBRATION, reason, camera=camera)
-            else:
-                wanted.append(i)
-    for i, out in zip(wanted, decode_images([msgs[i] for i in wanted], pool)):
+                continue
+            if (width, height) != camera.image_size:
+                # An encoder's crop, padded by the pipeline up to its max_pad_px: judged at full
+                # size, where that tolerance is meant.
+                factors[i] = 1
+            wanted.append(i)
+    decoded = decode_images([msgs[i] for i in wanted], pool, [factors[i] for i in wanted])
+    for i, out in zip(wanted, decoded):
         if isinstance(out, ImageConversionError):
             views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(out), camera=cameras[i])
         else:
-            views[i] = View(image=out[0], camera=cameras[i], order=out[1])
+            camera = cameras[i].reduced(factors[i])
+            views[i] = View(image=out[0], camera=camera, order=out[1], reduction=factors[i])
     return views
 
 

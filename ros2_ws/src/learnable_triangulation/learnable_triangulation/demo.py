@@ -566,6 +566,7 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "sets_received": _number(pipe.get("sets_received")),
         "sets_processed": processed,
         "sets_dropped": _number(pipe.get("sets_dropped")),
+        "views_decoded_reduced": _number(pipe.get("views_decoded_reduced")),
         "skeletons_rejected": _number(pipe.get("skeletons_rejected")),  # implausible: not published
         "lost_outputs": lost_outputs(everything, pipe),
         "played_s": round(session.played_s, 1),

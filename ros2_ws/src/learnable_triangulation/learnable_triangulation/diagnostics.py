@@ -49,6 +49,7 @@ class NodeInfo:
     weights: str  # "" = random initialisation
     threads: int  # torch intra-op threads of the model
     decode_threads: int  # threads decoding a set's images (1: the decoding thread alone)
+    reduced_decoding: bool  # JPEGs decoded reduced while tracking (PosePipeline.input_reduction)
     slop_s: float
     synchronizer: str
     camera_timeout: float
@@ -70,6 +71,7 @@ class NodeInfo:
             weights=settings.weights or ("(built in)" if pipeline.model_config.builtin_weights else ""),
             threads=torch.get_num_threads(),  # what num_threads (or torch's default) gave
             decode_threads=decode_threads,
+            reduced_decoding=settings.reduced_decoding,
             slop_s=settings.sync_slop,
             synchronizer="message_filters" if native_sync else "learnable_triangulation.time_sync",
             camera_timeout=settings.camera_timeout,
@@ -171,11 +173,13 @@ def _pipeline_entry(
         ("precision_requested", info.precision_requested),
         ("threads", _fmt(info.threads)),
         ("decode_threads", _fmt(info.decode_threads)),
+        ("reduced_decoding", _fmt(info.reduced_decoding)),
         ("weights", info.weights or "(random initialisation)"),
         ("output_rate_hz", _fmt(output_rate)),
         ("latency_mean_ms", _fmt(stats.latency.mean() * 1000.0)),
         ("latency_p95_ms", _fmt(stats.latency.p95() * 1000.0)),
         ("sets_processed", _fmt(stats.sets_processed)),
+        ("views_decoded_reduced", _fmt(stats.views_reduced)),  # JPEGs decoded at 1/2..1/8 while tracking
         # Skeletons published, up to the input stamp below: a recorder can count what it lost
         # exactly, however late this message comes after the last skeleton.
         ("outputs_published", _fmt(stats.outputs_published)),

@@ -261,11 +261,17 @@ class TriangulationNode(Node):
                 continue
             start, names = time.monotonic(), self.settings.cameras
             try:
+                cameras = [self._monitor.calibration(n) for n in names]
+                # While tracking, the crops ahead need less than full size (JPEGs decode reduced).
+                reductions = (
+                    self._processor.input_reductions(cameras) if self.settings.reduced_decoding else None
+                )
                 views = decode_views(
                     [item.msgs.get(n) for n in names],
-                    [self._monitor.calibration(n) for n in names],
+                    cameras,
                     [self._monitor.absent_status(n, start) for n in names],
                     self._decoders,
+                    reductions,
                 )
             except Exception as exc:  # never let one set kill the node
                 self._log_frame_error(item, exc)

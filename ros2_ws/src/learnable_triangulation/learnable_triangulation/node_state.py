@@ -125,6 +125,7 @@ class NodeSettings:
     precision: str = "auto"
     num_threads: int = 0
     decode_threads: int = 1
+    reduced_decoding: bool = True
     method: str = ""
     min_views: int = 2
     sync_slop: float = 0.02

@@ -130,6 +130,14 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         integer_range=_int_range(1, 64),
     ),
     ParameterSpec(
+        "reduced_decoding",
+        True,
+        "While tracking, decode each JPEG image at 1/2, 1/4 or 1/8 of its size where the person's "
+        "crop keeps 1.25x the 2D model's input side (BlazePose presets; the JPEG decoder scales in "
+        "its DCT: less work, no resize). Results stay in the cameras' full-size pixels. false: "
+        "every image at full size.",
+    ),
+    ParameterSpec(
         "method",
         "",
         "'' = the preset's method; ransac | algebraic | volumetric pick the preset of the "

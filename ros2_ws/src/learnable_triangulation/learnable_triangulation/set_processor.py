@@ -54,6 +54,8 @@ class View:
     when the camera has no usable image in this set, ``status`` saying why (missing, stale,
     bad_image, bad_calibration) and ``reason`` the details (e.g. the decoding error).
     ``camera``: its calibration in the pipeline's unit, None when there is no usable one.
+    ``reduction``: the image was decoded at 1 / reduction of the camera's size and ``camera`` is
+    ``Camera.reduced(reduction)`` of it; results are reported in the full-size pixels.
     """
 
     image: np.ndarray | None
@@ -61,10 +63,13 @@ class View:
     order: str = "rgb"
     status: ViewStatus = ViewStatus.OK
     reason: str = ""
+    reduction: int = 1
 
     def __post_init__(self) -> None:
         if self.order not in COLOR_ORDERS:
             raise ValueError(f"order must be one of {COLOR_ORDERS}, got {self.order!r}")
+        if isinstance(self.reduction, bool) or not isinstance(self.reduction, int) or self.reduction < 1:
+            raise ValueError(f"reduction must be a positive integer, got {self.reduction!r}")
         if (self.image is None) == (self.status == ViewStatus.OK):
             raise ValueError(
                 f"a view with image {'None' if self.image is None else 'given'} cannot be {self.status}"
@@ -115,6 +120,7 @@ class SetStats:
     set_rate: RateMeter = field(default_factory=RateMeter)
     # Processing (worker thread).
     sets_processed: int = 0
+    views_reduced: int = 0  # views whose image was decoded reduced (View.reduction > 1)
     valid_outputs: int = 0
     tracking_resets: int = 0  # restarts because time went back
     frame_errors: int = 0
@@ -149,6 +155,17 @@ class SetStats:
             self.last_output_stamp_ns = stamp_ns
 
 
+def _in_full_size_pixels(result: PoseResult, views: Sequence[View]) -> PoseResult:
+    """``result``'s 2D joints and reprojection errors of reduced views (``View.reduction``) in
+    the pixels of their cameras' full-size images (what the cameras' users measure in)."""
+    factors = np.array([v.reduction for v in views], dtype=np.float64)
+    if (factors == 1.0).all():
+        return result
+    keypoints_2d = (np.asarray(result.keypoints_2d) + 0.5) * factors[:, None, None] - 0.5
+    errors = np.asarray(result.reprojection_errors) * factors
+    return dataclasses.replace(result, keypoints_2d=keypoints_2d, reprojection_errors=errors)
+
+
 class SetProcessor:
     """Processes the node's synchronised sets (see the module docstring). ``process`` runs in one
     thread (the worker); ``request_reset`` and ``set_filter`` may be called from any other."""
@@ -179,6 +196,11 @@ class SetProcessor:
         # One assignment: the worker sees the old settings and filter or the new ones, never a mix.
         self._temporal = (settings, OneEuroFilter(settings.filter_min_cutoff, beta))
 
+    def input_reductions(self, cameras: Sequence[Camera | None]) -> list[int]:
+        """Per camera, the factor its next image may be decoded smaller by
+        (``PosePipeline.input_reduction``); callable from the decoding thread."""
+        return self.pipeline.input_reduction(cameras)
+
     def request_reset(self) -> None:
         """Restart tracking and filtering at the next set (time jumped back on a camera)."""
         self._reset_requested.set()
@@ -192,10 +214,11 @@ class SetProcessor:
         was_tracking = self.pipeline.tracking
         result = self.pipeline.process(images, [v.camera for v in views], color_order=color_order)
         statuses, problems = self._view_statuses(views, result.view_status)
-        result = dataclasses.replace(result, view_status=statuses)
+        result = _in_full_size_pixels(dataclasses.replace(result, view_status=statuses), views)
         result = self._smooth(result, stamp_ns, was_tracking)
         self._last_stamp_ns = stamp_ns
         rejected = self._count(result)
+        self.stats.views_reduced += sum(v.reduction > 1 for v in views)
         return SetOutcome(result, problems, rejected)
 
     def _check_units(self, views: Sequence[View]) -> None:
