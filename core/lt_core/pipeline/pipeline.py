@@ -241,9 +241,9 @@ class PosePipeline:
 
     def input_reduction(self, cameras: Sequence[Camera | None]) -> list[int]:
         """Per view, the factor (1, 2, 4 or 8) by which the next image may be smaller than its
-        camera without losing what the model reads, for decoders that reduce as they decode (JPEG:
-        a quarter of the work at 1/2, and no resize). Give ``process`` the reduced image with
-        ``camera.reduced(factor)``.
+        camera without losing what the model reads, for decoders that reduce as they decode (a
+        1088x1920 JPEG here: 8.5 ms whole, 5.4 at 1/2, 4.3 at 1/4, and no resize of the crop's
+        window after it). Give ``process`` the reduced image with ``camera.reduced(factor)``.
 
         Only while tracking with the BlazePose 2D stage: the crop about to be read, from the
         tracked skeleton as ``process`` will place it, keeps at least ``REDUCTION_MARGIN`` times
@@ -252,15 +252,13 @@ class PosePipeline:
         presets' crops read full images. May be called from another thread than ``process``.
         """
         previous = self._previous  # one read: process() may replace it meanwhile
-        factors = [1] * len(cameras)
         if self._finder is None or not self._trusted(previous):
-            return factors
+            return [1] * len(cameras)
         rois = rois_from_3d(previous.keypoints_3d, self.model_config.pelvis_index, list(cameras))
-        room = rois[:, 2] / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)
-        for i, r in enumerate(room):
-            if np.isfinite(r) and r >= 2.0:
-                factors[i] = int(min(2 ** int(np.log2(r)), MAX_INPUT_REDUCTION))
-        return factors
+        room = rois[:, 2] / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)  # NaN: no crop in that view
+        room = np.where(np.isfinite(room) & (room > 1.0), room, 1.0)
+        factors = np.minimum(2.0 ** np.floor(np.log2(room)), MAX_INPUT_REDUCTION)
+        return [int(f) for f in factors]
 
     def _trusted(self, result: PoseResult | None) -> bool:
         if result is None or not self.config.track:

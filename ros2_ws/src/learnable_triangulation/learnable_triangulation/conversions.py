@@ -326,9 +326,14 @@ def image_size(msg: Image | CompressedImage) -> tuple[int, int]:
     return int(msg.width), int(msg.height)
 
 
-# cv2.imdecode flag bits of a reduced decode (IMREAD_REDUCED_GRAYSCALE_2/4/8, combinable with
-# IMREAD_ANYCOLOR): the JPEG decoder scales in its DCT, doing a fraction of the work.
-_REDUCED_DECODE_BITS = {2: 16, 4: 32, 8: 64}
+# cv2.imdecode's reduced decodes: IMREAD_REDUCED_GRAYSCALE_f is the bare scale bit (GRAYSCALE is 0),
+# so with IMREAD_ANYCOLOR a grey JPEG stays grey and a colour one colour. The JPEG decoder scales in
+# its DCT, doing a fraction of the work.
+_REDUCED_DECODE_BITS = {
+    2: cv2.IMREAD_REDUCED_GRAYSCALE_2,
+    4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
+    8: cv2.IMREAD_REDUCED_GRAYSCALE_8,
+}
 REDUCTIONS = (1, *_REDUCED_DECODE_BITS)
 
 
@@ -336,7 +341,7 @@ def compressed_image_to_numpy(msg: CompressedImage, reduction: int = 1) -> tuple
     """Decode a JPEG or PNG ``sensor_msgs/CompressedImage`` (what image_transport's compressed
     transport publishes); a JPEG at ``1 / reduction`` of its size if asked (2, 4 or 8: libjpeg's
     DCT scaling, ``ceil(W / reduction)`` x ``ceil(H / reduction)``, the image of
-    ``Camera.reduced(reduction)``). ``compressed_reduction`` says which reduction a message gets.
+    ``Camera.reduced(reduction)``). ``decoded_reduction`` says which reduction a message gets.
 
     Returns (H, W, 3) uint8 "bgr" or (H, W) uint8 "mono"; 16-bit images are scaled to 8 bit
     and alpha is dropped. Pixels are as stored: an EXIF orientation is not applied (the
