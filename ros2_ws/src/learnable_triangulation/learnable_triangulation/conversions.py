@@ -321,9 +321,14 @@ def compressed_image_size(msg: CompressedImage) -> tuple[int, int]:
 def image_size(msg: Image | CompressedImage) -> tuple[int, int]:
     """(width, height) an image message decodes to, without decoding it: a raw ``Image``'s
     fields (checked when decoded), a ``CompressedImage``'s header (``compressed_image_size``)."""
+    return _message_header(msg)[1:]
+
+
+def _message_header(msg: Image | CompressedImage) -> tuple[str, int, int]:
+    """(kind, width, height) of an image message without decoding it; kind "raw", "jpeg" or "png"."""
     if isinstance(msg, CompressedImage):
-        return compressed_image_size(msg)
-    return int(msg.width), int(msg.height)
+        return _compressed_header(_byte_view(msg.data), msg.format)
+    return "raw", int(msg.width), int(msg.height)
 
 
 # cv2.imdecode's reduced decodes: IMREAD_REDUCED_GRAYSCALE_f is the bare scale bit (GRAYSCALE is 0),
@@ -341,7 +346,7 @@ def compressed_image_to_numpy(msg: CompressedImage, reduction: int = 1) -> tuple
     """Decode a JPEG or PNG ``sensor_msgs/CompressedImage`` (what image_transport's compressed
     transport publishes); a JPEG at ``1 / reduction`` of its size if asked (2, 4 or 8: libjpeg's
     DCT scaling, ``ceil(W / reduction)`` x ``ceil(H / reduction)``, the image of
-    ``Camera.reduced(reduction)``). ``decoded_reduction`` says which reduction a message gets.
+    ``Camera.reduced(reduction)``); PNGs ignore it (OpenCV would decode them whole, then resize).
 
     Returns (H, W, 3) uint8 "bgr" or (H, W) uint8 "mono"; 16-bit images are scaled to 8 bit
     and alpha is dropped. Pixels are as stored: an EXIF orientation is not applied (the
@@ -383,15 +388,6 @@ def compressed_image_to_numpy(msg: CompressedImage, reduction: int = 1) -> tuple
     if img.shape[2] == 3:
         return img, "bgr"
     raise ImageConversionError(f"compressed image (format {msg.format!r}) decoded to {img.shape[2]} channels")
-
-
-def decoded_reduction(msg: Image | CompressedImage, requested: int) -> int:
-    """The reduction ``msg`` decodes at when ``requested``: that for a JPEG ``CompressedImage``
-    (reduced in its decoder), 1 for PNG and raw images (reducing them would cost a resize).
-    Raises ``ImageConversionError`` for compressed data that is neither JPEG nor PNG."""
-    if requested == 1 or not isinstance(msg, CompressedImage):
-        return 1
-    return requested if _compressed_header(_byte_view(msg.data), msg.format)[0] == "jpeg" else 1
 
 
 def decode_images(
@@ -439,9 +435,9 @@ def decode_views(
         absent: per camera the status of a view without message (missing or stale).
         pool: decodes the images side by side (see ``decode_images``).
         reductions: per camera the factor its image may be decoded smaller by (1, 2, 4, 8;
-            ``PosePipeline.input_reduction``): a JPEG of the camera's size (``decoded_reduction``)
-            then has the reduced image, the camera ``camera.reduced(factor)`` and
-            ``reduction = factor``; other images are decoded whole.
+            ``PosePipeline.input_reduction``): a JPEG of the camera's size then has the reduced
+            image, the camera ``camera.reduced(factor)`` and ``reduction = factor``; PNG and raw
+            images (reducing them would cost a resize) and encoder crops are decoded whole.
 
     An image that cannot be decoded gives a bad_image view whose reason is the error. An image
     larger than its camera in width or height (its size read from the message, see
@@ -460,8 +456,7 @@ def decode_views(
             views[i] = View.unusable(ViewStatus.BAD_CALIBRATION)
         else:
             try:
-                width, height = image_size(msg)
-                factors[i] = decoded_reduction(msg, requested[i])
+                kind, width, height = _message_header(msg)
             except ImageConversionError as exc:
                 views[i] = View.unusable(ViewStatus.BAD_IMAGE, str(exc), camera=camera)
                 continue
@@ -469,10 +464,10 @@ def decode_views(
                 reason = f"{size_mismatch(width, height, camera)} (not decoded)"
                 views[i] = View.unusable(ViewStatus.BAD_CALIBRATION, reason, camera=camera)
                 continue
-            if (width, height) != camera.image_size:
-                # An encoder's crop, padded by the pipeline up to its max_pad_px: judged at full
-                # size, where that tolerance is meant.
-                factors[i] = 1
+            # An encoder's crop (padded by the pipeline up to its max_pad_px) is judged at full
+            # size, where that tolerance is meant.
+            if kind == "jpeg" and (width, height) == camera.image_size:
+                factors[i] = requested[i]
             wanted.append(i)
     decoded = decode_images([msgs[i] for i in wanted], pool, [factors[i] for i in wanted])
     for i, out in zip(wanted, decoded):
