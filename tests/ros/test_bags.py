@@ -174,11 +174,26 @@ def test_bench_decode_times_the_sets_of_a_bag(dataset, bag, tmp_path, capsys):
     assert len(sets) == 3 and all(len(s) == n_cams for s in sets)  # 3 frames, every camera
     stamps = [{(m.header.stamp.sec, m.header.stamp.nanosec) for m in s} for s in sets]
     assert all(len(s) == 1 for s in stamps)  # one stamp per set
-    assert bench_decode.main(["--bag", str(out), "--threads", "1", "2", "--sets", "2", "--repeats", "1"]) == 0
+    argv = [
+        "--bag",
+        str(out),
+        "--threads",
+        "1",
+        "2",
+        "--reductions",
+        "1",
+        "4",
+        "--sets",
+        "2",
+        "--repeats",
+        "1",
+    ]
+    assert bench_decode.main(argv) == 0
     text = capsys.readouterr().out
     assert f"2 sets of {n_cams} images (jpeg CompressedImage)" in text
     rows = [line for line in text.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
-    assert len(rows) == 2 and all(float(r.split("|")[2]) > 0.0 for r in rows)
+    assert [r.split("|")[2].strip() for r in rows] == ["1/1", "1/4", "1/1", "1/4"]
+    assert all(float(r.split("|")[3]) > 0.0 for r in rows)
     # The raw bag works too; a folder that is no bag is a clear error.
     assert bench_decode.main(["--bag", str(bag), "--threads", "1", "--sets", "1", "--repeats", "1"]) == 0
     assert "rgb8 Image" in capsys.readouterr().out

@@ -241,9 +241,10 @@ class PosePipeline:
 
     def input_reduction(self, cameras: Sequence[Camera | None]) -> list[int]:
         """Per view, the factor (1, 2, 4 or 8) by which the next image may be smaller than its
-        camera without losing what the model reads, for decoders that reduce as they decode (a
-        1088x1920 JPEG here: 8.5 ms whole, 5.4 at 1/2, 4.3 at 1/4, and no resize of the crop's
-        window after it). Give ``process`` the reduced image with ``camera.reduced(factor)``.
+        camera without losing what the model reads, for decoders that reduce as they decode (JPEG:
+        about half the decoding time at 1/4, see the node's ``bench_decode --reductions``, and no
+        resize of the crop's window after it). Give ``process`` the reduced image with
+        ``camera.reduced(factor)``.
 
         Only while tracking with the BlazePose 2D stage: the crop about to be read, from the
         tracked skeleton as ``process`` will place it, keeps at least ``REDUCTION_MARGIN`` times

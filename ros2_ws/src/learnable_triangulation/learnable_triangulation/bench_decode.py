@@ -1,10 +1,11 @@
 """How long the node takes to decode a set's images, with one decoding thread or several.
 
-    python -m learnable_triangulation.bench_decode [--bag BAG] [--threads 1 2 4]
+    python -m learnable_triangulation.bench_decode [--bag BAG] [--threads 1 2 4] [--reductions 1 2 4]
 
 Reads complete image sets (every camera at one stamp) from a bag, as the node receives them
 (CDR deserialised into rclpy messages), and times ``conversions.decode_images``, the node's own
-decoding step, on a pool of each size (``decode_threads``). Without ``--bag`` it uses the demo's
+decoding step, on a pool of each size (``decode_threads``) and, with ``--reductions``, with JPEGs
+decoded at 1/2, 1/4 or 1/8 as ``reduced_decoding`` does while tracking. Without ``--bag`` it uses the demo's
 JPEG bag (4 Human3.6M cameras at 1000x1000), made first if needed. Prints a Markdown table.
 This times decoding alone: in the node the pool shares the cores with the executor, the model
 and, in the demo, the bag player (see the README's benchmarks for the end-to-end effect).
@@ -20,7 +21,7 @@ import time
 from pathlib import Path
 
 from learnable_triangulation import bag_tools
-from learnable_triangulation.conversions import ImageConversionError, decode_images
+from learnable_triangulation.conversions import REDUCTIONS, ImageConversionError, decode_images
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -51,18 +52,20 @@ def read_image_sets(bag: Path, max_sets: int) -> list[list]:
     return complete
 
 
-def time_decoding(sets: list[list], threads: int, repeats: int) -> float:
-    """Median over ``repeats`` passes of the mean milliseconds to decode one set."""
+def time_decoding(sets: list[list], threads: int, repeats: int, reduction: int = 1) -> float:
+    """Median over ``repeats`` passes of the mean milliseconds to decode one set (JPEGs at
+    ``1 / reduction``)."""
     pool = concurrent.futures.ThreadPoolExecutor(threads) if threads > 1 else None
+    reductions = [reduction] * len(sets[0])
     try:
-        for out in decode_images(sets[0], pool):  # warm-up; a bag of undecodable images is an error
+        for out in decode_images(sets[0], pool, reductions):  # warm-up; undecodable images are an error
             if isinstance(out, ImageConversionError):
                 raise bag_tools.BagToolError(f"an image of the bag does not decode: {out}")
         per_pass = []
         for _ in range(repeats):
             start = time.perf_counter()
             for images in sets:
-                decode_images(images, pool)
+                decode_images(images, pool, reductions)
             per_pass.append((time.perf_counter() - start) / len(sets) * 1e3)
         return statistics.median(per_pass)
     finally:
@@ -79,6 +82,14 @@ def main(argv=None) -> int:
         "--out", type=Path, default=Path("out/demo"), help="the demo's folder, for the default bag"
     )
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2, 4], help="pool sizes (default 1 2 4)")
+    ap.add_argument(
+        "--reductions",
+        type=int,
+        nargs="+",
+        default=[1],
+        choices=REDUCTIONS,
+        help="JPEG decoding reductions (default 1: whole images)",
+    )
     ap.add_argument("--sets", type=int, default=20, help="image sets timed (default 20)")
     ap.add_argument(
         "--repeats", type=int, default=7, help="passes over the sets (default 7; the median is reported)"
@@ -101,13 +112,14 @@ def main(argv=None) -> int:
     first = sets[0][0]
     kind = f"{first.format} CompressedImage" if hasattr(first, "format") else f"{first.encoding} Image"
     print(f"Decoding {len(sets)} sets of {len(sets[0])} images ({kind}) from {bag}\n")
-    print("| decode_threads | ms per set (median) | speed-up |")
-    print("|---:|---:|---:|")
+    print("| decode_threads | reduction | ms per set (median) | speed-up |")
+    print("|---:|---:|---:|---:|")
     base = None
     for n in args.threads:
-        ms = time_decoding(sets, n, args.repeats)
-        base = base or ms
-        print(f"| {n} | {ms:.1f} | {base / ms:.2f}x |")
+        for r in args.reductions:
+            ms = time_decoding(sets, n, args.repeats, r)
+            base = base or ms
+            print(f"| {n} | 1/{r} | {ms:.1f} | {base / ms:.2f}x |")
     return 0
 
 
