@@ -26,6 +26,7 @@
     num_threads: 0                # torch threads, 0 = one per core; fewer leave cores to drivers
     decode_threads: 1             # threads decoding a set's images; 1 = the decoding thread alone
     reduced_decoding: true        # while tracking, JPEGs decoded at 1/2..1/8 where the crop keeps its detail
+    model_process: true           # the model in a child process (its own GIL); false = threads of the node
     method: ""                    # '' = the preset's; ransac | algebraic | volumetric
     min_views: 2
     # Synchronisation: a set's stamp spread is strictly below sync_slop (> 0, as message_filters;

@@ -10,7 +10,9 @@ bounds for failure only.
 from __future__ import annotations
 
 import math
+import os
 import py_compile
+import signal
 import threading
 import time
 from pathlib import Path
@@ -389,6 +391,7 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     assert v["precision_requested"] == "auto" and v["precision"] == resolved
     assert f"precision {resolved} (requested auto)" in proc.read_output()
     assert v["decode_threads"] == "1"  # decoding in the worker (the default)
+    assert v["model_process"].startswith("pid ") and v["model_process_restarts"] == "0"  # the default
     assert float(v["output_rate_hz"]) > 0.0
     assert (
         float(v["latency_mean_ms"]) >= 0.0
@@ -523,7 +526,8 @@ def test_bad_camera_info_and_bad_images(tmp_path, spawn_ros_process, harness_fac
     names = ["good0", "good1", "nan_k", "zero_f", "size", "no_info", "encoding", "truncated"]
     cams = ring_cameras(names)
     by_name = {c.name: c for c in cams}
-    proc = start_node(spawn_ros_process, tmp_path, base_params(tmp_path, cams))
+    # The model in the node's own threads: the other path of the same model side (set_runner).
+    proc = start_node(spawn_ros_process, tmp_path, base_params(tmp_path, cams, model_process=False))
     h = harness_factory(cams)
     nan_k = list(camera_to_camera_info(by_name["nan_k"]).k)
     nan_k[0] = float("nan")
@@ -562,6 +566,7 @@ def test_bad_camera_info_and_bad_images(tmp_path, spawn_ros_process, harness_fac
         assert needle in st.message.lower(), st.message
     assert values(h.status("camera good0"))["state"] == "ok"
     assert int(values(h.status("pipeline"))["frame_errors"]) == 0  # handled per camera, not as errors
+    assert values(h.status("pipeline"))["model_process"] == "(in the node)"
 
     # A corrected camera_info brings the camera back.
     h.info["nan_k"] = camera_to_camera_info(by_name["nan_k"])
@@ -691,6 +696,59 @@ def _mismatched_weights(path: Path) -> Path:
 
     save_weights(build_model("tiny_alg"), path)  # an algebraic net's weights for a volumetric preset
     return path
+
+
+def _process_gone(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True
+    return "\nState:\tZ" in status  # exited, not yet reaped
+
+
+def test_model_process_dies_restarts_and_never_outlives_the_node(
+    tmp_path, spawn_ros_process, harness_factory, wait_for
+):
+    cams = ring_cameras(["cam0", "cam1"])
+    proc = start_node(spawn_ros_process, tmp_path, base_params(tmp_path, cams, num_threads=1))
+    h = harness_factory(cams)
+    h.wait_outputs(2, timeout=START_TIMEOUT)
+    first = values(h.wait_status("pipeline", lambda st: values(st)["model_process"].startswith("pid ")))
+    pid = int(first["model_process"].split()[1])
+    assert f"PPid:\t{proc.pid}\n" in Path(f"/proc/{pid}/status").read_text()  # the node's child
+
+    # Killed (out of memory, a crash in a native library): the node says so, reports it, starts a
+    # new one, and its skeletons come back.
+    os.kill(pid, signal.SIGKILL)
+    restarted = h.wait_status(
+        "pipeline",
+        lambda st: (
+            values(st)["model_process_restarts"] == "1" and values(st)["model_process"] != f"pid {pid}"
+        ),
+        timeout=START_TIMEOUT,
+    )
+    n = h.count(h.skeletons)
+    h.wait_outputs(2, after=n, timeout=START_TIMEOUT)
+    assert_alive(proc)
+    log = proc.read_output()
+    assert f"model process (pid {pid}) exited with status -9: starting a new one" in log
+    assert "model process started again" in log
+    new_pid = int(values(restarted)["model_process"].split()[1])
+    # While it was down, the pipeline status said so (ERROR); once back, it no longer does.
+    down = [
+        st
+        for arr in h.snapshot(h.diagnostics)
+        for st in arr.status
+        if st.name.endswith("pipeline") and st.level == DiagnosticStatus.ERROR
+    ]
+    assert any(f"model process (pid {pid}) exited" in st.message for st in down), [st.message for st in down]
+    h.wait_status("pipeline", lambda st: "model process" not in st.message)
+
+    # The node killed outright: its model process sees the socket close and exits on its own.
+    proc.kill()
+    proc.wait(timeout=10)
+    gone = wait_for(lambda: _process_gone(new_pid), timeout=STEP_TIMEOUT)
+    assert gone, f"model process {new_pid} outlived the node"
 
 
 def test_startup_errors(tmp_path, spawn_ros_process):

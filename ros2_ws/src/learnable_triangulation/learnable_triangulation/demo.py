@@ -126,24 +126,41 @@ class ManagedProcess:
             return ""
 
 
+def process_tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (the node and its model process), from Linux /proc."""
+    pids, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        pids.append(p)
+        try:
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return pids
+
+
 def proc_status(pid: int) -> dict[str, float]:
-    """VmRSS, VmHWM, RssAnon, RssFile, RssShmem (MB) and Threads of a process (Linux /proc);
-    {} once it is gone."""
-    out = {}
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+    """VmRSS, VmHWM, RssAnon, RssFile, RssShmem (MB) and Threads of a process and its children
+    (the node and its model process), summed (Linux /proc); {} once it is gone. Summed VmRSS counts
+    the libraries both processes map twice; RssAnon (their own heaps) adds up exactly."""
+    out: dict[str, float] = {}
+    for p in process_tree(pid):
+        try:
+            lines = Path(f"/proc/{p}/status").read_text().splitlines()
+        except OSError:
+            continue
+        for line in lines:
             key, _, value = line.partition(":")
             if key in ("VmRSS", "RssAnon", "RssFile", "RssShmem", "VmHWM"):
-                out[key] = int(value.split()[0]) / 1024.0
+                out[key] = out.get(key, 0.0) + int(value.split()[0]) / 1024.0
             elif key == "Threads":
-                out[key] = int(value)
-    except OSError:
-        pass
+                out[key] = out.get(key, 0) + int(value)
     return out
 
 
 def rss_mb(pid: int) -> float:
-    """Resident memory of a process (Linux /proc), NaN where unavailable."""
+    """Resident memory of a process and its children (Linux /proc), NaN where unavailable."""
     return proc_status(pid).get("VmRSS", float("nan"))
 
 
@@ -666,7 +683,7 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
     if "node_rss_mb" in summary:
         m = summary["node_rss_mb"]
         lines.append(
-            f"| node RSS after {m['after_s']:.0f} s: first / last / max, slope | "
+            f"| node RSS (node + model process) after {m['after_s']:.0f} s: first / last / max, slope | "
             f"{m['first']:.0f} / {m['last']:.0f} / "
             f"{m['max']:.0f} MB, {m['slope_mb_per_min']:+.2f} MB/min ({m['samples']} samples) |"
         )

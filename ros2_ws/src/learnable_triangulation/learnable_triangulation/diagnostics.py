@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from learnable_triangulation.conversions import VIEW_STATUS_ROS
 from learnable_triangulation.node_state import NodeSettings
 from learnable_triangulation.set_processor import SetStats
+from learnable_triangulation.set_runner import PipelineInfo
 from lt_core.pipeline import ViewStatus
 
 LEVEL_OK, LEVEL_WARN, LEVEL_ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -53,28 +54,34 @@ class NodeInfo:
     slop_s: float
     synchronizer: str
     camera_timeout: float
+    model_process: bool = False  # the model runs in a child process (else in the node's)
 
     @classmethod
     def of(
-        cls, settings: NodeSettings, preset: str, pipeline, decode_threads: int, native_sync: bool
+        cls,
+        settings: NodeSettings,
+        preset: str,
+        pipeline: PipelineInfo,
+        decode_threads: int,
+        native_sync: bool,
+        model_process: bool = False,
     ) -> NodeInfo:
-        """The info of a node running ``pipeline`` (a ``PosePipeline``) for ``settings``."""
-        import torch
-
+        """The info of a node running ``pipeline`` for ``settings``."""
         return cls(
             model=preset,
-            method=pipeline.model_config.method,
+            method=pipeline.method,
             device=settings.device,
             precision=pipeline.precision,  # resolved by the pipeline for its device
             precision_requested=settings.precision,
             # Presets built with their trained weights (BlazePose's) need no file.
-            weights=settings.weights or ("(built in)" if pipeline.model_config.builtin_weights else ""),
-            threads=torch.get_num_threads(),  # what num_threads (or torch's default) gave
+            weights=settings.weights or ("(built in)" if pipeline.builtin_weights else ""),
+            threads=pipeline.threads,  # what num_threads (or torch's default) gave
             decode_threads=decode_threads,
             reduced_decoding=settings.reduced_decoding,
             slop_s=settings.sync_slop,
             synchronizer="message_filters" if native_sync else "learnable_triangulation.time_sync",
             camera_timeout=settings.camera_timeout,
+            model_process=model_process,
         )
 
 
@@ -174,6 +181,8 @@ def _pipeline_entry(
         ("threads", _fmt(info.threads)),
         ("decode_threads", _fmt(info.decode_threads)),
         ("reduced_decoding", _fmt(info.reduced_decoding)),
+        ("model_process", f"pid {stats.model_process_pid}" if info.model_process else "(in the node)"),
+        ("model_process_restarts", _fmt(stats.model_process_restarts)),
         ("weights", info.weights or "(random initialisation)"),
         ("output_rate_hz", _fmt(output_rate)),
         ("latency_mean_ms", _fmt(stats.latency.mean() * 1000.0)),
@@ -201,7 +210,9 @@ def _pipeline_entry(
     rejected_recently = (
         stats.last_rejection_time is not None and now - stats.last_rejection_time <= REJECTION_WARN_S
     )
-    if usable < min_views:
+    if stats.model_process_down:
+        level, msg = LEVEL_ERROR, f"{stats.model_process_down}: a new one is starting"
+    elif usable < min_views:
         level, msg = LEVEL_ERROR, f"{usable} usable camera(s), min_views is {min_views}"
     elif not info.weights:
         level, msg = LEVEL_WARN, "random weights: the output is meaningless"

@@ -22,13 +22,16 @@ How it works
     next image (missing) or once a stamp fits again (stale). Images with negative, unnormalised or
     zero stamps are dropped before synchronisation (warned, counted per camera). The
     synchroniser callback only stores the newest complete set (an older unprocessed one is
-    replaced and counted as dropped); the decoding thread turns it into one view per camera
-    (``conversions.decode_views``) while the worker thread runs the model on the previous one,
-    taking it just in time for the worker (``node_state.DecodeSchedule``); the worker hands all N
-    views to ``set_processor.SetProcessor`` (pipeline, colour order, reset when time goes back,
-    One-Euro filter, counters) and publishes its N-view result. So the executor never blocks on
-    the model, decoding overlaps it, and memory stays bounded (one set waiting, one decoded, one
-    in the model).
+    replaced and counted as dropped). The model side (``set_runner``) takes it from there: its
+    decoding thread turns it into one view per camera (``conversions.decode_views``) while its
+    worker thread runs the model on the previous one, taking it just in time for the worker
+    (``node_state.DecodeSchedule``); the worker hands all N views to
+    ``set_processor.SetProcessor`` (pipeline, colour order, reset when time goes back, One-Euro
+    filter, counters), and the node publishes the N-view result. With ``model_process`` (the
+    default) the model side runs in a child process with its own GIL (``model_process``: the
+    executor's Python no longer slows the model down); a set crosses only when the child asks for
+    one. So the executor never blocks on the model, decoding overlaps it, and memory stays bounded
+    (one set waiting, one decoded, one in the model).
 
     Cameras are built in the model's unit (mm) by ``calibration``, results converted to metres
     only in ``conversions``. A camera's state in a set is a ``lt_core.pipeline.ViewStatus`` (ok,
@@ -58,10 +61,8 @@ Settings
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import functools
-import math
 import sys
 import threading
 import time
@@ -81,17 +82,17 @@ from learnable_triangulation import diagnostics
 from learnable_triangulation import node_state as ns
 from learnable_triangulation.calibration import THROTTLE_S, CalibrationTracker, load_rig_file
 from learnable_triangulation.conversions import (
-    decode_views,
     ns_to_stamp,
     pose_result_to_markers,
     pose_result_to_pose_array,
     pose_result_to_skeleton,
     stamp_to_ns,
 )
-from learnable_triangulation.heap import HeapTrimmer
 from learnable_triangulation.live_sync import LiveSynchronizer, SyncedSet
+from learnable_triangulation.model_process import ModelProcess
 from learnable_triangulation.parameters import PARAMETERS, declare_parameters, topic_problems
-from learnable_triangulation.set_processor import FilterSettings, SetProcessor, SetStats
+from learnable_triangulation.set_processor import FilterSettings, SetOutcome, SetStats
+from learnable_triangulation.set_runner import Job, LocalModel, tune_interpreter
 from learnable_triangulation.time_sync import message_filters_module
 from lt_msgs.msg import CameraRig, Skeleton3D
 
@@ -109,7 +110,8 @@ class TriangulationNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         try:
             self._configure()
-        except ns.ConfigError:
+        except BaseException:
+            self.stop()  # a model process already started must not outlive a failed start
             self.destroy_node()
             raise
 
@@ -125,39 +127,37 @@ class TriangulationNode(Node):
             raise ns.ConfigError(problems)
         self.settings, self._preset, log = settings, preset, self.get_logger()
         extrinsics = load_rig_file(settings, log)  # before the model: a bad rig file fails fast
-        pipeline, overridden = ns.build_pipeline(settings, preset)
+        self._monitor = ns.CameraMonitor(settings.cameras, settings.camera_timeout, settings.sync_slop)
+        self._stats = SetStats()
+        self._stop = threading.Event()
+        self._slot = ns.LatestSlot()  # synchronised sets -> the model side (set_runner)
+        self._min_views = settings.min_views
+        filter_values = {f.name: getattr(settings, f.name) for f in dataclasses.fields(FilterSettings)}
+        if settings.model_process:
+            self._model = ModelProcess(
+                settings, preset, FilterSettings(**filter_values), self._stats,
+                self._next_job, self._on_outcome, self._on_failure, log,
+            )  # fmt: skip
+        else:
+            self._model = LocalModel(
+                settings, preset, FilterSettings(**filter_values), self._stats, self._next_job,
+                lambda job, outcome, had_image: self._on_outcome(job.stamp_ns, outcome, had_image),
+                lambda job, exc: self._on_failure(job.stamp_ns, exc),
+            )  # fmt: skip
+        info, overridden = self._model.build()  # ConfigError: before any subscription
         if overridden:
             log.info(f"node parameters override pipeline_config values: {', '.join(overridden)}")
         mf, mf_native = message_filters_module()
-        self._monitor = ns.CameraMonitor(settings.cameras, settings.camera_timeout, settings.sync_slop)
-        self._calibration = CalibrationTracker(
-            settings, pipeline.model_config.unit, self._monitor, extrinsics, log
-        )
-        self._stats = SetStats()
-        self._heap = HeapTrimmer()
-        filter_values = {f.name: getattr(settings, f.name) for f in dataclasses.fields(FilterSettings)}
-        self._processor = SetProcessor(pipeline, self._stats, FilterSettings(**filter_values))
+        self._calibration = CalibrationTracker(settings, info.unit, self._monitor, extrinsics, log)
         self._camera_logs = {c: log.get_child(c) for c in settings.cameras}
-        # Synchronised sets -> the decoding thread -> decoded sets -> the worker.
-        self._slot, self._decoded, self._stop = ns.LatestSlot(), ns.LatestSlot(), threading.Event()
-        self._schedule = ns.DecodeSchedule()
         self._sync = LiveSynchronizer(mf, settings, self._monitor, self._stats, self._on_set, log)
-        self._max_rate = settings.max_rate
         self._start_time = time.monotonic()
-        # The views decode one after the other (7-10 ms a 1000x1000 JPEG) unless a pool runs them
-        # side by side.
         n_decoders = min(settings.decode_threads, len(settings.cameras))
-        self._decoders = (
-            concurrent.futures.ThreadPoolExecutor(n_decoders, thread_name_prefix="decode")
-            if n_decoders > 1
-            else None
+        self._diag_info = diagnostics.NodeInfo.of(
+            settings, preset, info, n_decoders, mf_native, settings.model_process
         )
-        self._diag_info = diagnostics.NodeInfo.of(settings, preset, pipeline, n_decoders, mf_native)
         self._create_interfaces(settings)
-        self._decoder = threading.Thread(target=self._decode_loop, name="triangulation_decoder", daemon=True)
-        self._worker = threading.Thread(target=self._work, name="triangulation_worker", daemon=True)
-        self._decoder.start()
-        self._worker.start()
+        self._model.start()
         message, warnings = diagnostics.start_report(settings, self._diag_info)
         log.info(message)
         for warning in warnings:
@@ -209,14 +209,15 @@ class TriangulationNode(Node):
                 successful=False, reason=f"min_views must be <= {n} (the number of cameras)"
             )
         if "min_views" in updates:
-            self._processor.pipeline.config.min_views = int(updates["min_views"])
+            self._min_views = int(updates["min_views"])
+            self._model.set_min_views(self._min_views)
         if "max_rate" in updates:
-            self._max_rate = float(updates["max_rate"])
+            self._model.set_max_rate(float(updates["max_rate"]))
         filter_updates = {
             f.name: updates[f.name] for f in dataclasses.fields(FilterSettings) if f.name in updates
         }
         if filter_updates:
-            self._processor.set_filter(dataclasses.replace(self._processor.filter_settings, **filter_updates))
+            self._model.set_filter(dataclasses.replace(self._model.filter_settings, **filter_updates))
         return SetParametersResult(successful=True)
 
     # == inputs and synchronisation (executor thread) ================================================
@@ -235,7 +236,7 @@ class TriangulationNode(Node):
             return
         if self._monitor.on_image(name, stamp_to_ns(stamp), now):
             self._stats.time_jumps += 1
-            self._processor.request_reset()
+            self._model.request_reset()
             self._camera_logs[name].warning(
                 f"camera {name}: stamp jumped back in time (bag loop or clock reset): tracking restarts",
                 throttle_duration_sec=THROTTLE_S,
@@ -253,77 +254,44 @@ class TriangulationNode(Node):
         self._calibration.warn_lacking_extrinsics(now - self._start_time)
         self._sync.check(now)
 
-    # == decoding and worker threads ===============================================================
-    def _decode_loop(self) -> None:
-        while self._schedule.wait_until_due(self._stop, time.monotonic):
-            item = self._slot.take(timeout=0.2)
-            if item is None:
-                continue
-            start, names = time.monotonic(), self.settings.cameras
-            try:
-                cameras = [self._monitor.calibration(n) for n in names]
-                # While tracking, the crops ahead need less than full size (JPEGs decode reduced).
-                reductions = (
-                    self._processor.input_reductions(cameras) if self.settings.reduced_decoding else None
-                )
-                views = decode_views(
-                    [item.msgs.get(n) for n in names],
-                    cameras,
-                    [self._monitor.absent_status(n, start) for n in names],
-                    self._decoders,
-                    reductions,
-                )
-            except Exception as exc:  # never let one set kill the node
-                self._log_frame_error(item, exc)
-                continue
-            self._schedule.decoded(time.monotonic() - start)
-            self._decoded.put((item, views))
+    # == the model side's hand-over (its threads, or the model process's feeder and receiver) =======
+    def _next_job(self, timeout: float) -> Job | None:
+        """The newest synchronised set with the cameras' state as of now, or None after ``timeout``."""
+        item = self._slot.take(timeout=timeout)
+        if item is None:
+            return None
+        now, names = time.monotonic(), self.settings.cameras
+        return Job(
+            item.stamp_ns,
+            tuple(item.msgs.get(n) for n in names),
+            tuple(self._monitor.calibration(n) for n in names),
+            tuple(self._monitor.absent_status(n, now) for n in names),
+        )
 
-    def _work(self) -> None:
-        last_start = -math.inf
-        while not self._stop.is_set():
-            wait = last_start + 1.0 / self._max_rate - time.monotonic() if self._max_rate > 0.0 else 0.0
-            if wait > 0.0:
-                self._stop.wait(wait)
-                continue
-            decoded = self._decoded.take(timeout=0.2)
-            if decoded is None:
-                continue
-            last_start = time.monotonic()
-            self._schedule.started(last_start, 1.0 / self._max_rate if self._max_rate > 0.0 else 0.0)
-            item, views = decoded
-            try:
-                self._process(item, views)
-            except Exception as exc:  # never let one frame kill the node
-                self._log_frame_error(item, exc)
-            finally:
-                self._schedule.finished(time.monotonic())
-
-    def _log_frame_error(self, item: SyncedSet, exc: Exception) -> None:
-        self._stats.record_error(exc)
+    def _on_failure(self, stamp_ns: int, error: BaseException | str) -> None:
+        self._stats.record_error(error)
         if self._stop.is_set() or not self.context.ok():
             return
         self.get_logger().error(
-            f"frame {item.stamp_ns} failed: {self._stats.last_error}", throttle_duration_sec=THROTTLE_S
+            f"frame {stamp_ns} failed: {self._stats.last_error}", throttle_duration_sec=THROTTLE_S
         )
 
-    def _process(self, item: SyncedSet, views) -> None:
-        now, names = time.monotonic(), self.settings.cameras
-        outcome = self._processor.process(item.stamp_ns, views)
-        # After input of other sizes or bad views, give the freed image buffers back (heap.py).
-        self._heap.note(tuple((v.status, None if v.image is None else v.image.shape) for v in views))
-        self._heap.maybe_trim()
-        had_image = [v.image is not None for v in views]
-        for name, warning in self._monitor.report_set(names, had_image, outcome, now):
-            self._camera_logs[name].warning(warning, throttle_duration_sec=THROTTLE_S)
-        if outcome.skeleton_rejected:
-            # Implausible as a whole (far outside the rig, no view agreeing, inhuman bones): a robot
-            # must not act on it, and an all-invalid skeleton would read as "nobody seen".
-            self.get_logger().warning(
-                f"skeleton rejected as implausible: {outcome.result.reason}", throttle_duration_sec=THROTTLE_S
-            )
-            return
-        self._publish(outcome.result, item.stamp_ns)
+    def _on_outcome(self, stamp_ns: int, outcome: SetOutcome, had_image: list[bool]) -> None:
+        try:
+            now, names = time.monotonic(), self.settings.cameras
+            for name, warning in self._monitor.report_set(names, had_image, outcome, now):
+                self._camera_logs[name].warning(warning, throttle_duration_sec=THROTTLE_S)
+            if outcome.skeleton_rejected:
+                # Implausible as a whole (far outside the rig, no view agreeing, inhuman bones): a
+                # robot must not act on it, and an all-invalid skeleton would read as "nobody seen".
+                self.get_logger().warning(
+                    f"skeleton rejected as implausible: {outcome.result.reason}",
+                    throttle_duration_sec=THROTTLE_S,
+                )
+                return
+            self._publish(outcome.result, stamp_ns)
+        except Exception as exc:  # never let one set stop the model side's thread
+            self._on_failure(stamp_ns, exc)
 
     def _publish(self, result, stamp_ns: int) -> None:
         header = Header(stamp=ns_to_stamp(stamp_ns), frame_id=self.settings.world_frame)
@@ -350,7 +318,7 @@ class TriangulationNode(Node):
             self._stats,
             cams,
             live_cameras=self._sync.live_cameras,
-            min_views=self._processor.pipeline.config.min_views,
+            min_views=self._min_views,
             now=now,
             start_time=self._start_time,
             sync_drops=self._sync.dropped,
@@ -358,16 +326,14 @@ class TriangulationNode(Node):
         self._pub_diag.publish(diagnostics.diagnostic_array(entries, self.get_clock().now().to_msg()))
 
     def stop(self) -> None:
-        """Stop the decoding and worker threads (before destroy_node)."""
-        self._stop.set()
-        for slot in (getattr(self, "_slot", None), getattr(self, "_decoded", None)):
-            if slot is not None:
-                slot.close()
-        for thread in (getattr(self, "_decoder", None), getattr(self, "_worker", None)):
-            if thread is not None and thread.is_alive():
-                thread.join(timeout=3.0)  # a frame in the model finishes; the threads are daemons
-        if getattr(self, "_decoders", None) is not None:
-            self._decoders.shutdown(wait=False, cancel_futures=True)
+        """Stop the model side (its threads, or the model process) before destroy_node; also
+        after a start that failed half-way."""
+        if getattr(self, "_stop", None) is not None:
+            self._stop.set()
+        if getattr(self, "_slot", None) is not None:
+            self._slot.close()
+        if getattr(self, "_model", None) is not None:
+            self._model.stop()
 
 
 def main(args=None) -> int:
@@ -385,6 +351,7 @@ def main(args=None) -> int:
         # Interrupted (Ctrl-C / SIGINT) while starting: the context went away under the constructor.
         rclpy.logging.get_logger(NODE_NAME).info("interrupted while starting")
         return 0
+    tune_interpreter()  # the executor's side too: no full garbage collection over rclpy and torch
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

@@ -126,6 +126,7 @@ class NodeSettings:
     num_threads: int = 0
     decode_threads: int = 1
     reduced_decoding: bool = True
+    model_process: bool = True
     method: str = ""
     min_views: int = 2
     sync_slop: float = 0.02

@@ -138,6 +138,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "every image at full size.",
     ),
     ParameterSpec(
+        "model_process",
+        True,
+        "Run the model (decoding, 2D stage, triangulation) in a child process with its own Python "
+        "interpreter, so the executor's message handling never holds up the model (they share "
+        "one GIL otherwise); restarted if it dies. false: threads of the node's process.",
+    ),
+    ParameterSpec(
         "method",
         "",
         "'' = the preset's method; ransac | algebraic | volumetric pick the preset of the "

@@ -107,8 +107,9 @@ class SetStats:
     Each group is written by one thread only (the executor thread's synchronisation, the worker's
     processing; ``record_error`` also by the decoding thread, for a set whose decoding raised,
     which is a bug: bad images become unusable views); the 1 Hz diagnostics read them without a
-    lock (single attribute reads and writes are atomic in CPython). Times are
-    ``time.monotonic()`` seconds.
+    lock (single attribute reads and writes are atomic in CPython). With the model in its own
+    process, the processing group is that process's, copied after each set
+    (``processing_counters``). Times are ``time.monotonic()`` seconds.
     """
 
     # Synchronisation (executor thread).
@@ -137,15 +138,31 @@ class SetStats:
     # Publication (worker thread): what a recorder should have, up to which input stamp.
     outputs_published: int = 0
     last_output_stamp_ns: int | None = None
+    # The model process (model_process.ModelProcess's receiver thread).
+    model_process_pid: int | None = None
+    model_process_restarts: int = 0
+    model_process_down: str = ""  # why it is down while a new one starts, "" while it runs
+
+    def processing_counters(self) -> dict:
+        """The processing group's values (a copy): what the model process sends the node."""
+        return {name: getattr(self, name) for name in PROCESSING_COUNTERS} | {
+            "joints_rejected": dict(self.joints_rejected)
+        }
+
+    def set_processing_counters(self, counters: dict) -> None:
+        """Take the processing group's values from ``processing_counters`` of another process."""
+        for name, value in counters.items():
+            setattr(self, name, value)
 
     def record_set(self, now: float) -> None:
         self.sets_received += 1
         self.set_rate.tick(now)
         self.last_set_time = now
 
-    def record_error(self, exc: BaseException) -> None:
+    def record_error(self, exc: BaseException | str) -> None:
+        """A set whose decoding or processing raised ``exc`` (or its text, from the model process)."""
         self.frame_errors += 1
-        self.last_error = f"{type(exc).__name__}: {exc}"
+        self.last_error = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
 
     def record_output(self, latency_s: float, now: float, stamp_ns: int | None = None) -> None:
         self.output_rate.tick(now)
@@ -153,6 +170,20 @@ class SetStats:
         self.outputs_published += 1
         if stamp_ns is not None:
             self.last_output_stamp_ns = stamp_ns
+
+
+# SetStats' processing group as the model process sends it (with joints_rejected, a dict); its
+# frame errors come one by one instead ("failed"), counted where they are logged.
+PROCESSING_COUNTERS = (
+    "sets_processed",
+    "views_reduced",
+    "valid_outputs",
+    "tracking_resets",
+    "last_reason",
+    "skeletons_rejected",
+    "last_rejection",
+    "last_rejection_time",  # time.monotonic(): one clock for all processes of the machine
+)
 
 
 def _in_full_size_pixels(result: PoseResult, views: Sequence[View]) -> PoseResult:
