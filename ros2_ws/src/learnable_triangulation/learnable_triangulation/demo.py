@@ -373,6 +373,7 @@ def write_node_params(
     num_threads: int = 0,
     transport: str = "raw",
     decode_threads: int = 1,
+    model_process: bool = True,
 ) -> Path:
     import yaml
 
@@ -383,6 +384,7 @@ def write_node_params(
         "weights": weights,
         "num_threads": num_threads,
         "decode_threads": decode_threads,
+        "model_process": model_process,
         "image_transport": transport,
         "rig_topic": bag_tools.RIG_TOPIC,
         "rig_file": "",
@@ -405,6 +407,7 @@ def run_session(
     num_threads: int = 0,
     transport: str = "raw",
     decode_threads: int = 1,
+    model_process: bool = True,
 ) -> Session:
     """Node + recorder + player as separate processes; every process is stopped on the way out."""
     env = ros_env(run_dir, domain_id)
@@ -418,6 +421,7 @@ def run_session(
         num_threads,
         transport,
         decode_threads,
+        model_process,
     )
     session = Session(run_dir=run_dir, recorded=run_dir / "recorded", duration=duration)
     procs: dict[str, ManagedProcess] = {}
@@ -588,6 +592,8 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "lost_outputs": lost_outputs(everything, pipe),
         "played_s": round(session.played_s, 1),
         "node_threads": _number(pipe.get("threads")),
+        "model_process": pipe.get("model_process", ""),  # "pid N", or "(in the node)"
+        "model_process_restarts": _number(pipe.get("model_process_restarts")),
     }
     if rss:
         t = np.array([a for a, _ in rss])
@@ -747,6 +753,12 @@ def main(argv=None) -> int:
         help=f"the node's image decoding threads (decode_threads; default {DEFAULT_DECODE_THREADS})",
     )
     ap.add_argument(
+        "--model-process",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the node's model in its own process (model_process; default on)",
+    )
+    ap.add_argument(
         "--transport",
         choices=("raw", "compressed"),
         default=DEFAULT_TRANSPORT,
@@ -807,6 +819,7 @@ def main(argv=None) -> int:
             "weights": args.weights or "(shipped)",
             "num_threads": args.threads,
             "decode_threads": args.decode_threads,
+            "model_process": args.model_process,
             "transport": args.transport,
             "cameras": len(cameras),
             "bag": str(bag),
@@ -826,6 +839,7 @@ def main(argv=None) -> int:
             num_threads=args.threads,
             transport=args.transport,
             decode_threads=args.decode_threads,
+            model_process=args.model_process,
         )
         recording = read_recording(session.recorded)
         warmup = args.warmup if args.warmup is not None else (30.0 if args.duration else 1.0)
