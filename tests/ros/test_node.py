@@ -308,6 +308,14 @@ def start_node(spawn_ros_process, tmp_path, params, **kwargs):
     return proc
 
 
+def _process_gone(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True
+    return "\nState:\tZ" in status  # exited, not yet reaped
+
+
 def assert_alive(proc):
     assert proc.poll() is None, f"node exited with {proc.returncode}:\n{proc.read_output()[-5000:]}"
 
@@ -407,6 +415,18 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     # The worker keeps one set at most: whatever arrives while it is busy replaces it (dropped).
     assert int(sv["sets_received"]) >= int(v["sets_processed"]) + int(v["sets_dropped"]) - 1
     assert_alive(proc)
+
+    # Both processes froze their long-lived objects out of the garbage collector.
+    log = proc.read_output()
+    assert f"model process ({v['model_process']}) ready: " in log and "node process: " in log
+    assert log.count("long-lived objects frozen out of the garbage collector") == 2
+
+    # Ctrl-C: the node stops its model process (which ignores the SIGINT the whole group gets) and
+    # exits cleanly.
+    model_pid = int(v["model_process"].split()[1])
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=STEP_TIMEOUT) == 0, proc.read_output()[-3000:]
+    assert wait_for(lambda: _process_gone(model_pid), timeout=STEP_TIMEOUT)
 
 
 # -- robustness -------------------------------------------------------------------------------------
@@ -696,14 +716,6 @@ def _mismatched_weights(path: Path) -> Path:
 
     save_weights(build_model("tiny_alg"), path)  # an algebraic net's weights for a volumetric preset
     return path
-
-
-def _process_gone(pid: int) -> bool:
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except OSError:
-        return True
-    return "\nState:\tZ" in status  # exited, not yet reaped
 
 
 def test_model_process_dies_restarts_and_never_outlives_the_node(

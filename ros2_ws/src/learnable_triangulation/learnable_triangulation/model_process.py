@@ -117,13 +117,18 @@ class ModelProcess:
             conn.close()
             proc.wait()
             raise ConfigError(list(reply[1]))
-        self._conn, self._proc = conn, proc
+        with self._send_lock:
+            self._conn, self._proc = conn, proc
         self._stats.model_process_pid = proc.pid
-        _, info, overridden = reply
+        _, info, overridden, tuned = reply
+        self._log.info(f"model process (pid {proc.pid}) ready: {tuned}")
         return info, list(overridden)
 
     def _restart(self, reason: str) -> None:
         self._want.clear()
+        with self._send_lock:
+            self._conn.close()
+            self._conn = None  # settings sent meanwhile reach the next child with its start
         self._stats.model_process_down = reason
         self._stats.model_process_restarts += 1
         while not self._stop.is_set():
@@ -166,9 +171,13 @@ class ModelProcess:
         self._send(("max_rate", hz))
 
     def stop(self) -> None:
-        """Ask the child to finish and exit; kill it after ``STOP_TIMEOUT_S``."""
+        """Ask the child to finish its set and exit; kill it after ``STOP_TIMEOUT_S``."""
         self._stop.set()
         self._send(("stop",))
+        for thread in self._threads:  # the receiver ends when the child closes its socket
+            if thread.is_alive() and thread is not threading.current_thread():
+                thread.join(timeout=STOP_TIMEOUT_S)
+        self._send(("stop",))  # to a child started again while the first stop was on its way
         proc = self._proc
         if proc is not None:
             try:
@@ -176,11 +185,10 @@ class ModelProcess:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        if self._conn is not None:
-            self._conn.close()
-        for thread in self._threads:
-            if thread.is_alive() and thread is not threading.current_thread():
-                thread.join(timeout=1.0)
+        with self._send_lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
 
     # -- the node's threads -----------------------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -267,8 +275,8 @@ def child_main(fd: int) -> int:
     except ConfigError as exc:
         send(("config_error", exc.problems))
         return 2
-    tune_interpreter()
-    send(("ready", info, overridden))
+    tuned = tune_interpreter()
+    send(("ready", info, overridden, tuned))
     model.start()
     handlers = {
         "job": lambda job: jobs.put(job),

@@ -351,7 +351,8 @@ def main(args=None) -> int:
         # Interrupted (Ctrl-C / SIGINT) while starting: the context went away under the constructor.
         rclpy.logging.get_logger(NODE_NAME).info("interrupted while starting")
         return 0
-    tune_interpreter()  # the executor's side too: no full garbage collection over rclpy and torch
+    # The executor's side too: no full garbage collection over rclpy (and the model, if here).
+    node.get_logger().info(f"node process: {tune_interpreter()}")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

@@ -30,20 +30,25 @@ from lt_core.pipeline import ViewStatus
 
 # The GIL switch interval while the model runs beside other Python threads (CPython's default
 # 5 ms). Each of the model's few hundred torch calls gives the GIL up and must take it back; a
-# thread running Python meanwhile (the ROS executor, the decoding thread) keeps it up to the
-# interval each time, so the model's set took ~1.3x longer with 5 ms than with 0.2 ms on 2 cores.
+# thread running Python meanwhile (the ROS executor, the decoding thread, the model process's
+# receiver) keeps it up to the interval each time.
 SWITCH_INTERVAL_S = 0.0002
 
 
-def tune_interpreter() -> int:
+def tune_interpreter() -> str:
     """Set the process up for a long-running model: the GIL switch interval above, and every
-    object alive now (the model, torch, rclpy: ~230k) moved out of the garbage collector's reach,
-    whose full collections otherwise traverse them all (~0.2 s each, holding the GIL). Call once
-    the model is built. Returns the number of objects frozen."""
+    object alive now (the model, torch, rclpy) moved out of the garbage collector's reach, whose
+    full collections otherwise traverse them all, holding the GIL. Call once the model is built.
+    Returns what it did, for the log (the objects frozen, what one full collection cost)."""
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    start = time.perf_counter()
     gc.collect()
+    took_ms = 1000.0 * (time.perf_counter() - start)
     gc.freeze()
-    return gc.get_freeze_count()
+    return (
+        f"{gc.get_freeze_count()} long-lived objects frozen out of the garbage collector (a full "
+        f"collection over them took {took_ms:.0f} ms); GIL switch interval {SWITCH_INTERVAL_S * 1e3:g} ms"
+    )
 
 
 @dataclass(frozen=True)
