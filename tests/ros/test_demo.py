@@ -96,7 +96,8 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"
     # A second run reuses the rendered clip, writes a JPEG bag for the compressed transport (the
     # default; the node decodes CompressedImage) and a new run folder; the node used the threads
-    # asked for.
+    # asked for. As a performance run (looped for --duration) it samples the memory of the node
+    # and its model process and the CPU of every process.
     again = _run_demo(
         out,
         ros_test_env,
@@ -109,6 +110,10 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
         "compressed",
         "--threads",
         "2",
+        "--duration",
+        "8",
+        "--warmup",
+        "2",
     )
     assert again.returncode == 0 and "rendering" not in again.stdout, again.stdout + again.stderr
     assert "writing the bag" in again.stdout and any(p.name.endswith("-jpeg.bag") for p in out.iterdir())
@@ -119,6 +124,12 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
     assert summary["settings"]["transport"] == "compressed", summary
     assert summary["node_threads"] == 2
     assert "image_transport: compressed" in (runs[1] / "node_params.yaml").read_text()
+    assert summary["model_process"].startswith("pid ") and summary["model_process_restarts"] == 0
+    assert summary["node_rss_mb"]["samples"] >= 2 and summary["node_rss_mb"]["first"] > 100.0
+    cpu = summary["cpu_percent"]
+    assert set(cpu) == {"node", "model process", "player", "recorder"}, cpu
+    assert cpu["model process"] > 5.0 and cpu["node"] > 0.0 and cpu["player"] > 0.0, cpu  # all worked
+    assert "| CPU after 2 s, % of one core" in again.stdout
     # A node that cannot start (weights file missing) fails the demo with the node's own words,
     # and leaves nothing running.
     failed = _run_demo(

@@ -159,6 +159,15 @@ def proc_status(pid: int) -> dict[str, float]:
     return out
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time a process has used so far (Linux /proc), NaN once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
 def rss_mb(pid: int) -> float:
     """Resident memory of a process and its children (Linux /proc), NaN where unavailable."""
     return proc_status(pid).get("VmRSS", float("nan"))
@@ -340,6 +349,9 @@ class Session:
     run_dir: Path
     recorded: Path
     rss_mb: list[tuple[float, float]] = field(default_factory=list)  # (seconds since play start, MB)
+    # (seconds since play start, {process: CPU seconds used so far}): node, model process, player,
+    # recorder.
+    cpu_s: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     node_log: Path | None = None
     played_s: float = 0.0
     duration: float | None = None  # looped for this long (performance run), None: played once
@@ -391,6 +403,14 @@ def write_node_params(
     }
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
     return path
+
+
+def process_cpu(node_pid: int, procs: dict) -> dict[str, float]:
+    """CPU seconds used so far by the node, its model process (its children) and the others."""
+    out = {name: cpu_seconds(p.proc.pid) for name, p in procs.items() if name != "node"}
+    out["node"] = cpu_seconds(node_pid)
+    out["model process"] = sum(cpu_seconds(p) for p in process_tree(node_pid)[1:])
+    return out
 
 
 def run_session(
@@ -493,6 +513,7 @@ def run_session(
             now = time.monotonic()
             if now >= next_sample:
                 session.rss_mb.append((now - t0, rss_mb(node.pid)))
+                session.cpu_s.append((now - t0, process_cpu(node.pid, procs)))
                 next_sample = now + 2.0
             if duration and now - t0 >= duration + 2.0:  # + the player's discovery wait, roughly
                 player.stop()
@@ -607,6 +628,11 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
             "samples": len(rss),
             "after_s": warmup_s,
         }
+    cpu = [(t, c) for t, c in session.cpu_s if t >= warmup_s] if session.duration else []
+    if len(cpu) >= 2:
+        (t_a, a), (t_b, b) = cpu[0], cpu[-1]
+        # Percent of one core, over the steady state (what each process costs the machine).
+        out["cpu_percent"] = {name: 100.0 * (b[name] - a[name]) / (t_b - t_a) for name in b if name in a}
     return out
 
 
@@ -692,6 +718,13 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
             f"| node RSS (node + model process) after {m['after_s']:.0f} s: first / last / max, slope | "
             f"{m['first']:.0f} / {m['last']:.0f} / "
             f"{m['max']:.0f} MB, {m['slope_mb_per_min']:+.2f} MB/min ({m['samples']} samples) |"
+        )
+    if "cpu_percent" in summary:
+        cpu = summary["cpu_percent"]
+        parts = ", ".join(f"{name} {value:.0f}" for name, value in cpu.items() if np.isfinite(value))
+        lines.append(
+            f"| CPU after {summary['steady_state_after_s']:.0f} s, % of one core ({os.cpu_count()} cores) | "
+            f"{parts} |"
         )
     lines += ["", *[f"![{p.name}]({p.name})" for p in pictures if p.suffix in (".png", ".gif")]]
     text = "\n".join(lines) + "\n"
