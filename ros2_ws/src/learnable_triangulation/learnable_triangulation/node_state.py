@@ -456,7 +456,7 @@ class DecodeSchedule:
 
     def __init__(self) -> None:
         self._cond = threading.Condition()  # re-entrant: due() is called under it
-        self.decode_s = 0.0  # running mean of a set's decoding, s
+        self.decode_s = 0.0  # running mean of fetching and decoding a set, s
         self.process_s = 0.0  # running mean of the worker's run on a set, s
         self._busy_since: float | None = None  # the worker's start on its current set
         self._next_start = -math.inf  # the earliest next start max_rate allows
@@ -486,7 +486,8 @@ class DecodeSchedule:
         return False
 
     def decoded(self, seconds: float) -> None:
-        """A set was decoded in ``seconds`` and handed to the worker."""
+        """A set was fetched and decoded in ``seconds`` (from the request for it) and handed to
+        the worker."""
         with self._cond:
             self.decode_s = self._mean(self.decode_s, seconds)
             self._waiting = True

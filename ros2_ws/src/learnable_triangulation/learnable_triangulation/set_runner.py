@@ -141,10 +141,12 @@ class SetRunner:
 
     def _decode_loop(self) -> None:
         while self._schedule.wait_until_due(self._stop, time.monotonic):
+            # Timed from the request: fetching a set is part of its lead time (from the model
+            # process, a round trip to the node: the worker waited for it otherwise).
+            start = time.monotonic()
             job = self._take(0.2)
             if job is None:
                 continue
-            start = time.monotonic()
             try:
                 # While tracking, the crops ahead need less than full size (JPEGs decode reduced).
                 reductions = self.processor.input_reductions(job.cameras) if self._reduced else None
