@@ -76,10 +76,6 @@ class ModelProcess:
         self._proc: subprocess.Popen | None = None
         self._threads: list[threading.Thread] = []
 
-    @property
-    def pid(self) -> int | None:
-        return None if self._proc is None else self._proc.pid
-
     # -- start and restart ------------------------------------------------------------------------
     def build(self) -> tuple[PipelineInfo, list[str]]:
         """Start the child and wait for its model. Raises ConfigError (the child's problems, or

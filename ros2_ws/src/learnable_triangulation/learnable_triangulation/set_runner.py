@@ -7,7 +7,7 @@ honouring ``max_rate``), and hands each outcome to ``deliver``. Memory stays bou
 decoding or decoded, one in the model.
 
 It runs inside the node's process (``model_process: false``) or in the model process
-(``model_process``), where ``take`` and ``deliver`` go through a pipe to the node. No ROS node
+(``model_process``), where ``take`` and ``deliver`` go through a socket to the node. No ROS node
 here: image messages are only read (``conversions.decode_views``).
 """
 
