@@ -152,9 +152,8 @@ class TriangulationNode(Node):
         self._camera_logs = {c: log.get_child(c) for c in settings.cameras}
         self._sync = LiveSynchronizer(mf, settings, self._monitor, self._stats, self._on_set, log)
         self._start_time = time.monotonic()
-        n_decoders = min(settings.decode_threads, len(settings.cameras))
         self._diag_info = diagnostics.NodeInfo.of(
-            settings, preset, info, n_decoders, mf_native, settings.model_process
+            settings, preset, info, settings.decode_pool_size, mf_native, settings.model_process
         )
         self._create_interfaces(settings)
         self._model.start()

@@ -139,6 +139,11 @@ class NodeSettings:
     filter_beta: float = 0.0
     pipeline_config: str = ""
 
+    @property
+    def decode_pool_size(self) -> int:
+        """Threads decoding a set's images: ``decode_threads``, at most one per camera."""
+        return min(self.decode_threads, len(self.cameras))
+
     def image_topics(self) -> dict[str, str]:
         suffix = "/compressed" if self.image_transport == "compressed" else ""
         return {c: expand_topic(self.image_topic, c) + suffix for c in self.cameras}

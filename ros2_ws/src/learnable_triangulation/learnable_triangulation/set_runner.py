@@ -110,10 +110,9 @@ class SetRunner:
         self._heap = HeapTrimmer()
         # The views decode one after the other (4-9 ms a 1088x1920 JPEG) unless a pool runs them
         # side by side.
-        self.decode_threads = max(1, decode_threads)
         self._pool = (
-            concurrent.futures.ThreadPoolExecutor(self.decode_threads, thread_name_prefix="decode")
-            if self.decode_threads > 1
+            concurrent.futures.ThreadPoolExecutor(decode_threads, thread_name_prefix="decode")
+            if decode_threads > 1
             else None
         )
         self._threads = [
@@ -124,10 +123,6 @@ class SetRunner:
     def start(self) -> None:
         for thread in self._threads:
             thread.start()
-
-    @property
-    def stopped(self) -> bool:
-        return self._stop.is_set()
 
     def stop(self, timeout: float = 3.0) -> None:
         """Stop both threads; a set in the model finishes (the threads are daemons)."""
@@ -213,7 +208,7 @@ class LocalModel:
         pipeline, overridden = build_pipeline(s, self._preset)
         processor = SetProcessor(pipeline, self._stats, self._filter)
         self.runner = SetRunner(
-            processor, *self._callbacks, min(s.decode_threads, len(s.cameras)), s.reduced_decoding, s.max_rate
+            processor, *self._callbacks, s.decode_pool_size, s.reduced_decoding, s.max_rate
         )
         return PipelineInfo.of(pipeline), overridden
 
