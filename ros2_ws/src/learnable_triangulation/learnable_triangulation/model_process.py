@@ -2,21 +2,22 @@
 
 In one process the ROS executor (deserialising ~240 messages a second for 4 cameras at 30 Hz,
 synchronising them) and the model share one GIL: each of the model's few hundred torch calls per
-set must take it back from the executor's Python, which cost the node about a third of its output
-rate on 2 cores. Here the node keeps the ROS side (subscriptions, synchronisation, camera
-monitoring, publication) and a child process runs ``set_runner.LocalModel`` (decoding thread and
-worker) with an interpreter of its own.
+set must take it back from the executor's Python. Here the node keeps the ROS side
+(subscriptions, synchronisation, camera monitoring, publication) and a child process runs
+``set_runner.LocalModel`` (decoding thread and worker) with an interpreter of its own; a crash of
+the model no longer takes the node down either.
 
 Protocol, over a socket pair (``multiprocessing.connection.Connection``: pickled tuples):
     node -> child  ``("start", settings, preset, filter_settings)`` first, then ``("job", Job)``
                    (one per ``want``), ``("reset",)``, ``("filter", FilterSettings)``,
                    ``("min_views", n)``, ``("max_rate", hz)``, ``("stop",)``;
-    child -> node  ``("ready", PipelineInfo, overridden)`` or ``("config_error", problems)``, then
+    child -> node  ``("ready", PipelineInfo, overridden, tuned)`` or ``("config_error", problems)``, then
                    ``("want",)`` (the decoding thread is due for a set), ``("result", stamp_ns,
                    outcome, had_image, counters)``, ``("failed", stamp_ns, error, counters)``;
-                   ``counters`` are the processing counters of ``SetStats`` after that set.
-So the node's newest-set-wins slot stays the one hand-over: a set crosses only when the child
-asks for it (two 1088x1920 JPEG sets are ~1 MB; pickling one costs ~1 ms).
+                   ``counters`` are the processing counters of ``SetStats`` after that set,
+                   ``tuned`` what ``tune_interpreter`` did (for the node's log).
+So the node's newest-set-wins slot stays the one hand-over: a set (its compressed or raw
+messages, pickled) crosses only when the child asks for it.
 
 The child ignores SIGINT (Ctrl-C reaches the whole process group; the node stops it) and exits
 when the node's end of the socket closes, so it never outlives the node. If it dies, the node logs
