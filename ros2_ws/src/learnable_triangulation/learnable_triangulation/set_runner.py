@@ -109,8 +109,7 @@ class SetRunner:
         self._schedule = DecodeSchedule()
         self._heap = HeapTrimmer()
         # The views decode one after the other (a 1088x1920 JPEG ~6 ms whole, ~3.5 ms at 1/4:
-        # bench_decode) unless a pool runs them
-        # side by side.
+        # bench_decode) unless a pool runs them side by side.
         self._pool = (
             concurrent.futures.ThreadPoolExecutor(decode_threads, thread_name_prefix="decode")
             if decode_threads > 1
