@@ -801,7 +801,7 @@ def main(argv=None) -> int:
         "--rate",
         type=float,
         help="playback speed factor (default 1; 0.1 for --footage: 60 fps of 4 1088x1920 cameras are "
-        "6 sets/s at that speed, about what the real-image pipeline processes on 2 cores)",
+        "6 sets/s at that speed, below what the node processes on 2 cores: nearly every frame is scored)",
     )
     ap.add_argument("--duration", type=float, help="loop the bag this many seconds (performance run)")
     ap.add_argument(
