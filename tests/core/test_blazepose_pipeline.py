@@ -222,7 +222,21 @@ def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis
     cameras, frames = trial
     pipe = PosePipeline(PipelineConfig(model="blazepose_vol_softmax"))
     assert pipe.model.uses_cube and pipe.model_config.method == "volumetric"
+    assert pipe.model.fine_cube_side == 400.0  # coarse V2V, then the fine per-joint cubes
     results = [pipe.process(images, cameras, color_order="bgr") for images in frames[:2]]
     assert [r.box_source for r in results] == ["coarse", "tracking"]
     errors = evaluate_against_reference(np.stack([r.keypoints_3d for r in results]), reference[:2])
     assert errors["failures"] == 0 and errors["median"] < 60.0, errors
+    # The coarse stage alone (78 mm voxels) is further from the reference than coarse + fine.
+    coarse = PosePipeline(
+        PipelineConfig(model="blazepose_vol_softmax", model_overrides={"fine_cube_side": 0})
+    )
+    assert coarse.model.fine_cube_side == 0.0
+    coarse_points = np.stack(
+        [coarse.process(images, cameras, color_order="bgr").keypoints_3d for images in frames[:2]]
+    )
+    coarse_errors = evaluate_against_reference(coarse_points, reference[:2])
+    assert coarse_errors["failures"] == 0 and errors["median"] < coarse_errors["median"] - 3.0, (
+        errors,
+        coarse_errors,
+    )

@@ -208,6 +208,9 @@ def test_get_config_overrides_and_errors():
         get_config("tiny_vol_sum", volume_size=18)
     with pytest.raises(ValueError, match="volume_aggregation"):
         build_model("tiny_vol_sum", volume_aggregation="mean")
+    for field, bad in (("fine_cube_side", -1.0), ("fine_cube_voxels", 1), ("fine_sigma_px", 0.0)):
+        with pytest.raises(ValueError, match=field):
+            get_config("blazepose_vol_softmax", **{field: bad})
     assert ModelConfig.from_dict(c.to_dict()) == c
 
 

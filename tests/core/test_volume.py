@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from lt_core.geometry import aggregate_volumes, cube_coordinates, unproject_features, volume_values_at
+from lt_core.geometry import (
+    aggregate_volumes,
+    cube_coordinates,
+    refine_in_joint_cubes,
+    triangulate_dlt,
+    unproject_features,
+    volume_values_at,
+)
 
 H, W = 24, 32  # feature maps; non-square to catch swapped axes
 
@@ -348,3 +355,104 @@ def test_values_at_bad_input():
         volume_values_at(torch.zeros(1, 2, 5, 5, 5), coords, torch.zeros(1, 2, 3))
     with pytest.raises(ValueError, match="points"):
         volume_values_at(torch.zeros(1, 2, 4, 4, 4), coords, torch.zeros(1, 3, 3))
+
+
+# ----------------------------------------------------------------------------------------------
+# refine_in_joint_cubes (the fine per-joint stage)
+
+
+def fine_rig(views=4, focal=1000.0):
+    """(V, 3, 4) cameras 3 m around a point 0.9 m up, ~3 mm per pixel there."""
+    mats = []
+    for a in np.linspace(0, 2 * math.pi, views, endpoint=False) + 0.3:
+        c = [3000 * math.cos(a), 3000 * math.sin(a), 1200.0]
+        mats.append(camera(c, [0.0, 0.0, 900.0], focal=focal)[3])
+    return torch.stack(mats)
+
+
+def project(proj, points):
+    """(V, 3, 4), (J, 3) -> (V, J, 2)."""
+    hom = torch.einsum(
+        "vrc,jc->vjr", proj, torch.cat([points, torch.ones(len(points), 1, dtype=points.dtype)], 1)
+    )
+    return hom[..., :2] / hom[..., 2:]
+
+
+def test_fine_cubes_recover_the_joints_from_offset_centres(rng):
+    proj = fine_rig().double()
+    truth = torch.from_numpy(rng.normal(0, 300, (5, 3)) + [0, 0, 900])
+    kp = project(proj, truth)
+    centres = truth + torch.from_numpy(rng.uniform(-100, 100, (5, 3)))
+    out = refine_in_joint_cubes(
+        centres[None],
+        kp[None],
+        proj[None],
+        torch.ones(1, 4, 5, dtype=torch.float64),
+        side_length=400.0,
+        sigma_px=2.0,
+    )
+    assert out.refined.all() and out.views_used.all()
+    np.testing.assert_allclose(out.points[0].numpy(), truth.numpy(), atol=1.0)
+    assert (centres - truth).norm(dim=-1).min() > 10  # the centres alone were not the answer
+
+
+def test_fine_cubes_under_noise_agree_with_the_weighted_dlt(rng):
+    proj = fine_rig(6).double()
+    truth = torch.from_numpy(rng.normal(0, 300, (8, 3)) + [0, 0, 900])
+    kp = project(proj, truth) + torch.from_numpy(rng.normal(0, 2.0, (6, 8, 2)))
+    w = torch.from_numpy(rng.uniform(0.5, 1.0, (1, 6, 8)))
+    dlt = triangulate_dlt(kp[None].transpose(1, 2), proj[None, None], weights=w.transpose(1, 2)).points
+    out = refine_in_joint_cubes(dlt + 30.0, kp[None], proj[None], w, side_length=400.0, sigma_px=2.0)
+    # Both minimise a weighted reprojection error (geometric vs algebraic): close, not equal.
+    assert (out.points - dlt).norm(dim=-1).max() < 3.0
+    assert (out.points - truth).norm(dim=-1).mean() < 8.0
+
+
+def test_fine_cubes_drop_a_view_whose_joint_misses_the_cube(rng):
+    proj = fine_rig().double()
+    truth = torch.tensor([[100.0, -50.0, 1000.0], [-200.0, 150.0, 500.0]], dtype=torch.float64)
+    kp = project(proj, truth)
+    kp[2, 0] += 250.0  # view 2 reads joint 0 at another limb, ~0.75 m away
+    w = torch.ones(1, 4, 2, dtype=torch.float64)
+    out = refine_in_joint_cubes(truth[None] + 20.0, kp[None], proj[None], w, side_length=400.0, sigma_px=3.0)
+    assert out.views_used[0, :, 0].tolist() == [True, True, False, True] and out.views_used[0, :, 1].all()
+    np.testing.assert_allclose(out.points[0].numpy(), truth.numpy(), atol=1.0)
+    # What the wrong view does to a triangulation that keeps it.
+    dlt = triangulate_dlt(kp[None].transpose(1, 2), proj[None, None], weights=w.transpose(1, 2)).points
+    assert (dlt[0, 0] - truth[0]).norm() > 50.0
+
+
+def test_fine_cubes_keep_the_centre_where_too_few_views_reach_it(rng):
+    proj = fine_rig().float()
+    truth = torch.tensor([[0.0, 0.0, 900.0], [300.0, 0.0, 1200.0], [0.0, 200.0, 400.0]])
+    kp = project(proj, truth)
+    w = torch.ones(1, 4, 3)
+    w[0, 1:, 0] = 0.0  # joint 0: one view only
+    kp[:2, 1] = float("nan")  # joint 1: two views have no 2D joint
+    centres = truth + 15.0
+    centres[2] = float("nan")  # joint 2: no centre
+    out = refine_in_joint_cubes(centres[None], kp[None], proj[None], w, side_length=400.0, sigma_px=2.0)
+    assert out.refined[0].tolist() == [False, True, False]
+    assert torch.equal(out.points[0, 0], centres[0])  # kept as given
+    assert (out.points[0, 1] - truth[1]).norm() < 1.0  # the two other views suffice
+    assert torch.isnan(out.points[0, 2]).all() and not out.views_used[0, :, 2].any()
+    assert out.views_used[0, :, 1].tolist() == [False, False, True, True]
+
+
+def test_fine_cubes_batched_equals_one_by_one_and_bad_input(rng):
+    proj = torch.stack([fine_rig(), fine_rig(focal=800.0)]).float()
+    truth = torch.from_numpy(rng.normal(0, 300, (2, 4, 3)) + [0, 0, 900]).float()
+    kp = torch.stack([project(proj[b], truth[b]) for b in range(2)]) + 0.5
+    w = torch.ones(2, 4, 4)
+    both = refine_in_joint_cubes(truth + 10, kp, proj, w, side_length=300.0).points
+    for b in range(2):
+        one = refine_in_joint_cubes(
+            truth[b : b + 1] + 10, kp[b : b + 1], proj[b : b + 1], w[:1], side_length=300.0
+        )
+        torch.testing.assert_close(one.points[0], both[b], atol=1e-3, rtol=0)
+    with pytest.raises(ValueError, match="keypoints_2d"):
+        refine_in_joint_cubes(truth, kp[:, :, :2], proj, w, side_length=300.0)
+    with pytest.raises(ValueError, match="weights"):
+        refine_in_joint_cubes(truth, kp, proj, w[:, :3], side_length=300.0)
+    with pytest.raises(ValueError, match="side_length"):
+        refine_in_joint_cubes(truth, kp, proj, w, side_length=0.0)

@@ -3,7 +3,8 @@
 - :mod:`.projection`: homogeneous coordinates, pinhole projection, pixel rescaling conventions.
 - :mod:`.triangulation`: the paper's (confidence-)weighted DLT, reprojection errors, RANSAC + Huber.
 - :mod:`.soft_argmax`: 2D / 3D soft-argmax.
-- :mod:`.volume`: voxel grids, unprojection of features, view aggregation, nearest-voxel lookup.
+- :mod:`.volume`: voxel grids, unprojection of features, view aggregation, nearest-voxel lookup,
+  the fine per-joint cubes.
 - :mod:`.association`: choosing one subject among several detected people across views.
 """
 
@@ -28,8 +29,10 @@ from lt_core.geometry.triangulation import (
 from lt_core.geometry.volume import (
     AGGREGATION_METHODS,
     SAMPLING_CONVENTIONS,
+    JointCubeRefinement,
     aggregate_volumes,
     cube_coordinates,
+    refine_in_joint_cubes,
     unproject_features,
     volume_values_at,
 )
@@ -58,4 +61,6 @@ __all__ = [
     "cube_coordinates",
     "unproject_features",
     "volume_values_at",
+    "JointCubeRefinement",
+    "refine_in_joint_cubes",
 ]

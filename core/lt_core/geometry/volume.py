@@ -11,6 +11,8 @@ Conventions (those of the published implementation unless stated):
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -24,6 +26,8 @@ __all__ = [
     "unproject_features",
     "aggregate_volumes",
     "volume_values_at",
+    "JointCubeRefinement",
+    "refine_in_joint_cubes",
 ]
 
 AGGREGATION_METHODS = ("sum", "max", "softmax", "conf")
@@ -289,3 +293,108 @@ def volume_values_at(volumes: Tensor, coords: Tensor, points: Tensor) -> Tensor:
     idx = torch.minimum(frac.round().clamp_min(0), upper).long()  # (B, J, 3)
     flat = (idx[..., 0] * grid[1] + idx[..., 1]) * grid[2] + idx[..., 2]
     return volumes.flatten(2).gather(2, flat.unsqueeze(-1)).squeeze(-1)
+
+
+class JointCubeRefinement(NamedTuple):
+    """Result of :func:`refine_in_joint_cubes`.
+
+    points: (B, J, 3) the refined joints (the given centre where fewer than ``min_views`` views
+        reach the joint's cube).
+    views_used: (B, V, J) bool, the views that took part in each joint.
+    refined: (B, J) bool, joints refined (False: the centre was kept).
+    """
+
+    points: Tensor
+    views_used: Tensor
+    refined: Tensor
+
+
+def refine_in_joint_cubes(
+    centres: Tensor,
+    keypoints_2d: Tensor,
+    proj: Tensor,
+    weights: Tensor,
+    *,
+    side_length: float,
+    num_voxels: int = 16,
+    sigma_px: float = 4.0,
+    gate_sigmas: float = 3.0,
+    passes: int = 2,
+    shrink: float = 4.0,
+    min_views: int = 2,
+) -> JointCubeRefinement:
+    """Fine volumetric stage: each joint read in its own small cube from the views' 2D joints.
+
+    Per joint, a cube of side ``side_length`` around its centre (a coarse estimate, e.g. the
+    V2V's); in every voxel, each view's evidence is a Gaussian of width ``sigma_px`` around its 2D
+    joint, and the views are fused as a product (the sum of their log-evidence, weighted by
+    ``weights``): the volume is the posterior of the joint under independent 2D errors, whose
+    3D soft-argmax (posterior mean) is read. A product, not the coarse stage's softmax / sum: that
+    fusion keeps only the points where the views agree, so the result is as sharp as the 2D
+    joints, not the voxel. Further passes repeat it in a cube ``shrink`` times smaller around the
+    last result (voxels small against the posterior's width).
+
+    A view whose 2D joint is more than ``gate_sigmas`` x ``sigma_px`` from the projection of every
+    voxel of the (first) cube takes no part in that joint: its evidence is not in the cube (another
+    limb, another person, a mirrored reading the coarse stage did not follow), so it must not pull.
+
+    Args:
+        centres: (B, J, 3) cube centres in world units (non-finite: the joint is left as it is).
+        keypoints_2d: (B, V, J, 2) 2D joints in the pixels of ``proj`` (non-finite: not used).
+        proj: (B, V, 3, 4) projection matrices.
+        weights: (B, V, J) >= 0, a view's weight in a joint (0: not used), e.g. its confidence.
+        side_length: the first cube's side in world units.
+        num_voxels: voxels per axis of each cube.
+        sigma_px: the 2D joints' error (standard deviation) in pixels of ``proj``.
+        gate_sigmas, passes, shrink, min_views: see above; a joint reached by fewer than
+            ``min_views`` views keeps its centre.
+
+    Returns:
+        :class:`JointCubeRefinement`.
+    """
+    if centres.ndim != 3 or centres.shape[-1] != 3:
+        raise ValueError(f"centres must be (B, J, 3), got {tuple(centres.shape)}")
+    b, j = centres.shape[:2]
+    if keypoints_2d.ndim != 4 or keypoints_2d.shape[0] != b or keypoints_2d.shape[2:] != (j, 2):
+        raise ValueError(f"keypoints_2d must be ({b}, V, {j}, 2), got {tuple(keypoints_2d.shape)}")
+    v = keypoints_2d.shape[1]
+    if proj.shape != (b, v, 3, 4):
+        raise ValueError(f"proj must be ({b}, {v}, 3, 4), got {tuple(proj.shape)}")
+    if weights.shape != (b, v, j):
+        raise ValueError(f"weights must be ({b}, {v}, {j}), got {tuple(weights.shape)}")
+    if not (side_length > 0 and sigma_px > 0 and passes >= 1 and shrink > 1):
+        raise ValueError("side_length, sigma_px must be > 0, passes >= 1 and shrink > 1")
+    dtype = torch.promote_types(centres.dtype, torch.float32)
+    kp = keypoints_2d.to(dtype)
+    usable = (weights > 0) & torch.isfinite(kp).all(-1)  # (B, V, J)
+    kp = torch.nan_to_num(kp)
+    w = torch.where(usable, weights.to(dtype), torch.zeros((), dtype=dtype, device=centres.device))
+    ok_centre = torch.isfinite(centres).all(-1)  # (B, J)
+    points = torch.nan_to_num(centres.to(dtype))
+    P = proj.to(dtype)
+    side = float(side_length)
+    inv_var = 1.0 / (float(sigma_px) ** 2)
+    refined = ok_centre
+    for step in range(int(passes)):
+        cubes = cube_coordinates(points.reshape(b * j, 3), side, num_voxels).reshape(b, j, -1, 3)
+        hom = torch.einsum("bvrc,bjnc->bvjnr", P, to_homogeneous(cubes))  # (B, V, J, N, 3)
+        depth = hom[..., 2]
+        in_front = depth > 0
+        uv = hom[..., :2] / torch.where(in_front, depth, torch.ones_like(depth)).unsqueeze(-1)
+        d2 = ((uv - kp.unsqueeze(3)) ** 2).sum(-1) * inv_var  # (B, V, J, N) in sigma^2
+        d2 = torch.where(in_front, d2, torch.full_like(d2, float("inf")))
+        if step == 0:
+            usable = usable & (d2.amin(-1) <= gate_sigmas**2)
+            w = torch.where(usable, w, torch.zeros_like(w))
+            refined = ok_centre & (usable.sum(1) >= min_views)
+        # Views not used contribute 0 everywhere (0 * inf would be NaN: zero their d2 first).
+        log_post = -0.5 * (w.unsqueeze(-1) * torch.where(usable.unsqueeze(-1), d2, torch.zeros_like(d2))).sum(
+            1
+        )
+        probs = torch.softmax(log_post, dim=-1)  # (B, J, N)
+        new = (probs.unsqueeze(-1) * cubes).sum(2)
+        refined = refined & torch.isfinite(new).all(-1)
+        points = torch.where(refined.unsqueeze(-1), new, points)
+        side /= float(shrink)
+    out = torch.where(refined.unsqueeze(-1), points, centres.to(dtype))
+    return JointCubeRefinement(out, usable & refined.unsqueeze(1), refined)

@@ -9,7 +9,8 @@ Human3.6M joints (:func:`lt_core.pose2d.blazepose_to_h36m`) and triangulate them
   and joint by the 2D stage's confidence (BlazePose's visibility, times the crop's pose flag);
 - :class:`BlazePoseRansacNet`: the RANSAC + Huber baseline on the same 2D joints;
 - :class:`BlazePoseVolumetricNet`: the volumetric triangulation of the joints' evidence maps in a
-  cube around the algebraic pelvis (``models.heatmap_volumetric``).
+  cube around the algebraic pelvis (``models.heatmap_volumetric``), then each joint read in a
+  fine cube of its own around the V2V's answer (``geometry.refine_in_joint_cubes``).
 
 They share the call signature of every net in this package (``triangulation_nets``): crops
 ``images`` (B, V, 3, 256, 256) RGB in [0, 1], their projection matrices (B, V, 3, 4) in crop pixels
@@ -31,6 +32,7 @@ from torch import Tensor, nn
 
 from ..geometry.association import fix_left_right_swaps
 from ..geometry.triangulation import triangulate_dlt, triangulate_ransac
+from ..geometry.volume import refine_in_joint_cubes
 from ..pose2d.evidence import CROP_TO_HEATMAP, joint_evidence
 from ..pose2d.joints import blazepose_to_h36m
 from ..pose2d.landmarks import NUM_BODY_LANDMARKS, decode_landmarks, refine_landmarks_from_heatmap
@@ -255,12 +257,30 @@ class BlazePoseRansacNet(BlazePoseNet):
 
 class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
     """The paper's volumetric triangulation on the BlazePose evidence maps, algebraic THEN
-    volumetric: the confidence-weighted DLT places the cube (its pelvis), then
-    :class:`~lt_core.models.heatmap_volumetric.HeatmapVolumetricNet` unprojects every view's 17
-    evidence maps into it, aggregates, refines with its V2V and reads the joints by 3D soft-argmax.
+    volumetric, coarse then fine:
+
+    1. the confidence-weighted DLT places the cube (its pelvis);
+    2. :class:`~lt_core.models.heatmap_volumetric.HeatmapVolumetricNet` unprojects every view's 17
+       evidence maps into it (2.5 m, 32^3), aggregates, refines with its V2V and reads the joints by
+       3D soft-argmax: the coarse joints, with the V2V's prior and the views' agreement over the
+       whole body, but on 78 mm voxels;
+    3. the fine stage (``fine_cube_side`` > 0, :func:`~lt_core.geometry.refine_in_joint_cubes`):
+       each joint read again in a cube of its own (``fine_cube_side``, ``fine_cube_voxels``^3, two
+       passes) around its coarse position, from the views' 2D joints (Gaussian evidence of width
+       ``fine_sigma_px``, fused as a product); views whose 2D joint does not reach that cube take no
+       part, so the coarse stage decides which views a joint is read from, the fine one where.
+
+    Why the fine stage reads the 2D joints and not the evidence maps: BlazePose's regressed,
+    heatmap-refined landmarks are sharper than its 64 x 64 heatmaps (on the balancing trial's tuning
+    frames, see the README, the same product fusion of the heatmaps themselves was 2.4 mm worse).
 
     Args:
         volume_net: the trained ``HeatmapVolumetricNet`` (``load_heatmap_volumetric()``).
+        fine_cube_side: side of each joint's fine cube in world units (0: no fine stage, the V2V's
+            joints as they are).
+        fine_cube_voxels: voxels per axis of the fine cubes.
+        fine_sigma_px: the 2D joints' error in crop pixels (4 = one heatmap pixel, BlazePose's
+            measured spread, ``docs/results/blazepose_error_model.md``).
     """
 
     uses_cube = True
@@ -271,10 +291,21 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
         landmarker: nn.Module | None = None,
         min_confidence: float = 0.2,
         fix_swaps: bool = True,
+        fine_cube_side: float = 400.0,
+        fine_cube_voxels: int = 16,
+        fine_sigma_px: float = 4.0,
     ):
         super().__init__(landmarker, min_confidence, fix_swaps, use_confidences=True)
+        if fine_cube_side < 0 or fine_cube_voxels < 2 or fine_sigma_px <= 0:
+            raise ValueError(
+                "fine_cube_side must be >= 0, fine_cube_voxels >= 2 and fine_sigma_px > 0, got "
+                f"{fine_cube_side}, {fine_cube_voxels}, {fine_sigma_px}"
+            )
         self.volume_net = volume_net
         self.pelvis_index = PELVIS
+        self.fine_cube_side = float(fine_cube_side)
+        self.fine_cube_voxels = int(fine_cube_voxels)
+        self.fine_sigma_px = float(fine_sigma_px)
         self.register_buffer("crop_to_heatmap", CROP_TO_HEATMAP.float(), persistent=False)
 
     def _refine(
@@ -293,6 +324,23 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
             confidences=out.confidences,
             cube_rotation=cube_rotation,
         )
+        points, views_used = volumetric.keypoints_3d, None
+        if self.fine_cube_side > 0:
+            usable = view_mask[:, :, None] & (out.confidences >= self.min_confidence)
+            fine = refine_in_joint_cubes(
+                points,
+                out.keypoints_2d,
+                proj,
+                torch.where(usable, out.confidences, torch.zeros_like(out.confidences)),
+                side_length=self.fine_cube_side,
+                num_voxels=self.fine_cube_voxels,
+                sigma_px=self.fine_sigma_px,
+            )
+            points, views_used = fine.points, fine.views_used
         return dataclasses.replace(
-            volumetric, keypoints_2d=out.keypoints_2d, confidences=out.confidences, inliers=None
+            volumetric,
+            keypoints_3d=points,
+            keypoints_2d=out.keypoints_2d,
+            confidences=out.confidences,
+            inliers=views_used,
         )

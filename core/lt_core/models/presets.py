@@ -93,6 +93,11 @@ class ModelConfig:
     # views read mirrored (left for right) repaired by the others (geometry.fix_left_right_swaps)
     min_view_confidence: float = 0.2
     fix_left_right_swaps: bool = True
+    # BlazePose volumetric: each joint read again in a fine cube of its own around the V2V's answer
+    # (side in `unit`, 0: none; voxels per axis; the 2D joints' error in crop pixels)
+    fine_cube_side: float = 400.0
+    fine_cube_voxels: int = 16
+    fine_sigma_px: float = 4.0
     # RANSAC baseline (image pixels)
     ransac_inlier_threshold_px: float = 15.0
     ransac_huber_delta_px: float = 5.0
@@ -132,6 +137,12 @@ class ModelConfig:
                 bad("image_size", "of the blazepose backbone must be (256, 256), its crop size")
         if not 0.0 <= self.min_view_confidence < 1.0:
             bad("min_view_confidence", "must be in [0, 1)")
+        if self.fine_cube_side < 0:
+            bad("fine_cube_side", "must be >= 0 (0: no fine stage)")
+        if self.fine_cube_voxels < 2:
+            bad("fine_cube_voxels", "must be >= 2")
+        if not self.fine_sigma_px > 0:
+            bad("fine_sigma_px", "must be > 0")
         if self.backbone_depth not in RESNET_LAYOUTS:
             bad("backbone_depth", f"must be one of {sorted(RESNET_LAYOUTS)}")
         if not 0 <= self.num_deconv <= 5:
@@ -281,6 +292,9 @@ def _build_volumetric(config: ModelConfig) -> nn.Module:
             load_heatmap_volumetric(aggregation=config.volume_aggregation),
             min_confidence=config.min_view_confidence,
             fix_swaps=config.fix_left_right_swaps,
+            fine_cube_side=config.fine_cube_side,
+            fine_cube_voxels=config.fine_cube_voxels,
+            fine_sigma_px=config.fine_sigma_px,
         )
     volume_net = V2VNet(
         in_channels=config.volume_features,

@@ -63,7 +63,8 @@ class TriangulationOutput:
     cube_coords: (B, D, D, D, 3) world coordinates of the voxel centres (volumetric only).
     pelvis: (B, 3) cube centre used (volumetric only).
     vol_confidences: (B, V, K) per-view, per-channel confidences of the "conf" aggregation.
-    inliers: (B, V, J) bool RANSAC inlier views (RANSAC only).
+    inliers: (B, V, J) bool RANSAC inlier views (RANSAC), or the views the BlazePose volumetric
+        net's fine stage read each joint from; None otherwise.
     """
 
     keypoints_3d: Tensor

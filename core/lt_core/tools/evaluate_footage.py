@@ -11,7 +11,9 @@ after the other (tracking on). Reported: the error on the 10 limb joints (median
 per joint) against the reference (``lt_core.tools.reference3d``: OpenPose's 2D of the same
 footage triangulated by the project), frames with a skeleton, the share of views whose 2D joints
 are far from the reference reprojected (another person chosen, or a mirrored view), and the time
-per frame (tracked frames and detector frames apart). Writes ``<out>.json`` and ``<out>.md``.
+per frame (tracked frames and detector frames apart), and the limb error again over the frames
+after :data:`TUNING_FRAMES` (the frames before were looked at while designing the volumetric
+net's fine stage; the later ones were not). Writes ``<out>.json`` and ``<out>.md``.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ DEFAULT_CONFIG = REPO_ROOT / "config" / "pipeline" / "default.yaml"
 # (median over the joints, as a fraction of the person's image height): another person or a
 # mirrored reading, not the 2D stage's usual spread (a few % of the height).
 OFF_SUBJECT = 0.15
+# The balancing trial's first 30 frames served as tuning frames for the fine stage of the BlazePose
+# volumetric net (heatmaps or 2D joints as its evidence); the report also scores the 70 after them.
+TUNING_FRAMES = 30
 
 
 def default_methods() -> dict[str, PipelineConfig]:
@@ -52,6 +57,9 @@ def default_methods() -> dict[str, PipelineConfig]:
         ),
         "volumetric (blazepose_vol_softmax)": PipelineConfig.from_mapping(
             {**vars(default), "model": "blazepose_vol_softmax", "model_overrides": {}}
+        ),
+        "volumetric, coarse stage only": PipelineConfig.from_mapping(
+            {**vars(default), "model": "blazepose_vol_softmax", "model_overrides": {"fine_cube_side": 0.0}}
         ),
     }
 
@@ -111,23 +119,48 @@ def summarize(name: str, run: dict, reference: np.ndarray, cameras) -> dict:
         "ms_tracked_median": float(np.median(times[tracked])) if tracked.any() else float("nan"),
         "ms_detector_frames_median": float(np.median(times[~tracked])) if (~tracked).any() else float("nan"),
         "detector_frames": int((~tracked).sum()),
+        **held_out_errors(run["points"], reference),
+    }
+
+
+def held_out_errors(points: np.ndarray, reference: np.ndarray) -> dict:
+    """Limb errors over the frames after TUNING_FRAMES (empty when there are none)."""
+    if len(points) <= TUNING_FRAMES:
+        return {}
+    errors = evaluate_against_reference(points[TUNING_FRAMES:], reference[TUNING_FRAMES:], LIMB_JOINTS)
+    return {
+        "held_out_frames": [TUNING_FRAMES, len(points) - 1],
+        "held_out_limb_median_mm": errors["median"],
+        "held_out_limb_mean_mm": errors["mean"],
     }
 
 
 def markdown(trial: str, rows: list[dict], reference_note: str) -> str:
+    held_out = "held_out_frames" in rows[0]
     lines = [
         f"# Real footage: Pose2Sim {trial} trial, 4 cameras 1088x1920",
         "",
         reference_note,
         "",
-        "| method | limb joints median / mean | failed joints | frames with a skeleton | views off the "
-        "subject | ms per frame: tracked / detector frames |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| method | limb joints median / mean | "
+        + (
+            f"frames {rows[0]['held_out_frames'][0]}-{rows[0]['held_out_frames'][1]} only | "
+            if held_out
+            else ""
+        )
+        + "failed joints | frames with a skeleton | views off the subject | ms per frame: tracked / "
+        "detector frames |",
+        "|---|---:|" + ("---:|" if held_out else "") + "---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['method']} | {r['limb_median_mm']:.1f} / {r['limb_mean_mm']:.1f} mm | "
-            f"{r['limb_failures']} of {r['limb_count'] + r['limb_failures']} | "
+            + (
+                f"{r['held_out_limb_median_mm']:.1f} / {r['held_out_limb_mean_mm']:.1f} mm | "
+                if held_out
+                else ""
+            )
+            + f"{r['limb_failures']} of {r['limb_count'] + r['limb_failures']} | "
             f"{r['frames_with_skeleton']} / {r['frames']} | {r['views_off_subject']} of {r['views_used']} | "
             f"{r['ms_tracked_median']:.0f} / {r['ms_detector_frames_median']:.0f} ({r['detector_frames']}) |"
         )
@@ -170,6 +203,12 @@ def main(argv=None) -> int:
         f"{reference['summary']['reprojection_px']['median']:.1f} px); {num_frames} frames. "
         f"Cameras from the Pose2Sim TOML calibration; videos as they are (two are 1080 wide, padded to "
         f"the calibrated 1088 by the pipeline)."
+        + (
+            f" Frames 0-{TUNING_FRAMES - 1} were tuning frames of the volumetric net's fine stage: its "
+            f"column 'frames {TUNING_FRAMES}-{num_frames - 1} only' scores the others."
+            if num_frames > TUNING_FRAMES
+            else ""
+        )
     )
     rows = []
     for name, config in default_methods().items():
