@@ -14,12 +14,14 @@
     rig_file: ""
     rig_topic: /camera_rig
     world_frame: world
-    # Model: lt_core preset. blazepose_alg (the default): real cameras, BlazePose GHUM 2D joints on
-    # upright person crops + confidence-weighted DLT (weights built in, from the mediapipe wheel);
-    # blazepose_ransac the RANSAC baseline on them; live_* were trained on the renderer only.
+    # Model: lt_core preset. blazepose_vol_softmax (the default): real cameras, BlazePose GHUM 2D
+    # joints on upright person crops, the confidence-weighted DLT then the volumetric triangulation
+    # (weights built in: BlazePose's from the mediapipe wheel, the V2V's in lt_core);
+    # blazepose_alg the algebraic stage alone (about half the CPU: on 2 cores it keeps 10 Hz, the
+    # default 6 Hz); blazepose_ransac the RANSAC baseline; live_* were trained on the renderer only.
     # weights: a file, '' = the preset's shipped weights (live_alg, live_alg_noconf,
     # live_vol_softmax), random = seeded random init (timing/tests only).
-    model: blazepose_alg
+    model: blazepose_vol_softmax
     weights: ""
     device: cpu
     precision: auto               # auto (bf16 where the CPU/GPU has native bf16, else fp32) | fp32 | bf16

@@ -1,10 +1,14 @@
 # The default pipeline for real cameras (the node's default too): BlazePose GHUM 2D joints on
 # upright, undistorted person crops (person detector when tracking is lost, the subject chosen by
-# cross-view consistency), then the confidence-weighted DLT (the paper's algebraic triangulation).
+# cross-view consistency), then the paper's two triangulations, algebraic THEN volumetric: the
+# confidence-weighted DLT places a 2.5 m cube at the pelvis, the evidence maps of all views are
+# unprojected into it, aggregated (softmax) and read by a V2V (the coarse joints), and each joint is
+# read again in a 400 mm cube of its own from the views that reach it (the fine stage).
 # Load with PipelineConfig.from_yaml("config/pipeline/default.yaml"); its weights are built in
 # (fetched from the mediapipe wheel by `make setup`), so no path is needed.
-model: blazepose_alg           # blazepose_ransac: the RANSAC + Huber baseline on the same 2D joints
-model_overrides: {}            # e.g. {min_view_confidence: 0.3}
+model: blazepose_vol_softmax   # blazepose_alg: the algebraic stage alone (half the CPU); blazepose_ransac:
+                               # the RANSAC + Huber baseline on the same 2D joints
+model_overrides: {}            # e.g. {min_view_confidence: 0.3, fine_cube_side: 0} (0: coarse stage only)
 weights: shipped               # the preset's own weights (built in for blazepose_*)
 device: cpu                    # or cuda, cuda:1
 precision: auto                # bf16 autocast only where native; BlazePose's landmarks drift in bf16

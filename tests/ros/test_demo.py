@@ -68,7 +68,7 @@ def test_demo_on_real_footage_scores_the_default_pipeline_against_the_reference(
     assert result.returncode == 0, result.stdout + result.stderr
     run_dir = next((out / "runs").iterdir())
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["settings"]["model"] == "blazepose_alg" and summary["lost_outputs"] == 0, summary
+    assert summary["settings"]["model"] == "blazepose_vol_softmax" and summary["lost_outputs"] == 0, summary
     assert "real footage" in summary["settings"]["clip"] and summary["settings"]["rate"] == 0.1
     assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 120.0, summary
     # While tracking, the JPEGs of these 1088x1920 views (a person ~1000 px tall) decode reduced.

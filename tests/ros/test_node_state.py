@@ -60,6 +60,15 @@ def test_weights_resolution(tmp_path):
     assert preset == "tiny_alg" and settings.weights == str(shipped)
 
 
+def test_shipped_weights_of_the_real_image_presets_are_built_in():
+    # The BlazePose presets load their own files (the volumetric one its V2V, which lt_core ships
+    # under the preset's name): the node must pass no weights path for them.
+    assert ns.shipped_weights("live_alg").endswith("live_alg.pth")
+    for preset in ("blazepose_alg", "blazepose_vol_softmax"):
+        assert ns.shipped_weights(preset) is None
+    assert ns.shipped_weights("no_such_preset") is None
+
+
 def test_every_problem_is_reported_at_once(tmp_path):
     with pytest.raises(ns.ConfigError) as err:
         _settings(

@@ -3,9 +3,9 @@
     python -m lt_core.tools.evaluate_footage --trial balancing --out docs/results/real_footage_pipeline
 
 For each method (a ``PipelineConfig``: by default the default pipeline
-``config/pipeline/default.yaml``, the RANSAC + Huber baseline on the same 2D joints, the plain
-BlazePose + DLT: no confidence weights, no swap repair, and the volumetric triangulation of the
-evidence maps around the algebraic pelvis) the trial's frames go through
+``config/pipeline/default.yaml``, algebraic then volumetric; its algebraic stage alone; its
+volumetric net without the fine stage; the RANSAC + Huber baseline on the same 2D joints; the plain
+BlazePose + DLT: no confidence weights, no swap repair) the trial's frames go through
 ``PosePipeline.process(images, cameras, color_order="bgr")`` exactly as a user calls it, one frame
 after the other (tracking on). Reported: the error on the 10 limb joints (median / mean, mm, and
 per joint) against the reference (``lt_core.tools.reference3d``: OpenPose's 2D of the same
@@ -44,23 +44,20 @@ TUNING_FRAMES = 30
 
 
 def default_methods() -> dict[str, PipelineConfig]:
-    """The default pipeline and the two baselines on its 2D stage."""
+    """The default pipeline (algebraic then volumetric), its stages alone and the baselines on its
+    2D stage."""
     default = PipelineConfig.from_yaml(DEFAULT_CONFIG)
+
+    def variant(model: str, **overrides) -> PipelineConfig:
+        return PipelineConfig.from_mapping({**vars(default), "model": model, "model_overrides": overrides})
+
     plain = {"use_confidences": False, "fix_left_right_swaps": False, "min_view_confidence": 0.0}
     return {
         f"default ({default.model})": default,
-        "RANSAC + Huber (blazepose_ransac)": PipelineConfig.from_mapping(
-            {**vars(default), "model": "blazepose_ransac", "model_overrides": {}}
-        ),
-        "plain BlazePose + DLT": PipelineConfig.from_mapping(
-            {**vars(default), "model": "blazepose_alg", "model_overrides": plain}
-        ),
-        "volumetric (blazepose_vol_softmax)": PipelineConfig.from_mapping(
-            {**vars(default), "model": "blazepose_vol_softmax", "model_overrides": {}}
-        ),
-        "volumetric, coarse stage only": PipelineConfig.from_mapping(
-            {**vars(default), "model": "blazepose_vol_softmax", "model_overrides": {"fine_cube_side": 0.0}}
-        ),
+        "algebraic alone (blazepose_alg)": variant("blazepose_alg"),
+        "volumetric, coarse stage only": variant("blazepose_vol_softmax", fine_cube_side=0.0),
+        "RANSAC + Huber (blazepose_ransac)": variant("blazepose_ransac"),
+        "plain BlazePose + DLT": variant("blazepose_alg", **plain),
     }
 
 

@@ -6,7 +6,7 @@
 
 For each transport (``raw`` sensor_msgs/Image, ``compressed`` CompressedImage) it starts
 ``triangulation_node`` as its own process with its defaults (``config/triangulation_node.yaml``:
-the real-image pipeline ``blazepose_alg``, 4 cameras) and the vendored Pose2Sim footage's rig
+the real-image pipeline ``blazepose_vol_softmax``, 4 cameras) and the vendored Pose2Sim footage's rig
 (``rig_file``), and publishes from this process, at ``--rate`` sets per second:
 
 1. warm-up (``--warmup`` s): valid synchronised sets, the real footage (a person) at a quarter of

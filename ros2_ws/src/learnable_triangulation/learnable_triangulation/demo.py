@@ -17,7 +17,7 @@
 ``--footage balancing`` (``make demo-real``) plays REAL footage instead: the vendored Pose2Sim
 trial's four 1088x1920 videos (``lt-bag from-video``, two of them encoder-cropped to 1080 wide and
 padded back) with its reference 3D (``lt_core.tools.reference3d``) on the ground-truth topic, the
-node on its default real-image pipeline (``blazepose_alg``), played at 0.1x by default so that
+node on its default real-image pipeline (``blazepose_vol_softmax``), played at 0.1x by default so that
 the 2-core pipeline sees a good part of the frames (a live camera would simply drop the others);
 the pictures show the skeleton on the real frames.
 
@@ -757,13 +757,13 @@ def main(argv=None) -> int:
         "--footage",
         choices=("balancing", "static"),
         help="play the vendored REAL footage (Pose2Sim trial, 4 cameras 1088x1920) instead of a rendered "
-        "clip, scored against its reference 3D; the node then runs blazepose_alg by default",
+        "clip, scored against its reference 3D; the node then runs blazepose_vol_softmax by default",
     )
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument(
         "--model",
         help="node model preset (default live_alg for the rendered clip, which the renderer-trained "
-        "presets know; blazepose_alg, the node's default, for --footage)",
+        "presets know; blazepose_vol_softmax, the node's default, for --footage)",
     )
     ap.add_argument(
         "--precision",
@@ -816,7 +816,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.model is None:
-        args.model = "blazepose_alg" if args.footage else "live_alg"
+        args.model = "blazepose_vol_softmax" if args.footage else "live_alg"
     if args.rate is None:
         args.rate = 0.1 if args.footage else 1.0
     if args.frames is None and not args.footage:

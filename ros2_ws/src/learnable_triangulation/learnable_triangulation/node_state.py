@@ -119,7 +119,7 @@ class NodeSettings:
     rig_file: str = ""
     rig_topic: str = "/camera_rig"
     world_frame: str = "world"
-    model: str = "blazepose_alg"
+    model: str = "blazepose_vol_softmax"
     weights: str = ""
     device: str = "cpu"
     precision: str = "auto"
@@ -287,12 +287,16 @@ def validate_settings(
 
 
 def shipped_weights(preset: str) -> str | None:
-    """The weights file lt_core ships for ``preset``, or None."""
+    """The weights file lt_core ships for ``preset``, or None (also for the presets built with
+    their weights, blazepose_*: their model loads its own files, e.g. the volumetric net's V2V)."""
+    from lt_core.models import get_config
     from lt_core.models.weights import default_weights_path
 
     try:
+        if get_config(preset).builtin_weights:
+            return None
         return str(default_weights_path(preset))
-    except FileNotFoundError:
+    except (FileNotFoundError, ValueError):  # ValueError: unknown preset, reported by the caller
         return None
 
 

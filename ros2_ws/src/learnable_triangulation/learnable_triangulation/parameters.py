@@ -94,7 +94,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("world_frame", "world", "Frame of the rig and of every output (REP-103, metres)."),
     ParameterSpec(
         "model",
-        "blazepose_alg",
+        "blazepose_vol_softmax",
         "Model preset (lt_core.models.list_presets(): blazepose_* for real cameras (BlazePose GHUM "
         "2D + triangulation), live_* trained on the renderer, paper_h36m_* for the published "
         "checkpoints, tiny_* for tests).",
