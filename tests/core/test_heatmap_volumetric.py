@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 import torch
@@ -14,7 +15,7 @@ from lt_core.models.heatmap_volumetric import (
     save_heatmap_volumetric,
 )
 from lt_core.synth.evidence import ErrorModel, EvidenceSimulator
-from lt_core.training.evidence_train import train_step
+from lt_core.training.evidence_train import evaluate_batches, fine_of_batch, train_step
 
 TINY = HeatmapVolumetricConfig(
     volume_size=16, cube_side=2000.0, v2v_front_channels=4, v2v_channels=(4, 8), evidence_skip_gain=40.0
@@ -99,3 +100,28 @@ def test_short_training_reduces_the_loss():
     rot = torch.zeros(2)
     losses = [train_step(net, opt, fixed, rot)["loss"] for _ in range(8)]
     assert losses[-1] < losses[0]
+
+
+def test_fine_stage_of_a_batch_reads_exact_2d_joints_finer_than_the_voxels(batch):
+    net = HeatmapVolumetricNet(TINY, volume_aggregation="sum").eval()
+    with torch.no_grad():
+        coarse = net(batch.evidence, batch.proj, pelvis=batch.pelvis, view_mask=batch.view_mask).keypoints_3d
+        fine = fine_of_batch(coarse, batch)
+        scores = evaluate_batches(net, [batch])
+    coarse_err = (coarse - batch.joints).norm(dim=-1)
+    fine_err = (fine - batch.joints).norm(dim=-1)
+    # Noiseless 2D joints: the fine cubes land within a few mm, the 133 mm voxels do not.
+    assert float(fine_err.median()) < 5.0 < float(coarse_err.median()), (fine_err, coarse_err)
+    assert scores["val_fine_median"] < scores["val_median"] and scores["val_samples"] == 2
+
+
+def test_training_cli_records_the_cube_it_was_asked_for(tmp_path):
+    from lt_core.training import evidence_train
+
+    out = tmp_path / "run"
+    args = ["--out", str(out), "--steps", "2", "--batch-size", "1", "--val-batches", "1", "--max-views", "3"]
+    assert evidence_train.main([*args, "--volume-size", "16", "--evidence-blur-sigma", "3.0"]) == 0
+    loaded = load_heatmap_volumetric(out / "weights.pth")
+    assert loaded.config.volume_size == 16 and loaded.config.evidence_blur_sigma == 3.0
+    final = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()][-1]
+    assert final["final"] and final["step"] == 2 and "val_fine_mpjpe" in final

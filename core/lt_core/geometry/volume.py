@@ -316,10 +316,10 @@ def refine_in_joint_cubes(
     weights: Tensor,
     *,
     side_length: float,
-    num_voxels: int = 16,
+    num_voxels: int = 12,
     sigma_px: float = 4.0,
     gate_sigmas: float = 3.0,
-    passes: int = 2,
+    passes: int = 3,
     shrink: float = 4.0,
     min_views: int = 2,
 ) -> JointCubeRefinement:
@@ -375,24 +375,42 @@ def refine_in_joint_cubes(
     side = float(side_length)
     inv_var = 1.0 / (float(sigma_px) ** 2)
     refined = ok_centre
-    for step in range(int(passes)):
-        cubes = cube_coordinates(points.reshape(b * j, 3), side, num_voxels).reshape(b, j, -1, 3)
-        hom = torch.einsum("bvrc,bjnc->bvjnr", P, to_homogeneous(cubes))  # (B, V, J, N, 3)
+    r = int(num_voxels)
+    index = torch.arange(r, dtype=dtype, device=centres.device)  # voxel i at corner + i * step
+    for step_number in range(int(passes)):
+        step = side / (r - 1)
+        corner = points - side / 2  # (B, J, 3)
+        # The grid is regular, so its projection is too: hom(i, j, k) = hom(corner) + i h_x + j h_y
+        # + k h_z with h_a = step * P[:, a]. Three broadcast adds instead of a (N, 4) @ (4, 3) per
+        # joint and view.
+        hom0 = torch.einsum("bvrc,bjc->bvjr", P[..., :3], corner) + P[:, :, None, :, 3]  # (B, V, J, 3)
+        axes = (
+            P[..., :3].transpose(-1, -2)[:, :, :, None, :] * (step * index)[:, None]
+        )  # (B, V, 3 axes, R, 3)
+        hom = (
+            hom0[:, :, :, None, None, None]
+            + axes[:, :, None, 0, :, None, None]
+            + axes[:, :, None, 1, None, :, None]
+            + axes[:, :, None, 2, None, None, :]
+        ).reshape(b, v, j, r**3, 3)
         depth = hom[..., 2]
         in_front = depth > 0
         uv = hom[..., :2] / torch.where(in_front, depth, torch.ones_like(depth)).unsqueeze(-1)
         d2 = ((uv - kp.unsqueeze(3)) ** 2).sum(-1) * inv_var  # (B, V, J, N) in sigma^2
         d2 = torch.where(in_front, d2, torch.full_like(d2, float("inf")))
-        if step == 0:
+        if step_number == 0:
             usable = usable & (d2.amin(-1) <= gate_sigmas**2)
             w = torch.where(usable, w, torch.zeros_like(w))
             refined = ok_centre & (usable.sum(1) >= min_views)
         # Views not used contribute 0 everywhere (0 * inf would be NaN: zero their d2 first).
-        log_post = -0.5 * (w.unsqueeze(-1) * torch.where(usable.unsqueeze(-1), d2, torch.zeros_like(d2))).sum(
-            1
-        )
-        probs = torch.softmax(log_post, dim=-1)  # (B, J, N)
-        new = (probs.unsqueeze(-1) * cubes).sum(2)
+        d2 = torch.where(usable.unsqueeze(-1), d2, torch.zeros_like(d2))
+        log_post = -0.5 * (w.unsqueeze(-1) * d2).sum(1)  # (B, J, N)
+        probs = torch.softmax(log_post, dim=-1).view(b, j, r, r, r)
+        # The posterior mean from the three marginals (the grid is separable).
+        marginals = torch.stack(
+            [probs.sum((3, 4)), probs.sum((2, 4)), probs.sum((2, 3))], dim=2
+        )  # (B, J, 3, R)
+        new = corner + step * (marginals * index).sum(-1)
         refined = refined & torch.isfinite(new).all(-1)
         points = torch.where(refined.unsqueeze(-1), new, points)
         side /= float(shrink)

@@ -261,14 +261,15 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
 
     1. the confidence-weighted DLT places the cube (its pelvis);
     2. :class:`~lt_core.models.heatmap_volumetric.HeatmapVolumetricNet` unprojects every view's 17
-       evidence maps into it (2.5 m, 32^3), aggregates, refines with its V2V and reads the joints by
-       3D soft-argmax: the coarse joints, with the V2V's prior and the views' agreement over the
-       whole body, but on 78 mm voxels;
+       evidence maps into it (2.5 m, the shipped V2V's voxels), aggregates, refines with its V2V and
+       reads the joints by 3D soft-argmax: the coarse joints, with the V2V's prior and the views'
+       agreement over the whole body, but on voxels of 80 mm or more;
     3. the fine stage (``fine_cube_side`` > 0, :func:`~lt_core.geometry.refine_in_joint_cubes`):
-       each joint read again in a cube of its own (``fine_cube_side``, ``fine_cube_voxels``^3, two
-       passes) around its coarse position, from the views' 2D joints (Gaussian evidence of width
-       ``fine_sigma_px``, fused as a product); views whose 2D joint does not reach that cube take no
-       part, so the coarse stage decides which views a joint is read from, the fine one where.
+       each joint read again in a cube of its own (``fine_cube_side``, ``fine_cube_voxels``^3, then
+       twice in a 4x smaller one) around its coarse position, from the views' 2D joints (Gaussian
+       evidence of width ``fine_sigma_px``, fused as a product); views whose 2D joint does not
+       reach that cube take no part, so the coarse stage decides which views a joint is read from,
+       the fine one where.
 
     Why the fine stage reads the 2D joints and not the evidence maps: BlazePose's regressed,
     heatmap-refined landmarks are sharper than its 64 x 64 heatmaps (on the balancing trial's tuning
@@ -292,7 +293,7 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
         min_confidence: float = 0.2,
         fix_swaps: bool = True,
         fine_cube_side: float = 400.0,
-        fine_cube_voxels: int = 16,
+        fine_cube_voxels: int = 12,
         fine_sigma_px: float = 4.0,
     ):
         super().__init__(landmarker, min_confidence, fix_swaps, use_confidences=True)

@@ -24,6 +24,12 @@ the V2V's output logits of joint j, and the V2V's output layer starts at zero. A
 the model then already reads the joints where the views' evidence agrees, and the V2V learns the
 correction (pose prior, swaps, occlusions); with the CPU budget of this project (minutes of
 training), that start matters. The V2V can override it (the gain is learned, its logits unbounded).
+
+The shipped weights (``DEFAULT_WEIGHTS``, their file records the architecture) are a 16^3 cube
+(167 mm voxels, blur 3 heatmap pixels, about 0.6 voxel as the 1.5 of the 32^3 default): in the
+default pipeline this net is the coarse stage, followed by a fine one per joint
+(``BlazePoseVolumetricNet``), and at 16^3 the pair was as accurate as with a 32^3 net (on the
+simulated validation and on the real footage's tuning frames) for a third less time per frame.
 """
 
 from __future__ import annotations

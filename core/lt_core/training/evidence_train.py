@@ -29,12 +29,12 @@ import torch
 
 from .. import skeleton
 from ..geometry import triangulate_dlt
-from ..geometry.volume import volume_values_at
+from ..geometry.volume import refine_in_joint_cubes, volume_values_at
 from ..losses import volumetric_loss
 from ..models.heatmap_volumetric import HeatmapVolumetricConfig, HeatmapVolumetricNet, save_heatmap_volumetric
 from ..synth.evidence import EvidenceBatch, EvidenceSimulator
 
-__all__ = ["dlt_of_batch", "evaluate_batches", "main", "train", "train_step"]
+__all__ = ["dlt_of_batch", "evaluate_batches", "fine_of_batch", "main", "train", "train_step"]
 
 
 def dlt_of_batch(batch: EvidenceBatch) -> torch.Tensor:
@@ -42,6 +42,17 @@ def dlt_of_batch(batch: EvidenceBatch) -> torch.Tensor:
     mask = batch.view_mask[:, None].expand(-1, skeleton.NUM_JOINTS, -1)
     return triangulate_dlt(
         batch.keypoints.permute(0, 2, 1, 3), batch.proj[:, None], batch.confidences.permute(0, 2, 1), mask
+    ).points
+
+
+def fine_of_batch(points: torch.Tensor, batch: EvidenceBatch, side: float = 400.0) -> torch.Tensor:
+    """(B, J, 3) the fine stage of ``BlazePoseVolumetricNet`` on the model's joints ``points``: each
+    joint read in its own cube from the simulated 2D joints (heatmap pixels, so 1 px of spread,
+    the 4 crop px the net uses), views below the net's 0.2 confidence left out."""
+    usable = batch.view_mask[:, :, None] & (batch.confidences >= 0.2)
+    weights = torch.where(usable, batch.confidences, torch.zeros_like(batch.confidences))
+    return refine_in_joint_cubes(
+        points, batch.keypoints, batch.proj, weights, side_length=side, sigma_px=1.0
     ).points
 
 
@@ -67,17 +78,20 @@ def train_step(model, optimizer, batch: EvidenceBatch, rotation: torch.Tensor, b
 
 @torch.inference_mode()
 def evaluate_batches(model, batches) -> dict:
-    """MPJPE (mm) of the model and of the DLT over fixed batches."""
+    """MPJPE (mm) of the model, of the model + the fine stage and of the DLT over fixed batches."""
     model.eval()
-    vol, dlt = [], []
+    vol, fine, dlt = [], [], []
     for b in batches:
         out = model(b.evidence, b.proj, pelvis=b.pelvis, view_mask=b.view_mask, confidences=b.confidences)
         vol.append((out.keypoints_3d - b.joints).norm(dim=-1))
+        fine.append((fine_of_batch(out.keypoints_3d, b) - b.joints).norm(dim=-1))
         dlt.append((dlt_of_batch(b) - b.joints).norm(dim=-1))
-    vol, dlt = torch.cat(vol), torch.cat(dlt)
+    vol, fine, dlt = torch.cat(vol), torch.cat(fine), torch.cat(dlt)
     return {
         "val_mpjpe": float(vol.nanmean()),
         "val_median": float(vol.nanmedian()),
+        "val_fine_mpjpe": float(fine.nanmean()),
+        "val_fine_median": float(fine.nanmedian()),
         "val_dlt_mpjpe": float(dlt.nanmean()),
         "val_dlt_median": float(dlt.nanmedian()),
         "val_samples": int(vol.shape[0]),
@@ -99,7 +113,11 @@ def train(args) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    config = HeatmapVolumetricConfig(volume_aggregation=args.aggregation)
+    config = HeatmapVolumetricConfig(
+        volume_aggregation=args.aggregation,
+        volume_size=args.volume_size,
+        evidence_blur_sigma=args.evidence_blur_sigma,
+    )
     model = HeatmapVolumetricNet(config)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(args.steps, args.warmup))
@@ -185,6 +203,13 @@ def parse_args(argv=None):
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--max-views", type=int, default=8)
     ap.add_argument("--aggregation", default="softmax", choices=("softmax", "sum", "conf", "max"))
+    ap.add_argument("--volume-size", type=int, default=32, help="voxels per side of the 2.5 m cube")
+    ap.add_argument(
+        "--evidence-blur-sigma",
+        type=float,
+        default=1.5,
+        help="heatmap px; blur of the evidence before it is sampled (about 0.6 voxel)",
+    )
     ap.add_argument("--lr", type=float, default=1e-3)  # the paper's volumetric learning rate
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--beta", type=float, default=0.01)
