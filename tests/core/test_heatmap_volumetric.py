@@ -125,3 +125,25 @@ def test_training_cli_records_the_cube_it_was_asked_for(tmp_path):
     assert loaded.config.volume_size == 16 and loaded.config.evidence_blur_sigma == 3.0
     final = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()][-1]
     assert final["final"] and final["step"] == 2 and "val_fine_mpjpe" in final
+
+
+@pytest.mark.parametrize("sigma", [1.5, 3.0])
+def test_evidence_blur_equals_a_zero_padded_separable_convolution(sigma):
+    import math
+
+    import torch.nn.functional as F
+
+    from lt_core.models.heatmap_volumetric import _blur
+
+    maps = torch.rand(2, 3, 5, 64, 48, generator=torch.Generator().manual_seed(3))  # non-square
+    radius = math.ceil(3 * sigma)
+    x = torch.arange(-radius, radius + 1, dtype=maps.dtype)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    flat = maps.reshape(-1, 1, 64, 48)
+    flat = F.conv2d(
+        F.conv2d(flat, k.view(1, 1, 1, -1), padding=(0, radius)), k.view(1, 1, -1, 1), padding=(radius, 0)
+    )
+    torch.testing.assert_close(_blur(maps, sigma), flat.view(maps.shape), atol=1e-6, rtol=0)
+    # The mass that leaves the map through the edges is lost, as with zero padding.
+    assert float(_blur(torch.ones(1, 64, 48), sigma).sum()) < 64 * 48

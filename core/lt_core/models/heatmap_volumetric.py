@@ -41,7 +41,6 @@ import os
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..geometry.soft_argmax import soft_argmax_2d, soft_argmax_3d
@@ -194,15 +193,27 @@ class HeatmapVolumetricNet(nn.Module):
 
 
 def _blur(maps: Tensor, sigma: float) -> Tensor:
-    """Separable Gaussian blur of (..., h, w) maps (zero padding: the crop's outside has no evidence)."""
+    """Separable Gaussian blur of (..., h, w) maps (zero padding: the crop's outside has no evidence).
+
+    As two matrix products with the banded (Toeplitz) blur matrices, ``B_h @ maps @ B_w^T``: for
+    64 x 64 maps that is several times faster on CPU than a single-channel ``conv2d`` (the wide
+    kernel of the 16^3 net, sigma 3, was 5 % of the node's model time as a convolution)."""
+    h, w = maps.shape[-2:]
+    rows = _blur_matrix(h, sigma, maps.dtype, maps.device)
+    cols = rows if w == h else _blur_matrix(w, sigma, maps.dtype, maps.device)
+    return rows @ maps @ cols.transpose(0, 1)
+
+
+def _blur_matrix(n: int, sigma: float, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """(n, n): row i holds the normalised Gaussian taps around pixel i, cut at 3 sigma and at the
+    edges (zero padding, so rows near an edge sum to less than 1, as the convolution's would)."""
     radius = max(1, int(math.ceil(3.0 * sigma)))
-    x = torch.arange(-radius, radius + 1, dtype=maps.dtype, device=maps.device)
+    x = torch.arange(-radius, radius + 1, dtype=dtype, device=device)
     k = torch.exp(-0.5 * (x / sigma) ** 2)
     k = k / k.sum()
-    flat = maps.reshape(-1, 1, *maps.shape[-2:])
-    flat = F.conv2d(flat, k.view(1, 1, 1, -1), padding=(0, radius))
-    flat = F.conv2d(flat, k.view(1, 1, -1, 1), padding=(radius, 0))
-    return flat.view(maps.shape)
+    offset = torch.arange(n, device=device)[None, :] - torch.arange(n, device=device)[:, None]  # j - i
+    taps = k[(offset + radius).clamp(0, 2 * radius)]
+    return torch.where(offset.abs() <= radius, taps, torch.zeros((), dtype=dtype, device=device))
 
 
 def save_heatmap_volumetric(model: HeatmapVolumetricNet, path, *, half: bool = True, extra=None) -> None:
