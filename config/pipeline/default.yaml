@@ -3,7 +3,7 @@
 # cross-view consistency), then the paper's two triangulations, algebraic THEN volumetric: the
 # confidence-weighted DLT places a 2.5 m cube at the pelvis, the evidence maps of all views are
 # unprojected into it, aggregated (softmax) and read by a V2V (the coarse joints), and each joint is
-# read again in a 300 mm cube of its own from the views that reach it (the fine stage).
+# read again in a 400 mm cube of its own from the views that reach it (the fine stage).
 # Load with PipelineConfig.from_yaml("config/pipeline/default.yaml"); its weights are built in
 # (fetched from the mediapipe wheel by `make setup`), so no path is needed.
 model: blazepose_vol_softmax   # blazepose_alg: the algebraic stage alone (half the CPU); blazepose_ransac:

@@ -222,7 +222,7 @@ def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis
     cameras, frames = trial
     pipe = PosePipeline(PipelineConfig(model="blazepose_vol_softmax"))
     assert pipe.model.uses_cube and pipe.model_config.method == "volumetric"
-    assert pipe.model.fine_cube_side == 300.0  # coarse V2V, then the fine per-joint cubes
+    assert pipe.model.fine_cube_side == 400.0  # coarse V2V, then the fine per-joint cubes
     results = [pipe.process(images, cameras, color_order="bgr") for images in frames[:2]]
     assert [r.box_source for r in results] == ["coarse", "tracking"]
     errors = evaluate_against_reference(np.stack([r.keypoints_3d for r in results]), reference[:2])

@@ -292,7 +292,7 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
         landmarker: nn.Module | None = None,
         min_confidence: float = 0.2,
         fix_swaps: bool = True,
-        fine_cube_side: float = 300.0,
+        fine_cube_side: float = 400.0,
         fine_cube_voxels: int = 12,
         fine_sigma_px: float = 4.0,
     ):

@@ -95,7 +95,7 @@ class ModelConfig:
     fix_left_right_swaps: bool = True
     # BlazePose volumetric: each joint read again in a fine cube of its own around the V2V's answer
     # (side in `unit`, 0: none; voxels per axis; the 2D joints' error in crop pixels)
-    fine_cube_side: float = 300.0
+    fine_cube_side: float = 400.0
     fine_cube_voxels: int = 12
     fine_sigma_px: float = 4.0
     # RANSAC baseline (image pixels)

@@ -45,7 +45,7 @@ def dlt_of_batch(batch: EvidenceBatch) -> torch.Tensor:
     ).points
 
 
-def fine_of_batch(points: torch.Tensor, batch: EvidenceBatch, side: float = 300.0) -> torch.Tensor:
+def fine_of_batch(points: torch.Tensor, batch: EvidenceBatch, side: float = 400.0) -> torch.Tensor:
     """(B, J, 3) the fine stage of ``BlazePoseVolumetricNet`` on the model's joints ``points``: each
     joint read in its own cube from the simulated 2D joints (heatmap pixels, so 1 px of spread,
     the 4 crop px the net uses), views below the net's 0.2 confidence left out."""
