@@ -175,6 +175,10 @@ class BlazePoseNet(nn.Module):
             )
             return self._refine(out, proj, view_mask, pelvis, cube_rotation)
 
+    def _joint_views(self, confidences: Tensor, view_mask: Tensor) -> Tensor:
+        """(B, V, J) bool: the views that take part in each joint (present, confident enough)."""
+        return view_mask[:, :, None] & (confidences >= self.min_confidence)
+
     def _triangulate(self, keypoints_2d, proj, confidences, view_mask, generator):
         """(B, V, J, 2), (B, V, 3, 4), (B, V, J), (B, V) -> points (B, J, 3), valid (B, J),
         inliers (B, V, J) or None."""
@@ -207,7 +211,7 @@ class BlazePoseAlgebraicNet(BlazePoseNet):
         self.use_confidences = bool(use_confidences)
 
     def _triangulate(self, keypoints_2d, proj, confidences, view_mask, generator):
-        mask = view_mask[:, :, None] & (confidences >= self.min_confidence)  # (B, V, J)
+        mask = self._joint_views(confidences, view_mask)
         weights = confidences if self.use_confidences else torch.ones_like(confidences)
         result = triangulate_dlt(
             keypoints_2d.transpose(1, 2),  # (B, J, V, 2)
@@ -241,7 +245,7 @@ class BlazePoseRansacNet(BlazePoseNet):
         self.refine_iterations = int(refine_iterations)
 
     def _triangulate(self, keypoints_2d, proj, confidences, view_mask, generator):
-        mask = view_mask[:, :, None] & (confidences >= self.min_confidence)
+        mask = self._joint_views(confidences, view_mask)
         P = torch.where(view_mask[..., None, None], proj, torch.zeros_like(proj))
         result = triangulate_ransac(
             torch.nan_to_num(keypoints_2d).transpose(1, 2),
@@ -327,7 +331,7 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
         )
         points, views_used = volumetric.keypoints_3d, None
         if self.fine_cube_side > 0:
-            usable = view_mask[:, :, None] & (out.confidences >= self.min_confidence)
+            usable = self._joint_views(out.confidences, view_mask)
             fine = refine_in_joint_cubes(
                 points,
                 out.keypoints_2d,
