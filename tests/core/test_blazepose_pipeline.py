@@ -218,6 +218,31 @@ def test_evaluate_footage_scores_the_default_pipeline(tmp_path):
     assert "| default (blazepose_" in out.with_suffix(".md").read_text()
 
 
+def test_evaluate_footage_scores_the_frames_after_the_tuning_frames_apart():
+    from lt_core.metrics import LIMB_JOINTS
+    from lt_core.tools import evaluate_footage as ef
+
+    frames = ef.TUNING_FRAMES + 10
+    reference = np.random.default_rng(0).normal(0, 300, (frames, 17, 3))
+    points = reference.copy()
+    points[: ef.TUNING_FRAMES, :, 0] += 50.0  # tuning frames 50 mm off, the others exact
+    held = ef.held_out_errors(points, reference)
+    assert held["held_out_frames"] == [ef.TUNING_FRAMES, frames - 1]
+    assert held["held_out_limb_median_mm"] == held["held_out_limb_mean_mm"] == 0.0
+    assert ef.held_out_errors(points[: ef.TUNING_FRAMES], reference[: ef.TUNING_FRAMES]) == {}
+    row = {
+        "method": "m", "limb_median_mm": 50.0, "limb_mean_mm": 50.0, "limb_failures": 0,
+        "limb_count": len(LIMB_JOINTS) * frames, "per_joint_median_mm": {"a": 1.0}, "frames": frames,
+        "frames_with_skeleton": frames, "views_off_subject": 0, "views_used": 4 * frames,
+        "ms_tracked_median": 1.0, "ms_detector_frames_median": 2.0, "detector_frames": 1, **held,
+    }  # fmt: skip
+    text = ef.markdown("balancing", [row], "note")
+    assert (
+        f"frames {ef.TUNING_FRAMES}-{frames - 1} only" in text
+        and "| m | 50.0 / 50.0 mm | 0.0 / 0.0 mm |" in text
+    )
+
+
 def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis(trial, reference):
     cameras, frames = trial
     pipe = PosePipeline(PipelineConfig(model="blazepose_vol_softmax"))
