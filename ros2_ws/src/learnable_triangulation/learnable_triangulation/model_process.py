@@ -8,12 +8,14 @@ set must take it back from the executor's Python. Here the node keeps the ROS si
 the model no longer takes the node down either.
 
 Protocol, over a socket pair (``multiprocessing.connection.Connection``: pickled tuples):
-    node -> child  ``("start", settings, preset, filter_settings)`` first, then ``("job", Job)``
+    node -> child  ``("start", settings, preset, filter_settings, counters)`` first (``counters``:
+                   the node's processing counters, which a restarted child continues), then ``("job", Job)``
                    (one per ``want``), ``("reset",)``, ``("filter", FilterSettings)``,
                    ``("min_views", n)``, ``("max_rate", hz)``, ``("stop",)``;
     child -> node  ``("ready", PipelineInfo, overridden, tuned)`` or ``("config_error", problems)``, then
                    ``("want",)`` (the decoding thread is due for a set), ``("result", stamp_ns,
-                   outcome, had_image, counters)``, ``("failed", stamp_ns, error, counters)``;
+                   outcome, had_image, counters)``, ``("failed", stamp_ns, error, counters)``, ``("dropped",
+                   stamp_ns, counters)`` (decoded, then replaced by a newer set: newest set wins);
                    ``counters`` are the processing counters of ``SetStats`` after that set,
                    ``tuned`` what ``tune_interpreter`` did (for the node's log).
 So the node's newest-set-wins slot stays the one hand-over: a set (its compressed or raw
@@ -22,7 +24,10 @@ messages, pickled) crosses only when the child asks for it.
 The child ignores SIGINT (Ctrl-C reaches the whole process group; the node stops it) and exits
 when the node's end of the socket closes, so it never outlives the node. If it dies, the node logs
 it, reports it in its diagnostics (``model_process_restarts``, the pipeline status ERROR while it
-is down) and starts a new one; sets arriving meanwhile are dropped (newest set wins).
+is down) and starts a new one; sets arriving meanwhile are dropped (newest set wins). The sets it
+had been sent and not answered die with it: each is reported as a failed set (``frame_errors``),
+so that every set taken ends as a result, a failure or a drop, and the counters go on across
+restarts.
 """
 
 from __future__ import annotations
@@ -41,7 +46,11 @@ from learnable_triangulation.node_state import ConfigError, LatestSlot, NodeSett
 from learnable_triangulation.set_processor import FilterSettings, SetOutcome, SetStats
 from learnable_triangulation.set_runner import Job, LocalModel, PipelineInfo, tune_interpreter
 
-RESTART_DELAY_S = 1.0  # between a child's death and the next start (a crash loop stays slow)
+# Between a child's death and the next start: doubled after each death or failed start with no
+# result in between, up to the maximum, so that a crash loop (a model that cannot start again, a
+# set that kills every child) costs little and logs one line per try, ever more rarely.
+RESTART_DELAY_S = 1.0
+RESTART_DELAY_MAX_S = 30.0
 STOP_TIMEOUT_S = 5.0  # for the child to finish its set and exit before it is killed
 
 
@@ -76,6 +85,10 @@ class ModelProcess:
         self._conn: Connection | None = None
         self._proc: subprocess.Popen | None = None
         self._threads: list[threading.Thread] = []
+        self._failures = 0  # deaths and failed starts since the last result (the restart delay)
+        # Stamps of the sets sent to the child and not yet answered (result, failure, drop).
+        self._in_flight: dict[int, None] = {}
+        self._in_flight_lock = threading.Lock()
 
     # -- start and restart ------------------------------------------------------------------------
     def build(self) -> tuple[PipelineInfo, list[str]]:
@@ -103,7 +116,8 @@ class ModelProcess:
             theirs.close()
         conn = Connection(ours.detach())
         try:
-            conn.send(("start", self._settings, self._preset, self.filter_settings))
+            start = ("start", self._settings, self._preset, self.filter_settings)
+            conn.send((*start, self._stats.processing_counters()))
             reply = conn.recv()
         except (EOFError, OSError):
             conn.close()
@@ -122,24 +136,34 @@ class ModelProcess:
         return info, list(overridden)
 
     def _restart(self, reason: str) -> None:
+        """The child died of ``reason``: fail the sets it had, start a new one."""
         self._want.clear()
-        with self._send_lock:
+        with self._send_lock:  # from here on the feeder hands nothing over (_hand_over)
             self._conn.close()
             self._conn = None  # settings sent meanwhile reach the next child with its start
         self._stats.model_process_down = reason
         self._stats.model_process_restarts += 1
+        self._fail_in_flight(reason)
         while not self._stop.is_set():
-            self._stop.wait(RESTART_DELAY_S)
+            self._stop.wait(self.restart_delay())
+            self._failures += 1
             if self._stop.is_set():
                 return
             try:
                 self._spawn()
             except ConfigError as exc:
-                self._log.error(f"model process did not start again: {'; '.join(exc.problems)}")
+                problems = "; ".join(exc.problems)
+                self._log.error(
+                    f"model process did not start again: {problems} (next try in {self.restart_delay():g} s)"
+                )
                 continue
             self._stats.model_process_down = ""
             self._log.info(f"model process started again (pid {self._proc.pid})")
             return
+
+    def restart_delay(self) -> float:
+        """Seconds before the next start of a dead child (see RESTART_DELAY_S)."""
+        return min(RESTART_DELAY_S * 2.0**self._failures, RESTART_DELAY_MAX_S)
 
     # -- settings from other threads --------------------------------------------------------------
     def _send(self, message: tuple) -> None:
@@ -151,6 +175,33 @@ class ModelProcess:
                 conn.send(message)
             except OSError:
                 pass  # the child is gone: the receiver restarts it with the current settings
+
+    def _answered(self, stamp_ns: int, counters: dict) -> None:
+        self._stats.set_processing_counters(counters)
+        with self._in_flight_lock:
+            self._in_flight.pop(stamp_ns, None)
+
+    def _hand_over(self, job: Job) -> None:
+        """Send ``job`` to the child, or fail it at once when there is none (it just died)."""
+        with self._send_lock:
+            if self._conn is not None:
+                # Registered under the lock that _restart takes before it collects the sets in
+                # flight: a job is either among those or sees no connection here.
+                with self._in_flight_lock:
+                    self._in_flight[job.stamp_ns] = None
+                try:
+                    self._conn.send(("job", job))
+                except OSError:
+                    pass  # the child is gone: the receiver fails this job with the others
+                return
+        self._failed(job.stamp_ns, f"{self._stats.model_process_down or 'model process down'}: not processed")
+
+    def _fail_in_flight(self, reason: str) -> None:
+        """The sets the dead child had and never answered: reported as failed, oldest first."""
+        with self._in_flight_lock:
+            lost, self._in_flight = list(self._in_flight), {}
+        for stamp_ns in lost:
+            self._failed(stamp_ns, f"{reason} while processing this set")
 
     def request_reset(self) -> None:
         self._send(("reset",))
@@ -201,7 +252,7 @@ class ModelProcess:
                     self._proc.kill()
                     code = self._proc.wait()
                 reason = f"model process (pid {self._proc.pid}) exited with status {code}"
-                self._log.error(f"{reason}: starting a new one")
+                self._log.error(f"{reason}: starting a new one in {self.restart_delay():g} s")
                 self._restart(reason)
                 continue
             kind = message[0]
@@ -209,12 +260,16 @@ class ModelProcess:
                 self._want.set()
             elif kind == "result":
                 _, stamp_ns, outcome, had_image, counters = message
-                self._stats.set_processing_counters(counters)
+                self._failures = 0
+                self._answered(stamp_ns, counters)
                 self._deliver(stamp_ns, outcome, had_image)
             elif kind == "failed":
                 _, stamp_ns, error, counters = message
-                self._stats.set_processing_counters(counters)
+                self._answered(stamp_ns, counters)
                 self._failed(stamp_ns, error)
+            elif kind == "dropped":
+                _, stamp_ns, counters = message
+                self._answered(stamp_ns, counters)
 
     def _feed_loop(self) -> None:
         while not self._stop.is_set():
@@ -224,7 +279,7 @@ class ModelProcess:
             if job is None:
                 continue
             self._want.clear()
-            self._send(("job", job))
+            self._hand_over(job)
 
 
 # == the child ======================================================================================
@@ -234,7 +289,7 @@ def child_main(fd: int) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     conn = Connection(fd)
     try:
-        _, settings, preset, filter_settings = conn.recv()
+        _, settings, preset, filter_settings, counters = conn.recv()
     except EOFError:
         return 0
     send_lock = threading.Lock()
@@ -258,6 +313,7 @@ def child_main(fd: int) -> int:
         return job
 
     stats = SetStats()
+    stats.set_processing_counters(counters)  # a restarted child's go on from its predecessor's
 
     def deliver(job: Job, outcome: SetOutcome, had_image: list[bool]) -> None:
         send(("result", job.stamp_ns, outcome, had_image, stats.processing_counters()))
@@ -266,7 +322,10 @@ def child_main(fd: int) -> int:
         stats.record_error(exc)
         send(("failed", job.stamp_ns, stats.last_error, stats.processing_counters()))
 
-    model = LocalModel(settings, preset, filter_settings, stats, take, deliver, failed)
+    def dropped(job: Job) -> None:
+        send(("dropped", job.stamp_ns, stats.processing_counters()))
+
+    model = LocalModel(settings, preset, filter_settings, stats, take, deliver, failed, dropped)
     try:
         info, overridden = model.build()
     except ConfigError as exc:

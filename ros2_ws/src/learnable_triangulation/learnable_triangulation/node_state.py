@@ -413,14 +413,19 @@ class LatestSlot:
 
     def put(self, item: Any) -> bool:
         """Store ``item``; True if it replaced one the consumer had not taken."""
+        return self.replace(item)[0]
+
+    def replace(self, item: Any) -> tuple[bool, Any]:
+        """Store ``item``; (True, the item it replaced) if the consumer had not taken that one,
+        else (False, None)."""
         with self._cond:
-            replaced = self._full
+            replaced, old = self._full, self._item
             if replaced:
                 self.dropped += 1
             self._item, self._full = item, True
             self.put_count += 1
             self._cond.notify()
-            return replaced
+            return replaced, old if replaced else None
 
     def take(self, timeout: float | None = None) -> Any:
         """The newest item (and empty the slot), or None after ``timeout`` or once closed."""

@@ -114,13 +114,14 @@ class SetStats:
 
     # Synchronisation (executor thread).
     sets_received: int = 0
-    sets_dropped: int = 0  # replaced in the hand-over to the worker before it took them
+    sets_dropped: int = 0  # replaced in the hand-over to the model side before it took them
     sync_rebuilds: int = 0
     time_jumps: int = 0  # camera stamps that jumped back in time (bag loop, clock reset)
     last_set_time: float | None = None
     set_rate: RateMeter = field(default_factory=RateMeter)
-    # Processing (worker thread).
+    # Processing (worker thread; decoded_dropped: the decoding thread).
     sets_processed: int = 0
+    decoded_dropped: int = 0  # decoded, then replaced by a newer set before the worker took them
     views_reduced: int = 0  # views whose image was decoded reduced (View.reduction > 1)
     valid_outputs: int = 0
     tracking_resets: int = 0  # restarts because time went back
@@ -176,6 +177,7 @@ class SetStats:
 # frame errors come one by one instead ("failed"), counted where they are logged.
 PROCESSING_COUNTERS = (
     "sets_processed",
+    "decoded_dropped",
     "views_reduced",
     "valid_outputs",
     "tracking_resets",
