@@ -396,3 +396,27 @@ def test_detector_sparse_weights_densified():
     for t in sparse:
         d = densify(t.data, t.shape, t.sparsity)
         assert d.shape == t.shape and np.count_nonzero(d) <= t.data.size <= math.prod(t.shape)
+
+
+def test_speed_benchmark_times_both_models_beside_litert(litert, capsys):
+    # The benchmark's real path, at one repeat: a row per model and batch, each with a LiteRT time
+    # and the ratios; and the detector's sparse 1x1 weights that LiteRT skips and torch does not.
+    from lt_core.benchmarks import blazepose as bench
+
+    _path("pose_detection"), _path("pose_landmark_full")
+    bench.main(["--repeats", "1", "--landmark-batches", "2", "--detector-batches", "1"])
+    out = capsys.readouterr().out
+    rows = [
+        line for line in out.splitlines() if line.startswith("| landmark") or line.startswith("| detector")
+    ]
+    assert [row.split("|")[2].strip() for row in rows] == ["2", "1"], out
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert len(cells) == 9 and "n/a" not in cells, row
+        assert all(float(r) > 0 for r in cells[-2:]), row
+    shares = {
+        line.split(":")[0]: float(line.split(": ")[1].split(" %")[0])
+        for line in out.splitlines()
+        if "% of its" in line
+    }
+    assert shares["pose_landmark_full"] < 1.0 and shares["pose_detection"] > 50.0, shares

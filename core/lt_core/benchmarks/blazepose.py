@@ -1,13 +1,16 @@
 """BlazePose models, torch conversion vs the TFLite interpreter (``python -m lt_core.benchmarks.blazepose``).
 
-Times the landmark model (batch 1 and 4: one crop per view) and the detector (batch 1) on the
-same random [0, 1] inputs, torch (fp32, channels_last memory, each convolution's activation or
+Times the landmark model (batch 1 to 4: the pipeline calls it once per set on one crop per view,
+so a batch is a rig of that many cameras) and the detector (batch 1 and 4: the pipeline runs it on
+every view's letterboxed frame in one call when tracking is lost) on the same random [0, 1] inputs, torch (fp32, channels_last memory, each convolution's activation or
 residual add fused into its oneDNN call: the 2D stage's module, which builds only the outputs the
 pipeline reads, then the whole graph; the whole graph not fused; NCHW) and LiteRT (XNNPACK, the
 whole graph, which it runs at batch 1: batch 4 is four invocations), both with ``--threads``
 threads. Prints a Markdown table of the median and the minimum wall-clock time per call, and the
-load average (the figures are only comparable on a quiet machine). Needs ``ai-edge-litert``
-(tools/requirements-dev.txt) for the LiteRT column.
+load average (the figures are only comparable on a quiet machine), and the share of zero weights
+in each model's 1x1 convolutions: the detector's are stored sparse in its file (DENSIFY), and
+XNNPACK runs such convolutions as sparse products, skipping them; torch multiplies them densely.
+Needs ``ai-edge-litert`` (tools/requirements-dev.txt) for the LiteRT column.
 """
 
 from __future__ import annotations
@@ -39,6 +42,17 @@ def _time(fn, repeats: int, warmup: int = 3) -> tuple[float, float]:
     return statistics.median(ts) * 1e3, min(ts) * 1e3
 
 
+def pointwise_zero_fraction(module: torch.nn.Module) -> float:
+    """The share of exact zeros among the weights of ``module``'s 1x1 convolutions (those stored
+    as (Cout, Cin) matrices or (Cout, Cin, 1, 1) filters)."""
+    zeros = total = 0
+    for p in module.parameters():
+        if p.dim() == 2 or (p.dim() == 4 and p.shape[2:] == (1, 1) and p.shape[1] > 1):
+            zeros += int((p == 0).sum())
+            total += p.numel()
+    return zeros / total if total else 0.0
+
+
 def _litert_runner(path, threads: int, x: np.ndarray):
     try:
         from ai_edge_litert.interpreter import Interpreter
@@ -63,15 +77,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--landmark-batches", type=int, nargs="+", default=[1, 2, 3, 4], metavar="B")
+    parser.add_argument("--detector-batches", type=int, nargs="+", default=[1, 4], metavar="B")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(0)
     landmark = ("landmark (pose_landmark_full)", "pose_landmark_full", load_pose_landmarker, 256)
     # The 2D stage's outputs (None: the detector's, all of them) for its first column.
-    cases = [
-        (*landmark, 1, 1.0, 0.0, TWO_D_STAGE_OUTPUTS),
-        (*landmark, 4, 1.0, 0.0, TWO_D_STAGE_OUTPUTS),
-        ("detector (pose_detection)", "pose_detection", load_pose_detector, 224, 1, 2.0, -1.0, None),
+    detector = ("detector (pose_detection)", "pose_detection", load_pose_detector, 224)
+    cases = [(*landmark, b, 1.0, 0.0, TWO_D_STAGE_OUTPUTS) for b in args.landmark_batches] + [
+        (*detector, b, 2.0, -1.0, None) for b in args.detector_batches
     ]
     modules = {}
     print(
@@ -105,6 +120,12 @@ def main(argv=None) -> None:
         cells = " | ".join(f"{r[0]:.1f} / {r[1]:.1f}" for r in row)
         print(f"| {label} | {batch} | {lite_s} | {cells} | {ratios} |")
     print(f"\nload average after: {os.getloadavg()[0]:.1f}")
+    for name, loader in (
+        ("pose_landmark_full", load_pose_landmarker),
+        ("pose_detection", load_pose_detector),
+    ):
+        share = pointwise_zero_fraction(loader(fuse=False))
+        print(f"{name}: {100 * share:.0f} % of its 1x1 convolution weights are zero")
 
 
 if __name__ == "__main__":
