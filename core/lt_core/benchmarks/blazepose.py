@@ -2,10 +2,11 @@
 
 Times the landmark model (batch 1 to 4: the pipeline calls it once per set on one crop per view,
 so a batch is a rig of that many cameras) and the detector (batch 1 and 4: the pipeline runs it on
-every view's letterboxed frame in one call when tracking is lost) on the same random [0, 1] inputs, torch (fp32, channels_last memory, each convolution's activation or
-residual add fused into its oneDNN call: the 2D stage's module, which builds only the outputs the
-pipeline reads, then the whole graph; the whole graph not fused; NCHW) and LiteRT (XNNPACK, the
-whole graph, which it runs at batch 1: batch 4 is four invocations), both with ``--threads``
+every view's letterboxed frame in one call when tracking is lost) on the same random [0, 1]
+inputs, torch (fp32, channels_last memory, each convolution's activation or residual add fused
+into its oneDNN call: the 2D stage's module, which builds only the outputs the pipeline reads,
+then the whole graph; the whole graph not fused; NCHW) and LiteRT (XNNPACK, the whole graph,
+which it runs at batch 1: batch B is B invocations), both with ``--threads``
 threads. Prints a Markdown table of the median and the minimum wall-clock time per call, and the
 load average (the figures are only comparable on a quiet machine), and the share of zero weights
 in each model's 1x1 convolutions: the detector's are stored sparse in its file (DENSIFY), and
