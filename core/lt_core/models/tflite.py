@@ -47,6 +47,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, fx, nn
+from torch.utils.weak import WeakIdKeyDictionary
 
 __all__ = [
     "TFLiteError",
@@ -878,82 +879,79 @@ _POST_OPS = {
 _ACTIVATION_NAMES = {fn: name for name, fn in _ACTIVATION_FNS.items()}
 
 
-_CONV = torch.ops.mkldnn._convolution_pointwise.default
-_CONV_ADD = torch.ops.mkldnn._convolution_pointwise.binary
-_REORDER_WEIGHT = torch.ops.mkldnn._reorder_convolution_weight
+def _onednn_usable(x: Tensor, weight: Tensor) -> bool:
+    return (
+        x.device.type == "cpu"
+        and x.dtype == weight.dtype == torch.float32
+        and torch.backends.mkldnn.is_available()
+        and not torch.is_autocast_enabled("cpu")
+        and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad))
+    )
 
 
-class FusedConv2d(nn.Module):
-    """``activation(conv2d(x) + bias)``, or ``conv2d(x) + bias + other`` for a residual (``forward(x,
-    other)``): one oneDNN call on CPU in fp32 without autograd, the plain ops elsewhere (CUDA,
-    autocast, autograd). Takes over the ``weight`` (OIHW, or (O, I) for ``_PointwiseConv``'s 1x1)
-    and ``bias`` parameters of the convolution it replaces, under the same names.
+# Each weight in the blocked layout oneDNN's convolution wants for the last input shape it met:
+# unpacked, every call reorders every filter (a tenth of the landmark model's time on 2 cores).
+# Keyed by the parameter itself; repacked when its values (version counter, storage) or the input
+# shape change, so a loaded state_dict or another batch size is never served stale weights.
+# (Tried on 2026-12-21: each fused convolution as a module holding its packed weights. 3-7 % faster
+# per forward alone, identical outputs, but the node's output rate was lower: 6.3-10.7 Hz, mean
+# 8.0, in seven runs against 8.9-14.5, mean 11.2, in seven of this code, interleaved; in one pair
+# its worker spent 24 % of its time in the kernel (page faults) against 10 %. Not understood, and
+# the host's speed varies by 2x: reverted to the code the node's goals were measured with.)
+_PACKED_WEIGHTS = WeakIdKeyDictionary()
 
-    Between calls it keeps the weight in the blocked layout oneDNN's convolution wants for the last
-    input shape (unpacked, every call reorders every filter: a tenth of the landmark model's time
-    on 2 cores), repacked when the parameter's values (version counter, storage) or the input shape
-    change, so a loaded state_dict or another batch size is never served stale weights. What a call
-    does beyond oneDNN's own work is a few attribute reads: with ~80 convolutions per forward, the
-    per-call Python once was ~9 % of a single crop's time.
-    """
 
-    def __init__(self, weight: nn.Parameter, bias: nn.Parameter | None, padding, stride, dilation,
-                 groups: int, activation: str = ""):  # fmt: skip
-        super().__init__()
-        self.weight = weight
-        self.bias = bias
-        self.padding, self.stride, self.dilation = list(padding), list(stride), list(dilation)
-        self.groups = int(groups)
-        self.activation = activation  # a TFLite activation name, "" for none
-        self._post_op, self._scalars = _POST_OPS[activation] if activation else ("none", [])
-        self._algorithm = "" if activation else None
-        self._packed: tuple | None = None  # (key, weight in oneDNN's layout): not state
-        self._onednn_built = torch.backends.mkldnn.is_available()
-
-    def __getstate__(self):  # pickled or deep-copied: without the packed copy (repacked on use)
-        return {**self.__dict__, "_packed": None}
-
-    def _packed_weight(self, x: Tensor) -> Tensor:
-        w = self.weight
-        key = (w._version, w.data_ptr(), x.shape)
-        packed = self._packed
-        if packed is None or packed[0] != key:
-            w4 = w if w.dim() == 4 else w[:, :, None, None]
-            shape = list(x.shape)
-            weight = _REORDER_WEIGHT(
-                w4.contiguous(), self.padding, self.stride, self.dilation, self.groups, shape
-            )
-            packed = self._packed = (key, weight)
-        return packed[1]
-
-    def forward(self, x: Tensor, other: Tensor | None = None) -> Tensor:
-        w, b = self.weight, self.bias
-        if b is not None and b.dim() != 1:
-            b = b.reshape(-1)
-        onednn = (
-            self._onednn_built
-            and x.device.type == "cpu"
-            and x.dtype == w.dtype == torch.float32
-            and not torch.is_autocast_enabled("cpu")
-            and not (torch.is_grad_enabled() and (x.requires_grad or w.requires_grad))
+def _onednn_weight(
+    weight: Tensor,
+    w4: Tensor,
+    padding: list[int],
+    stride: list[int],
+    dilation: list[int],
+    groups: int,
+    input_shape,
+) -> Tensor:
+    """``w4`` (``weight`` as OIHW) in oneDNN's layout for an input of ``input_shape``, cached."""
+    key = (weight._version, weight.data_ptr(), tuple(input_shape))
+    hit = _PACKED_WEIGHTS.get(weight)
+    if hit is None or hit[0] != key:
+        packed = torch.ops.mkldnn._reorder_convolution_weight(
+            w4.contiguous(), padding, stride, dilation, groups, list(input_shape)
         )
-        if onednn:
-            packed = self._packed_weight(x)
-            p, s, d, g = self.padding, self.stride, self.dilation, self.groups
-            if other is not None:
-                return _CONV_ADD(x, other, packed, b, p, s, d, g, "add", None, None, [], None)
-            return _CONV(x, packed, b, p, s, d, g, self._post_op, self._scalars, self._algorithm)
-        y = F.conv2d(x, w if w.dim() == 4 else w[:, :, None, None], b, self.stride, self.padding,
-                     self.dilation, self.groups)  # fmt: skip
+        hit = _PACKED_WEIGHTS[weight] = (key, packed)
+    return hit[1]
+
+
+def _fused_conv(
+    x: Tensor,
+    weight: Tensor,
+    bias: Tensor | None,
+    padding: list[int],
+    stride: list[int],
+    dilation: list[int],
+    groups: int,
+    activation: str = "",
+    other: Tensor | None = None,
+) -> Tensor:
+    """``activation(conv2d(x) + bias)``, or ``conv2d(x) + bias + other`` for a residual: one
+    oneDNN call on CPU in fp32, the plain ops elsewhere. ``weight`` OIHW, or (O, I) for a 1x1
+    convolution (``_PointwiseConv``'s); ``activation`` a TFLite activation name, "" for none."""
+    w = weight if weight.dim() == 4 else weight[:, :, None, None]
+    b = None if bias is None else bias.reshape(-1)
+    if _onednn_usable(x, w):
+        w = _onednn_weight(weight, w, padding, stride, dilation, groups, x.shape)
         if other is not None:
-            return y + other
-        return _ACTIVATION_FNS[self.activation](y) if self.activation else y
-
-    def extra_repr(self) -> str:
-        return (
-            f"{tuple(self.weight.shape)}, stride={tuple(self.stride)}, padding={tuple(self.padding)}, "
-            f"groups={self.groups}, activation={self.activation or 'none'!r}"
+            return torch.ops.mkldnn._convolution_pointwise.binary(
+                x, other, w, b, padding, stride, dilation, groups, "add", None, None, [], None
+            )
+        attr, scalars = _POST_OPS[activation] if activation else ("none", [])
+        algorithm = "" if activation else None
+        return torch.ops.mkldnn._convolution_pointwise(
+            x, w, b, padding, stride, dilation, groups, attr, scalars, algorithm
         )
+    y = F.conv2d(x, w, b, stride, padding, dilation, groups)
+    if other is not None:
+        return y + other
+    return _ACTIVATION_FNS[activation](y) if activation else y
 
 
 def _conv_geometry(mod: nn.Module) -> tuple[list[int], list[int], list[int], int] | None:
@@ -966,9 +964,9 @@ def _conv_geometry(mod: nn.Module) -> tuple[list[int], list[int], list[int], int
 
 def fuse_conv_epilogues(gm: fx.GraphModule, example: Tensor) -> dict[str, int]:
     """Rewrite ``gm`` (in place) so that each convolution runs with its activation, or with the
-    residual ADD that is its only use, as one :class:`FusedConv2d` in its place. Parameters stay
-    where they are (same ``state_dict``). ``example``: an input, to check the ADD's operands have
-    one shape. Returns how many convolutions got an activation, a residual, or nothing to fuse."""
+    residual ADD that is its only use, as one ``_fused_conv`` node. Parameters stay where they
+    are (same ``state_dict``). ``example``: an input, to check the ADD's operands have one shape.
+    Returns how many convolutions got an activation, a residual, or nothing to fuse."""
     from torch.fx.passes.shape_prop import ShapeProp
 
     with torch.no_grad():
@@ -995,12 +993,10 @@ def fuse_conv_epilogues(gm: fx.GraphModule, example: Tensor) -> dict[str, int]:
             )
             if same:
                 other, absorbed = candidate, use
-        fused_module = FusedConv2d(mod.weight, mod.bias, *geometry, activation)
-        parent, _, name = node.target.rpartition(".")
-        setattr(gm.get_submodule(parent) if parent else gm, name, fused_module)
         with g.inserting_before(absorbed or node):
-            args = (node.args[0],) if other is None else (node.args[0], other)
-            fused = g.call_module(node.target, args)
+            weight = g.get_attr(f"{node.target}.weight")
+            bias = g.get_attr(f"{node.target}.bias") if mod.bias is not None else None
+            fused = g.call_function(_fused_conv, (node.args[0], weight, bias, *geometry, activation, other))
         (absorbed or node).replace_all_uses_with(fused)
         if absorbed is not None:
             g.erase_node(absorbed)
