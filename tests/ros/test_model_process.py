@@ -157,7 +157,9 @@ def test_every_set_ends_as_one_result_failure_or_drop_across_restarts():
         ends,
         harness.stats.decoded_dropped,
     )
-    assert ends["failed"] <= 2 * 3  # at most what two children held (decoding, decoded, in the model)
+    # At most what two children held (decoding, decoded, in the model) and one set handed over to
+    # each as it died.
+    assert ends["failed"] <= 2 * 4
 
 
 def test_latest_slot_replace_returns_the_item_it_replaced():
