@@ -1,7 +1,7 @@
 """The model process's accounting (model_process.ModelProcess with a real child process, no DDS).
 
-Every set the node hands to the model side must end as a result, a failure or a drop, also when
-the model process dies with sets in it; and the processing counters a restarted child reports
+Every set the node hands to the model side must end as a result or a failure, also when the
+model process dies with sets in it; and the processing counters a restarted child reports
 must go on from its predecessor's, never back to zero (a monitor computing rates from them would
 see the node's history vanish).
 """
@@ -15,7 +15,7 @@ import threading
 import time
 
 from learnable_triangulation.model_process import ModelProcess
-from learnable_triangulation.node_state import LatestSlot, NodeSettings
+from learnable_triangulation.node_state import NodeSettings
 from learnable_triangulation.set_processor import FilterSettings, SetStats
 from learnable_triangulation.set_runner import Job
 from lt_core.pipeline import ViewStatus
@@ -124,9 +124,9 @@ def test_a_set_in_a_dying_model_process_is_reported_failed_and_counters_go_on():
     assert any("exited with status -9: starting a new one" in line for line in harness.log.lines)
 
 
-def test_every_set_ends_as_one_result_failure_or_drop_across_restarts():
+def test_every_set_ends_as_one_result_or_failure_across_restarts():
     # Sets in a stream, the child killed twice at random moments: the node's failures (sets that
-    # died with a child) + the results + the drops the children counted = the sets handed over.
+    # died with a child, or handed over as it died) + the results = the sets handed over.
     harness = _Harness()
     with harness:
         handed_over = 0
@@ -140,11 +140,11 @@ def test_every_set_ends_as_one_result_failure_or_drop_across_restarts():
                 time.sleep(0.01)
             while harness.stats.model_process_restarts < kill + 1 or harness.stats.model_process_down:
                 time.sleep(0.05)
-        # Every set answered, or counted as dropped by the child that decoded it.
+        # Every set answered.
         ends: dict[str, int] = {"result": 0, "failed": 0}
         deadline = time.monotonic() + TIMEOUT_S
-        while ends["result"] + ends["failed"] + harness.stats.decoded_dropped < handed_over:
-            assert time.monotonic() < deadline, (ends, harness.stats.decoded_dropped, handed_over)
+        while ends["result"] + ends["failed"] < handed_over:
+            assert time.monotonic() < deadline, (ends, handed_over)
             try:
                 ends[harness.answers.get(timeout=0.1)[0]] += 1
             except queue.Empty:
@@ -153,21 +153,10 @@ def test_every_set_ends_as_one_result_failure_or_drop_across_restarts():
         while not harness.answers.empty():
             ends[harness.answer()[0]] += 1
     assert ends["result"] == harness.stats.sets_processed
-    assert ends["result"] + ends["failed"] + harness.stats.decoded_dropped == handed_over, (
-        ends,
-        harness.stats.decoded_dropped,
-    )
+    assert ends["result"] + ends["failed"] == handed_over, ends
     # At most what two children held (decoding, decoded, in the model) and one set handed over to
     # each as it died.
     assert ends["failed"] <= 2 * 4
-
-
-def test_latest_slot_replace_returns_the_item_it_replaced():
-    slot = LatestSlot()
-    assert slot.replace("a") == (False, None)
-    assert slot.replace("b") == (True, "a")
-    assert slot.take(0) == "b"
-    assert slot.put("c") is False and slot.put("d") is True and slot.dropped == 2
 
 
 def test_a_model_process_that_cannot_start_again_is_retried_ever_more_rarely(tmp_path):

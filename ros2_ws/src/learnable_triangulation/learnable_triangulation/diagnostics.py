@@ -196,8 +196,7 @@ def _pipeline_entry(
             "last_output_stamp_ns",
             "" if stats.last_output_stamp_ns is None else str(stats.last_output_stamp_ns),
         ),
-        # Replaced by a newer set before the model took them: at the node's hand-over, or decoded.
-        ("sets_dropped", _fmt(stats.sets_dropped + stats.decoded_dropped)),
+        ("sets_dropped", _fmt(stats.sets_dropped)),
         ("valid_outputs", _fmt(stats.valid_outputs)),
         ("tracking_resets", _fmt(stats.tracking_resets)),
         ("frame_errors", _fmt(stats.frame_errors)),

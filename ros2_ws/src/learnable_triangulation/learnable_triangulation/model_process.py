@@ -14,8 +14,7 @@ Protocol, over a socket pair (``multiprocessing.connection.Connection``: pickled
                    ``("min_views", n)``, ``("max_rate", hz)``, ``("stop",)``;
     child -> node  ``("ready", PipelineInfo, overridden, tuned)`` or ``("config_error", problems)``, then
                    ``("want",)`` (the decoding thread is due for a set), ``("result", stamp_ns,
-                   outcome, had_image, counters)``, ``("failed", stamp_ns, error, counters)``, ``("dropped",
-                   stamp_ns, counters)`` (decoded, then replaced by a newer set: newest set wins);
+                   outcome, had_image, counters)``, ``("failed", stamp_ns, error, counters)``;
                    ``counters`` are the processing counters of ``SetStats`` after that set,
                    ``tuned`` what ``tune_interpreter`` did (for the node's log).
 So the node's newest-set-wins slot stays the one hand-over: a set (its compressed or raw
@@ -26,8 +25,7 @@ when the node's end of the socket closes, so it never outlives the node. If it d
 it, reports it in its diagnostics (``model_process_restarts``, the pipeline status ERROR while it
 is down) and starts a new one; sets arriving meanwhile are dropped (newest set wins). The sets it
 had been sent and not answered die with it: each is reported as a failed set (``frame_errors``),
-so that every set taken ends as a result, a failure or a drop, and the counters go on across
-restarts.
+so that every set taken ends as a result or a failure, and the counters go on across restarts.
 """
 
 from __future__ import annotations
@@ -86,7 +84,7 @@ class ModelProcess:
         self._proc: subprocess.Popen | None = None
         self._threads: list[threading.Thread] = []
         self._failures = 0  # deaths and failed starts since the last result (the restart delay)
-        # Stamps of the sets sent to the child and not yet answered (result, failure, drop).
+        # Stamps of the sets sent to the child and not yet answered (result or failure).
         self._in_flight: dict[int, None] = {}
         self._in_flight_lock = threading.Lock()
 
@@ -267,9 +265,6 @@ class ModelProcess:
                 _, stamp_ns, error, counters = message
                 self._answered(stamp_ns, counters)
                 self._failed(stamp_ns, error)
-            elif kind == "dropped":
-                _, stamp_ns, counters = message
-                self._answered(stamp_ns, counters)
 
     def _feed_loop(self) -> None:
         while not self._stop.is_set():
@@ -322,10 +317,7 @@ def child_main(fd: int) -> int:
         stats.record_error(exc)
         send(("failed", job.stamp_ns, stats.last_error, stats.processing_counters()))
 
-    def dropped(job: Job) -> None:
-        send(("dropped", job.stamp_ns, stats.processing_counters()))
-
-    model = LocalModel(settings, preset, filter_settings, stats, take, deliver, failed, dropped)
+    model = LocalModel(settings, preset, filter_settings, stats, take, deliver, failed)
     try:
         info, overridden = model.build()
     except ConfigError as exc:

@@ -413,19 +413,14 @@ class LatestSlot:
 
     def put(self, item: Any) -> bool:
         """Store ``item``; True if it replaced one the consumer had not taken."""
-        return self.replace(item)[0]
-
-    def replace(self, item: Any) -> tuple[bool, Any]:
-        """Store ``item``; (True, the item it replaced) if the consumer had not taken that one,
-        else (False, None)."""
         with self._cond:
-            replaced, old = self._full, self._item
+            replaced = self._full
             if replaced:
                 self.dropped += 1
             self._item, self._full = item, True
             self.put_count += 1
             self._cond.notify()
-            return replaced, old if replaced else None
+            return replaced
 
     def take(self, timeout: float | None = None) -> Any:
         """The newest item (and empty the slot), or None after ``timeout`` or once closed."""

@@ -119,9 +119,8 @@ class SetStats:
     time_jumps: int = 0  # camera stamps that jumped back in time (bag loop, clock reset)
     last_set_time: float | None = None
     set_rate: RateMeter = field(default_factory=RateMeter)
-    # Processing (worker thread; decoded_dropped: the decoding thread).
+    # Processing (worker thread).
     sets_processed: int = 0
-    decoded_dropped: int = 0  # decoded, then replaced by a newer set before the worker took them
     views_reduced: int = 0  # views whose image was decoded reduced (View.reduction > 1)
     valid_outputs: int = 0
     tracking_resets: int = 0  # restarts because time went back
@@ -177,7 +176,6 @@ class SetStats:
 # frame errors come one by one instead ("failed"), counted where they are logged.
 PROCESSING_COUNTERS = (
     "sets_processed",
-    "decoded_dropped",
     "views_reduced",
     "valid_outputs",
     "tracking_resets",

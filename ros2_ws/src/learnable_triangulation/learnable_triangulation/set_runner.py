@@ -89,9 +89,9 @@ class SetRunner:
             worker thread.
         failed: ``failed(job, exc)`` for a job whose decoding or processing raised (a bug: bad
             input becomes unusable views); runs in the thread that raised.
-        dropped: ``dropped(job)`` for a decoded job replaced by a newer one before the worker took
-            it (newest set wins; counted in the processor's ``stats.decoded_dropped``); runs in
-            the decoding thread. Every job taken thus ends in exactly one of the three callbacks.
+
+    Every job taken ends in exactly one ``deliver`` or ``failed``: the decoding thread takes no
+    job while a decoded one waits for the worker (``DecodeSchedule``), so none is replaced.
     """
 
     def __init__(
@@ -103,10 +103,9 @@ class SetRunner:
         decode_threads: int = 1,
         reduced_decoding: bool = True,
         max_rate: float = 0.0,
-        dropped: Callable[[Job], None] | None = None,
     ):
         self.processor = processor
-        self._take, self._deliver, self._failed, self._dropped = take, deliver, failed, dropped
+        self._take, self._deliver, self._failed = take, deliver, failed
         self._reduced = reduced_decoding
         self.max_rate = max_rate
         self._decoded, self._stop = LatestSlot(), threading.Event()
@@ -154,11 +153,7 @@ class SetRunner:
                 self._failed(job, exc)
                 continue
             self._schedule.decoded(time.monotonic() - start)
-            replaced, older = self._decoded.replace((job, views))
-            if replaced:  # the worker was slower than the schedule expected
-                self.processor.stats.decoded_dropped += 1
-                if self._dropped is not None:
-                    self._dropped(older[0])
+            self._decoded.put((job, views))  # into an empty slot: nothing is due while one waits
 
     def _work(self) -> None:
         last_start = -math.inf
@@ -206,11 +201,9 @@ class LocalModel:
         take: Callable[[float], Job | None],
         deliver: Callable[[Job, SetOutcome, list[bool]], None],
         failed: Callable[[Job, BaseException], None],
-        dropped: Callable[[Job], None] | None = None,
     ):
         self._settings, self._preset, self._filter, self._stats = settings, preset, filter_settings, stats
         self._callbacks = (take, deliver, failed)
-        self._dropped = dropped
         self.runner: SetRunner | None = None
 
     def build(self) -> tuple[PipelineInfo, list[str]]:
@@ -218,7 +211,7 @@ class LocalModel:
         pipeline, overridden = build_pipeline(s, self._preset)
         processor = SetProcessor(pipeline, self._stats, self._filter)
         self.runner = SetRunner(
-            processor, *self._callbacks, s.decode_pool_size, s.reduced_decoding, s.max_rate, self._dropped
+            processor, *self._callbacks, s.decode_pool_size, s.reduced_decoding, s.max_rate
         )
         return PipelineInfo.of(pipeline), overridden
 
