@@ -420,3 +420,7 @@ def test_speed_benchmark_times_both_models_beside_litert(litert, capsys):
         if "% of its" in line
     }
     assert shares["pose_landmark_full"] < 1.0 and shares["pose_detection"] > 50.0, shares
+    sparse = [line for line in out.splitlines() if line.startswith("pose_detection, its 1x1")]
+    assert len(sparse) == 1, out
+    dense_ms, csr_ms = (float(part.split()[-2]) for part in sparse[0].split(": ")[1].split(", "))
+    assert dense_ms > 0 and csr_ms > 0, sparse

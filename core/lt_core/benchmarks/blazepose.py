@@ -11,6 +11,10 @@ threads. Prints a Markdown table of the median and the minimum wall-clock time p
 load average (the figures are only comparable on a quiet machine), and the share of zero weights
 in each model's 1x1 convolutions: the detector's are stored sparse in its file (DENSIFY), and
 XNNPACK runs such convolutions as sparse products, skipping them; torch multiplies them densely.
+Last, the detector's 1x1 convolutions at batch 1, each on the input it gets, dense (as the
+fused module runs them: oneDNN) against torch's sparse CSR product (``torch.addmm`` with the
+weight as CSR, its input as a (Cin, H*W) matrix, the layout change not timed): whether torch
+could skip the zeros.
 Needs ``ai-edge-litert`` (tools/requirements-dev.txt) for the LiteRT column.
 """
 
@@ -20,6 +24,7 @@ import argparse
 import os
 import statistics
 import time
+import warnings
 
 import numpy as np
 import torch
@@ -52,6 +57,36 @@ def pointwise_zero_fraction(module: torch.nn.Module) -> float:
             zeros += int((p == 0).sum())
             total += p.numel()
     return zeros / total if total else 0.0
+
+
+_ONE_BY_ONE = ([0, 0], [1, 1], [1, 1], 1)  # a 1x1 convolution's padding, stride, dilation, groups
+
+
+def pointwise_dense_vs_csr(module: torch.nn.Module, x: torch.Tensor, repeats: int) -> tuple[float, float]:
+    """Median ms of all of ``module``'s 1x1 convolutions (unfused ``_PointwiseConv`` modules) on
+    the inputs they get for ``x`` (batch 1), summed: (dense, as the 2D stage runs them: one oneDNN
+    call each, CSR)."""
+    from lt_core.models.tflite import _fused_conv, _PointwiseConv
+
+    inputs = []
+    hooks = [
+        m.register_forward_pre_hook(lambda m, args: inputs.append((m, args[0])))
+        for m in module.modules()
+        if isinstance(m, _PointwiseConv)
+    ]
+    with torch.inference_mode():
+        module(x)
+    for h in hooks:
+        h.remove()
+    dense = csr = 0.0
+    with torch.inference_mode(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "sparse CSR support is in beta"
+        for m, inp in inputs:
+            weight, bias = m.weight.to_sparse_csr(), m.bias.reshape(-1, 1)
+            matrix = inp[0].reshape(inp.shape[1], -1).contiguous()  # (Cin, H*W)
+            dense += _time(lambda m=m, inp=inp: _fused_conv(inp, m.weight, m.bias, *_ONE_BY_ONE), repeats)[0]
+            csr += _time(lambda w=weight, b=bias, x=matrix: torch.addmm(b, w, x), repeats)[0]
+    return dense, csr
 
 
 def _litert_runner(path, threads: int, x: np.ndarray):
@@ -127,6 +162,9 @@ def main(argv=None) -> None:
     ):
         share = pointwise_zero_fraction(loader(fuse=False))
         print(f"{name}: {100 * share:.0f} % of its 1x1 convolution weights are zero")
+    plain = load_pose_detector(fuse=False)
+    dense, csr = pointwise_dense_vs_csr(plain, torch.rand(1, 3, 224, 224), args.repeats)
+    print(f"pose_detection, its 1x1 convolutions at batch 1: dense {dense:.1f} ms, CSR {csr:.1f} ms")
 
 
 if __name__ == "__main__":
