@@ -3,7 +3,9 @@
 Parity, measured here (CPU, torch 2.13, ai-edge-litert 2.4.1): fp32 outputs agree with LiteRT to
 ``max|torch - litert| <= rtol * max(max|litert|, 1)`` per output tensor, rtol = FP32_RTOL = 1e-4
 (reached: <= 3.5e-5, mostly ~3e-6) except the landmark model's segmentation logits ``Identity_2``
-(|x| up to ~1.7e3, decoder at full resolution), rtol = 1e-3 (reached: up to 3.5e-4).
+(|x| up to ~1.7e3, decoder at full resolution), rtol = 1e-3 (reached: up to 3.5e-4). Both CPU
+paths are held to them: the eager graph and the graph compiled by oneDNN Graph (reached on
+2026-12-22: <= 3.1e-5 eager, <= 2.8e-5 compiled; segmentation 2.0e-4 / 5.2e-4).
 bf16 autocast is checked on the detector's first 40 operators (bf16 is emulated on AVX2-only CPUs,
 the whole models take 10-30 s per image there) within BF16_RTOL = 0.05 of the fp32 module.
 
@@ -130,13 +132,24 @@ def _check_close(out: dict, ref: dict, rtol: float, what: str, per_output=None) 
 
 @pytest.mark.parametrize("kind", ["figure", "random"])
 @pytest.mark.parametrize("name", list(MODELS))
-def test_fp32_matches_litert(litert, modules, name, kind):
-    _, size, scale, offset = MODELS[name]
+def test_fp32_matches_litert(litert, name, kind):
+    """Both CPU fp32 paths: the eager graph (a shape's first call), then the graph compiled by
+    oneDNN Graph (from its second call)."""
+    loader, size, scale, offset = MODELS[name]
+    module = loader(_path(name))
     x = _inputs(kind, size)
     ref = _run_litert(litert, _path(name), x * scale + offset)
+    xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
     with torch.inference_mode():
-        out = modules[name](torch.from_numpy(x).permute(0, 3, 1, 2).contiguous())
-    _check_close(out, ref, FP32_RTOL, f"{name} / {kind}", FP32_RTOL_PER_OUTPUT.get(name))
+        eager = module(xt)
+        assert not module.onednn_graph.compiled
+        compiled = module(xt)
+        assert len(module.onednn_graph.compiled) == 1
+    errors = {}
+    for path, out in (("eager", eager), ("oneDNN Graph", compiled)):
+        what = f"{name} / {kind} / {path}"
+        errors[path] = _check_close(out, ref, FP32_RTOL, what, FP32_RTOL_PER_OUTPUT.get(name))
+    print(errors)  # the figures in the module docstring (pytest -s)
 
 
 def test_landmarks_on_the_figure_are_a_pose(modules):
@@ -182,7 +195,9 @@ def test_selected_outputs_only_build_what_feeds_them(litert, modules):
     xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
     with torch.inference_mode():
         a, b = part(xt), whole(xt)
-    assert list(a) == names and all(torch.equal(a[k], b[k]) for k in a)
+    assert list(a) == names
+    # Not bit-equal: each graph is compiled by oneDNN Graph into its own partitions.
+    _check_close(a, {k: b[k].numpy() for k in a}, FP32_RTOL, "2D stage outputs against the whole graph's")
     ref = _run_litert(litert, _path("pose_landmark_full"), x)
     _check_close(a, {k: ref[k] for k in a}, FP32_RTOL, "landmarks, 2D stage outputs")
     with pytest.raises(ValueError, match=r"segmentaton.*some of \['landmarks'"):
@@ -212,11 +227,11 @@ def test_fused_epilogues_match_the_plain_ops_and_keep_the_weights(name):
     """Each convolution with its activation or residual add in one oneDNN call (the default) gives
     the plain ops' outputs, with the same parameters; the plain fallback of the fused nodes
     (here: autograd on) gives them too."""
-    from lt_core.models.tflite import _fused_conv, load_tflite
+    from lt_core.models.tflite import _fused_conv, _relu6, load_tflite
 
     loader, size, scale, offset = MODELS[name]
-    fused = loader(_path(name))
-    plain = load_tflite(_path(name), input_scale=scale, input_offset=offset, fuse=False)
+    fused = loader(_path(name), onednn_graph=False)  # the eager graph, as outside oneDNN Graph's reach
+    plain = load_tflite(_path(name), input_scale=scale, input_offset=offset, fuse=False, onednn_graph=False)
     nodes = [n for n in fused.net.graph.nodes if n.op == "call_function" and n.target is _fused_conv]
     activations = [n.args[7] for n in nodes]
     residual = [n for n in nodes if n.args[8] is not None]
@@ -224,8 +239,7 @@ def test_fused_epilogues_match_the_plain_ops_and_keep_the_weights(name):
     assert activations.count("RELU6") > 10 and len(residual) > 5, (activations, len(residual))
     # No activation left on a convolution that took none: each went into its convolution's call.
     alone = {n for n in nodes if not n.args[7] and n.args[8] is None}
-    relu6 = torch.nn.functional.relu6
-    assert not any(n.target is relu6 and n.args[0] in alone for n in fused.net.graph.nodes)
+    assert not any(n.target is _relu6 and n.args[0] in alone for n in fused.net.graph.nodes)
     assert list(fused.state_dict()) == list(plain.state_dict())
     x = torch.from_numpy(_inputs("figure", size, batch=2)).permute(0, 3, 1, 2)
     with torch.inference_mode():
@@ -244,8 +258,8 @@ def test_packed_weights_follow_the_parameters_and_the_input_shape():
     from lt_core.models.tflite import _PACKED_WEIGHTS, load_tflite
 
     path = _path("pose_detection")
-    fused = load_pose_detector(path)
-    plain = load_tflite(path, input_scale=2.0, input_offset=-1.0, fuse=False)
+    fused = load_pose_detector(path, onednn_graph=False)
+    plain = load_tflite(path, input_scale=2.0, input_offset=-1.0, fuse=False, onednn_graph=False)
     x = torch.from_numpy(_inputs("figure", 224, batch=2)).permute(0, 3, 1, 2)
 
     def check(what, xs=x):
@@ -266,6 +280,59 @@ def test_packed_weights_follow_the_parameters_and_the_input_shape():
     for m in (fused, plain):
         m.load_state_dict(state)
     check("a state_dict loaded")
+
+
+def test_onednn_graph_compiles_recurring_shapes_and_never_serves_stale_weights():
+    """CPU fp32 inference runs the graph compiled by oneDNN Graph (the default) from a shape's
+    second call, for up to two shapes, with the eager graph's outputs; other shapes, autocast and
+    autograd take the eager graph; changed weights, or a compiled graph that fails its check
+    against the eager one, warn and leave the module eager; a copy starts with nothing compiled."""
+    import copy
+
+    from lt_core.models.tflite import OneDNNGraphCache
+
+    path = _path("pose_detection")
+    compiled = load_pose_detector(path)
+    eager = load_pose_detector(path, onednn_graph=False)
+    cache = compiled.onednn_graph
+    x = torch.from_numpy(_inputs("figure", 224, batch=2)).permute(0, 3, 1, 2)
+
+    def check(what, xs=x, entries=None):
+        with torch.inference_mode():
+            a, b = compiled(xs), eager(xs)
+        _check_close(a, {k: v.numpy() for k, v in b.items()}, FP32_RTOL, what)
+        if entries is not None:
+            assert len(cache.compiled) == entries, (what, list(cache.compiled))
+
+    check("first call: eager", entries=0)
+    check("second call: compiled", entries=1)
+    check("compiled again", entries=1)
+    check("batch 1, first call", x[:1], entries=1)
+    check("batch 1, compiled", x[:1], entries=2)
+    assert len(copy.deepcopy(compiled).onednn_graph.compiled) == 0
+    for _ in range(3):
+        check("a third shape: eager", torch.cat([x, x]), entries=2)
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+        assert not cache.applies(compiled.net, x)
+    xg = x[:1].clone().requires_grad_(True)
+    assert not cache.applies(compiled.net, xg) and cache.applies(compiled.net, xg.detach())
+    filters = [n for n, p in compiled.named_parameters() if n.endswith("weight") and p.shape[0] > 16]
+    with torch.no_grad():
+        for m in (compiled, eager):
+            m.get_parameter(filters[0]).mul_(-1.5)
+    with pytest.warns(RuntimeWarning, match="weights changed after the graph was compiled"):
+        check("filters changed in place")
+    assert cache.disabled and not cache.applies(compiled.net, x)
+    state = {k: torch.flip(v, [0]) if k in filters else v.clone() for k, v in eager.state_dict().items()}
+    for m in (compiled, eager):
+        m.load_state_dict(state)
+    check("a state_dict loaded: eager")
+    # Every check fails at rtol < 0: the warning, then the eager graph for good.
+    compiled.onednn_graph = failing = OneDNNGraphCache(compile_after=1, rtol=-1.0)
+    with pytest.warns(RuntimeWarning, match="compilation failed.*differ from the eager graph"):
+        check("check failed")
+    assert failing.disabled and not failing.compiled and not failing.applies(compiled.net, x)
+    check("eager after the failure")
 
 
 def _truncated_graph(graph, n_ops: int):

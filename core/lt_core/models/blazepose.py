@@ -94,14 +94,17 @@ def load_pose_detector(
     *,
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
+    onednn_graph: bool = True,
 ) -> TFLiteModule:
-    """The BlazePose person detector: (B, 3, 224, 224) RGB in [0, 1] -> regressors and score logits."""
+    """The BlazePose person detector: (B, 3, 224, 224) RGB in [0, 1] -> regressors and score logits.
+    ``fuse``, ``onednn_graph``: see :func:`lt_core.models.tflite.build_tflite_module`."""
     return load_tflite(
         path or blazepose_weights_path("pose_detection"),
         input_scale=2.0,
         input_offset=-1.0,
         memory_format=memory_format,
         fuse=fuse,
+        onednn_graph=onednn_graph,
     )
 
 
@@ -111,6 +114,7 @@ def load_pose_landmarker(
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
     outputs: Sequence[str] | None = None,
+    onednn_graph: bool = True,
 ) -> TFLiteModule:
     """BlazePose GHUM landmarks (full): (B, 3, 256, 256) RGB crops in [0, 1] -> the five outputs,
     or those of ``outputs`` (keys of ``LANDMARK_OUTPUTS``; the dict stays keyed by tensor name)."""
@@ -119,4 +123,6 @@ def load_pose_landmarker(
         if isinstance(outputs, str) or not set(outputs) <= set(LANDMARK_OUTPUTS):
             raise ValueError(f"outputs {outputs!r} must be some of {list(LANDMARK_OUTPUTS)}")
         outputs = [LANDMARK_OUTPUTS[k] for k in outputs]
-    return load_tflite(path, memory_format=memory_format, fuse=fuse, outputs=outputs)
+    return load_tflite(
+        path, memory_format=memory_format, fuse=fuse, outputs=outputs, onednn_graph=onednn_graph
+    )

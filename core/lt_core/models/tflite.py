@@ -35,10 +35,12 @@ with the path and what is wrong.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import operator
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +62,7 @@ __all__ = [
     "densify",
     "file_sha256",
     "fuse_conv_epilogues",
+    "OneDNNGraphCache",
     "SUPPORTED_OPS",
 ]
 
@@ -433,8 +436,14 @@ def _relu_n1_to_1(x: Tensor) -> Tensor:
     return x.clamp_(-1.0, 1.0)
 
 
+def _relu6(x: Tensor) -> Tensor:
+    # hardtanh, not F.relu6: the same values, and the op oneDNN Graph fuses into a convolution;
+    # out of place: a traced in-place hardtanh_ crashes the fuser (torch 2.13).
+    return F.hardtanh(x, 0.0, 6.0)
+
+
 # TFLite's fused activations (in-place where the graph owns the tensor).
-_ACTIVATION_FNS = {"RELU": F.relu_, "RELU6": F.relu6, "RELU_N1_TO_1": _relu_n1_to_1, "TANH": torch.tanh_}
+_ACTIVATION_FNS = {"RELU": F.relu_, "RELU6": _relu6, "RELU_N1_TO_1": _relu_n1_to_1, "TANH": torch.tanh_}
 
 
 def _same_pads(size: int, k: int, s: int, d: int) -> tuple[int, int]:
@@ -486,6 +495,8 @@ class TFLiteModule(nn.Module):
         self.input_scale = float(input_scale)
         self.input_offset = float(input_offset)
         self.memory_format = memory_format
+        # Set by build_tflite_module(onednn_graph=True): see OneDNNGraphCache.
+        self.onednn_graph: OneDNNGraphCache | None = None
 
     def forward(self, x: Tensor) -> dict[str, Tensor]:
         if x.dim() != 4 or tuple(x.shape[1:]) != self.input_shape:
@@ -497,6 +508,8 @@ class TFLiteModule(nn.Module):
             x = x * self.input_scale + self.input_offset
         if self.memory_format is not torch.contiguous_format:
             x = x.contiguous(memory_format=self.memory_format)
+        if self.onednn_graph is not None and self.onednn_graph.applies(self.net, x):
+            return self.onednn_graph(self.net, x)
         return self.net(x)
 
     def extra_repr(self) -> str:
@@ -561,8 +574,6 @@ class _Builder:
         fn = _ACTIVATION_FNS.get(act)
         if fn is None:
             raise self.err(op, f"fused activation {act}")
-        if fn is F.relu6:
-            return self.fx.call_function(F.relu6, (node,), {"inplace": True})
         return self.fx.call_function(fn, (node,))
 
     # -- build ---------------------------------------------------------------------------
@@ -881,7 +892,8 @@ _ACTIVATION_NAMES = {fn: name for name, fn in _ACTIVATION_FNS.items()}
 
 def _onednn_usable(x: Tensor, weight: Tensor) -> bool:
     return (
-        x.device.type == "cpu"
+        not torch.jit.is_tracing()  # traced for oneDNN Graph: the plain ops, which it fuses itself
+        and x.device.type == "cpu"
         and x.dtype == weight.dtype == torch.float32
         and torch.backends.mkldnn.is_available()
         and not torch.is_autocast_enabled("cpu")
@@ -1007,6 +1019,128 @@ def fuse_conv_epilogues(gm: fx.GraphModule, example: Tensor) -> dict[str, int]:
     return counts
 
 
+# The whole graph compiled by oneDNN Graph (CPU, fp32 inference)
+# --------------------------------------------------------------------------------------------
+# Even fused, each convolution run as its own oneDNN call costs ~65 us beyond its kernel
+# (descriptors and wrappers built per call, output allocation): 5.4 of the landmark model's 16 ms
+# of convolution at batch 1 on 2 cores, for ~80 convolutions, where XNNPACK runs a prepared plan.
+# TorchScript's oneDNN Graph fuser (``torch.jit.enable_onednn_fusion``) compiles the traced graph's
+# convolutions with their bias, activation and residual add into partitions once per input shape,
+# then runs them without that cost. TorchScript is deprecated in PyTorch 2.x and inductor
+# (``torch.compile``) was slower here, so it is used with a way out: each compiled graph is
+# checked against the eager one, and any failure (a PyTorch without the fuser, a trace or compile
+# error, outputs that differ) warns and leaves that module on the eager path, which is correct.
+# Two facts of torch 2.13 shape the cache: a compiled graph's memory is not returned when it is
+# dropped (20-50 MB a compile, measured by compiling and deleting in a loop), so compiled graphs
+# are never dropped or rebuilt, only a few shapes are compiled, and changed weights leave the
+# module eager; and in-place hardtanh_ in a traced graph crashes the fuser (hence _relu6).
+class OneDNNGraphCache:
+    """The module's graph traced, frozen and compiled by oneDNN Graph for up to ``capacity`` input
+    (shape, strides) signatures, each compiled at its ``compile_after``-th call (a shape met once,
+    such as an odd number of candidate crops, stays eager) and kept for the module's life; other
+    shapes run the eager graph. Used for CPU fp32 inputs outside autocast when no gradient is
+    needed (``applies``).
+
+    Compiling takes ~1 s (a trace, a freeze, three runs: the profiling executor compiles on the
+    third), then the compiled graph is compared once with the eager one on a random input:
+    relative error (``max|a - b| / max(max|b|, 1)`` per output) above ``rtol`` warns and leaves the
+    module eager. So does a change of the weights after compiling (``load_state_dict``, in-place
+    edits, ``.to()``): the compiled graphs hold them frozen.
+    """
+
+    def __init__(self, capacity: int = 2, compile_after: int = 2, rtol: float = 1e-3):
+        self.capacity = capacity
+        self.compile_after = compile_after
+        self.rtol = rtol
+        self.compiled: dict[tuple, torch.jit.ScriptModule] = {}
+        self.calls: dict[tuple, int] = {}  # calls per signature not compiled (bounded)
+        self.weights: tuple | None = None  # the parameters' (version, storage) when compiled
+        self.disabled: str | None = None  # why the module runs eager, once it must
+
+    def applies(self, net: nn.Module, x: Tensor) -> bool:
+        return (
+            self.disabled is None
+            and x.device.type == "cpu"
+            and x.dtype == torch.float32
+            and torch.backends.mkldnn.is_available()
+            and hasattr(torch.jit, "enable_onednn_fusion")
+            and not torch.is_autocast_enabled("cpu")
+            and not (torch.is_grad_enabled() and (x.requires_grad or _any_requires_grad(net)))
+        )
+
+    def __call__(self, net: nn.Module, x: Tensor) -> dict[str, Tensor]:
+        """``net(x)``, through the compiled graph of ``x``'s signature where there is one."""
+        weights = tuple((p._version, p.data_ptr()) for p in net.parameters())
+        if self.weights is not None and weights != self.weights:
+            return self._disable(net, x, "the weights changed after the graph was compiled")
+        key = (tuple(x.shape), x.stride())
+        compiled = self.compiled.get(key)
+        if compiled is None:
+            if len(self.compiled) >= self.capacity:
+                return net(x)
+            if len(self.calls) < 64 or key in self.calls:
+                self.calls[key] = self.calls.get(key, 0) + 1
+            if self.calls.get(key, 0) < self.compile_after:
+                return net(x)
+            try:
+                compiled = self._compile(net, x)
+            except Exception as e:  # noqa: BLE001 - any failure of the fuser: eager from here on
+                return self._disable(net, x, f"compilation failed ({type(e).__name__}: {e})")
+            self.compiled[key] = compiled
+            self.weights = weights
+            del self.calls[key]
+        with _onednn_fusion():
+            return compiled(x)
+
+    def _disable(self, net: nn.Module, x: Tensor, why: str) -> dict[str, Tensor]:
+        self.disabled = why
+        warnings.warn(f"oneDNN Graph: {why}; running the eager graph", RuntimeWarning, stacklevel=4)
+        return net(x)
+
+    def _compile(self, net: nn.Module, x: Tensor) -> torch.jit.ScriptModule:
+        with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+            # torch.jit.trace / freeze warn that TorchScript is deprecated (see above).
+            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            generator = torch.Generator().manual_seed(0)
+            example = torch.empty_strided(tuple(x.shape), x.stride(), dtype=x.dtype)
+            example.copy_(torch.rand(tuple(x.shape), generator=generator, dtype=x.dtype))
+            traced = torch.jit.trace(net.eval(), example, strict=False, check_trace=False)
+            compiled = torch.jit.freeze(traced)
+            with _onednn_fusion():
+                for _ in range(3):  # profiled twice, compiled on the third run
+                    got = compiled(example)
+            want = net(example)
+        errors = {
+            k: float((got[k] - v).abs().max()) / max(float(v.abs().max()), 1.0) for k, v in want.items()
+        }
+        worst = max(errors, key=errors.get)
+        if not errors[worst] <= self.rtol:  # also NaN
+            raise RuntimeError(f"its outputs differ from the eager graph's: {worst} by {errors[worst]:.2e}")
+        return compiled
+
+    def __deepcopy__(self, memo) -> OneDNNGraphCache:
+        return OneDNNGraphCache(self.capacity, self.compile_after, self.rtol)  # nothing compiled yet
+
+    def __getstate__(self) -> dict:
+        return vars(OneDNNGraphCache(self.capacity, self.compile_after, self.rtol))
+
+
+def _any_requires_grad(net: nn.Module) -> bool:
+    return any(p.requires_grad for p in net.parameters())
+
+
+@contextlib.contextmanager
+def _onednn_fusion():
+    """oneDNN Graph fusion on (a global TorchScript setting) for the duration, then as it was."""
+    before = torch.jit.onednn_fusion_enabled()
+    torch.jit.enable_onednn_fusion(True)
+    try:
+        yield
+    finally:
+        torch.jit.enable_onednn_fusion(before)
+
+
 def build_tflite_module(
     graph: TFLiteGraph,
     *,
@@ -1015,10 +1149,13 @@ def build_tflite_module(
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
     outputs: Sequence[str] | None = None,
+    onednn_graph: bool = True,
 ) -> TFLiteModule:
     """The :class:`TFLiteModule` of a parsed graph (see the module docstring); ``fuse``: with
     each convolution's activation or residual add in the same call (``fuse_conv_epilogues``);
-    ``outputs``: the output tensor names to compute (default all; ``ValueError`` for others)."""
+    ``outputs``: the output tensor names to compute (default all; ``ValueError`` for others);
+    ``onednn_graph``: CPU fp32 inference through the whole graph compiled by oneDNN Graph
+    (:class:`OneDNNGraphCache`), the eager graph otherwise."""
     selected = _output_tensors(graph, outputs)
     gm, in_shape = _Builder(graph, memory_format).build()
     _finish_outputs(gm, graph, selected)
@@ -1039,6 +1176,8 @@ def build_tflite_module(
         input_offset=input_offset,
         memory_format=memory_format,
     )
+    if onednn_graph:
+        module.onednn_graph = OneDNNGraphCache()
     return module.eval().requires_grad_(False)
 
 
@@ -1050,6 +1189,7 @@ def load_tflite(
     memory_format: torch.memory_format = torch.channels_last,
     fuse: bool = True,
     outputs: Sequence[str] | None = None,
+    onednn_graph: bool = True,
 ) -> TFLiteModule:
     """Read and convert a ``.tflite`` file: ``build_tflite_module(read_tflite(path), ...)``."""
     return build_tflite_module(
@@ -1059,4 +1199,5 @@ def load_tflite(
         memory_format=memory_format,
         fuse=fuse,
         outputs=outputs,
+        onednn_graph=onednn_graph,
     )
