@@ -122,6 +122,27 @@ def test_tracked_frames_can_be_decoded_reduced(trial, reference, pipeline):
     assert errors["median"] < 50.0, errors
 
 
+def test_cameras_in_metres_give_the_same_skeleton_in_metres(trial, pipeline):
+    """The TOML calibration as it is read (metres): the pipeline works in its model's unit (mm)
+    and answers in the cameras' unit. Before, the volumetric cube was read as 2.5 km wide in a
+    metre world: no valid joint at all, silently."""
+    cameras_mm, frames = trial
+    cameras_m = [c.with_unit("m") for c in cameras_mm]
+    runs = {}
+    for unit, cameras in (("mm", cameras_mm), ("m", cameras_m)):
+        pipeline.reset()
+        runs[unit] = [pipeline.process(images, cameras, color_order="bgr") for images in frames[:2]]
+        runs[unit].append(pipeline.input_reduction(cameras))
+    *results_m, reduction_m = runs["m"]
+    *results_mm, reduction_mm = runs["mm"]
+    assert [r.box_source for r in results_m] == ["coarse", "tracking"] and reduction_m == reduction_mm
+    for m, mm in zip(results_m, results_mm):
+        assert m.unit == "m" and mm.unit == "mm"
+        assert m.valid.sum() >= 15 and np.array_equal(m.valid, mm.valid)
+        # Within 0.1 mm: fp32, and the 2D stage compiled (oneDNN Graph) in one run, not yet in the other.
+        np.testing.assert_allclose(m.keypoints_3d[m.valid], mm.keypoints_3d[mm.valid] / 1000.0, atol=1e-4)
+
+
 def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
     """cam_01 shows, instead of the subject, another view's picture of a person pasted elsewhere:
     a person the other cameras cannot confirm. The subject comes from the other three views."""

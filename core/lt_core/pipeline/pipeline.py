@@ -33,7 +33,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..models.weights import default_weights_path
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
 from ..skeleton import JOINT_NAMES, PELVIS
+from ..units import convert
 from .blazepose import LANDMARK_INPUT_SIZE, SubjectFinder, crop_patch, patch_to_pinhole, roi_box, rois_from_3d
 from .plausibility import PlausibilityLimits, capture_volume, check_plausibility, view_support
 from .preprocess import (
@@ -255,7 +256,9 @@ class PosePipeline:
         previous = self._previous  # one read: process() may replace it meanwhile
         if self._finder is None or not self._trusted(previous):
             return [1] * len(cameras)
-        rois = rois_from_3d(previous.keypoints_3d, self.model_config.pelvis_index, list(cameras))
+        unit = self.model_config.unit  # the tracked skeleton's (see process)
+        cameras = [c if c is None or c.unit == unit else c.with_unit(unit) for c in cameras]
+        rois = rois_from_3d(previous.keypoints_3d, self.model_config.pelvis_index, cameras)
         room = rois[:, 2] / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)  # NaN: no crop in that view
         room = np.where(np.isfinite(room) & (room > 1.0), room, 1.0)
         factors = np.minimum(2.0 ** np.floor(np.log2(room)), MAX_INPUT_REDUCTION)
@@ -295,7 +298,12 @@ class PosePipeline:
         if boxes is not None and len(boxes) != n:
             raise ValueError(f"got {n} images but {len(boxes)} boxes")
         known = [c for c in cameras if c is not None]
-        unit = check_camera_list(known)[0].unit if known else self.model_config.unit
+        model_unit = self.model_config.unit
+        unit = check_camera_list(known)[0].unit if known else model_unit
+        if unit != model_unit:
+            # The models' sizes (cube sides, bone lengths, margins) are in their own unit: the
+            # world goes into it here, and the result comes back in the cameras' unit at the end.
+            cameras = [None if c is None else c.with_unit(model_unit) for c in cameras]
 
         status = [ViewStatus.OK] * n
         rgb: list[np.ndarray | None] = [None] * n
@@ -328,11 +336,13 @@ class PosePipeline:
             prior = np.where(self._previous.valid[:, None], self._previous.keypoints_3d, np.nan)
 
         result = self._fine_pass(
-            rgb, cameras, view_boxes, view_rois, usable, status, color_order, prior, unit, timings
+            rgb, cameras, view_boxes, view_rois, usable, status, color_order, prior, model_unit, timings
         )
         result.box_source = box_source
-        self._previous = result if self._trusted(result) else None
+        self._previous = result if self._trusted(result) else None  # tracked in the model's unit
         result.timings_ms["total"] = _ms(t_start)
+        if unit != model_unit:
+            result = replace(result, keypoints_3d=convert(result.keypoints_3d, model_unit, unit), unit=unit)
         return result
 
     # -- stages ------------------------------------------------------------------------------------
