@@ -479,8 +479,9 @@ def test_speed_benchmark_times_both_models_beside_litert(litert, capsys):
     assert [row.split("|")[2].strip() for row in rows] == ["2", "1"], out
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
-        assert len(cells) == 9 and "n/a" not in cells, row
-        assert all(float(r) > 0 for r in cells[-2:]), row
+        assert len(cells) == 11 and "n/a" not in cells, row
+        assert all(float(r) > 0 for r in cells[-4:-1]), row  # the three ratios
+        assert all(float(c) > 0 for c in cells[-1].split(" / ")), row  # compiling, two columns
     shares = {
         line.split(":")[0]: float(line.split(": ")[1].split(" %")[0])
         for line in out.splitlines()

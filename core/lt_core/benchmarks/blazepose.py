@@ -3,11 +3,14 @@
 Times the landmark model (batch 1 to 4: the pipeline calls it once per set on one crop per view,
 so a batch is a rig of that many cameras) and the detector (batch 1 and 4: the pipeline runs it on
 every view's letterboxed frame in one call when tracking is lost) on the same random [0, 1]
-inputs, torch (fp32, channels_last memory, each convolution's activation or residual add fused
-into its oneDNN call: the 2D stage's module, which builds only the outputs the pipeline reads,
-then the whole graph; the whole graph not fused; NCHW) and LiteRT (XNNPACK, the whole graph,
-which it runs at batch 1: batch B is B invocations), both with ``--threads``
-threads. Prints a Markdown table of the median and the minimum wall-clock time per call, and the
+inputs, torch (fp32, channels_last memory: the 2D stage's module, which builds only the outputs
+the pipeline reads, as the pipeline runs it, its graph compiled by oneDNN Graph, then the same
+eager, each convolution's activation or residual add fused into its own oneDNN call; the whole
+graph compiled, and eager) and LiteRT (XNNPACK, the whole graph, which it runs at batch 1: batch
+B is B invocations), both with ``--threads`` threads. Each torch column is a module of its own,
+called at its shape before the timing: its first call (eager) and its second (which compiles it:
+a trace, a freeze, three runs, a check) are reported apart, in seconds.
+Prints a Markdown table of the median and the minimum wall-clock time per call, and the
 load average (the figures are only comparable on a quiet machine), and the share of zero weights
 in each model's 1x1 convolutions: the detector's are stored sparse in its file (DENSIFY), and
 XNNPACK runs such convolutions as sparse products, skipping them; torch multiplies them densely.
@@ -124,45 +127,52 @@ def main(argv=None) -> None:
     cases = [(*landmark, b, 1.0, 0.0, TWO_D_STAGE_OUTPUTS) for b in args.landmark_batches] + [
         (*detector, b, 2.0, -1.0, None) for b in args.detector_batches
     ]
-    modules = {}
     print(
         f"threads {args.threads}, torch {torch.__version__}, load average {os.getloadavg()[0]:.1f} (1 min)\n"
     )
-    variants = (  # (label, channels_last memory, fused epilogues, the 2D stage's outputs only)
-        ("torch, 2D stage", torch.channels_last, True, True),
-        ("torch, whole graph", torch.channels_last, True, False),
-        ("torch, whole, not fused", torch.channels_last, False, False),
-        ("torch NCHW, whole, not fused", torch.contiguous_format, False, False),
+    variants = (  # (label, the 2D stage's outputs only, compiled by oneDNN Graph)
+        ("torch, 2D stage", True, True),
+        ("torch, 2D stage, eager", True, False),
+        ("torch, whole graph", False, True),
+        ("torch, whole, eager", False, False),
     )
     columns = " | ".join(v[0] for v in variants)
-    print(f"| model | batch | LiteRT ms (median / min) | {columns} | 2D stage / LiteRT | whole / LiteRT |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print(
+        f"| model | batch | LiteRT ms (median / min) | {columns} | 2D stage / LiteRT | eager / LiteRT "
+        "| whole / LiteRT | compiling s |"
+    )
+    print("|---" * (len(variants) + 7) + "|")
     for label, name, loader, size, batch, scale, offset, stage_outputs in cases:
         x = rng.random((batch, size, size, 3), dtype=np.float32)
         lite = _litert_runner(blazepose_weights_path(name), args.threads, x * scale + offset)
         lite_t = _time(lite, args.repeats) if lite else None
         xt = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous()
-        row = []
-        for _, fmt, fuse, stage in variants:
-            outputs = stage_outputs if stage else None
-            key = (name, fmt, fuse, outputs)
-            m = modules.setdefault(
-                key, loader(memory_format=fmt, fuse=fuse, **({"outputs": outputs} if outputs else {}))
-            )
+        row, compiling = [], []
+        for _, stage, compiled in variants:
+            outputs = {"outputs": stage_outputs} if stage and stage_outputs else {}
+            m = loader(onednn_graph=compiled, **outputs)
             with torch.inference_mode():
+                m(xt)  # eager, as every shape's first call
+                if compiled:
+                    t = time.perf_counter()
+                    m(xt)
+                    compiling.append(time.perf_counter() - t)
+                    if not m.onednn_graph.compiled:
+                        raise RuntimeError(f"{label}: not compiled ({m.onednn_graph.disabled})")
                 row.append(_time(lambda m=m, xt=xt: m(xt), args.repeats))
         lite_s = f"{lite_t[0]:.1f} / {lite_t[1]:.1f}" if lite_t else "n/a"
-        ratios = " | ".join(f"{row[i][0] / lite_t[0]:.2f}" if lite_t else "n/a" for i in (0, 1))
+        ratios = " | ".join(f"{row[i][0] / lite_t[0]:.2f}" if lite_t else "n/a" for i in (0, 1, 2))
         cells = " | ".join(f"{r[0]:.1f} / {r[1]:.1f}" for r in row)
-        print(f"| {label} | {batch} | {lite_s} | {cells} | {ratios} |")
+        compile_s = " / ".join(f"{c:.1f}" for c in compiling)
+        print(f"| {label} | {batch} | {lite_s} | {cells} | {ratios} | {compile_s} |")
     print(f"\nload average after: {os.getloadavg()[0]:.1f}")
     for name, loader in (
         ("pose_landmark_full", load_pose_landmarker),
         ("pose_detection", load_pose_detector),
     ):
-        share = pointwise_zero_fraction(loader(fuse=False))
+        share = pointwise_zero_fraction(loader(fuse=False, onednn_graph=False))
         print(f"{name}: {100 * share:.0f} % of its 1x1 convolution weights are zero")
-    plain = load_pose_detector(fuse=False)
+    plain = load_pose_detector(fuse=False, onednn_graph=False)  # the hooks see each 1x1 layer
     dense, csr = pointwise_dense_vs_csr(plain, torch.rand(1, 3, 224, 224), args.repeats)
     print(f"pose_detection, its 1x1 convolutions at batch 1: dense {dense:.1f} ms, CSR {csr:.1f} ms")
 
