@@ -21,7 +21,10 @@ convolutions. ``memory_format=torch.channels_last`` (the default) keeps the acti
 memory, which is faster on CPU for these depthwise-separable nets. ``fuse=True`` (the default)
 runs each convolution with its activation or residual add as one oneDNN call on CPU in fp32
 (``fuse_conv_epilogues``; the plain ops elsewhere): the landmark model 1.45x, the detector 1.3x
-faster on 2 cores, within the same parity tolerances.
+faster on 2 cores, within the same parity tolerances. ``onednn_graph=True`` (the default) runs
+CPU fp32 inference through the whole graph compiled by oneDNN Graph (:class:`OneDNNGraphCache`:
+TorchScript's fuser, per input shape, from its second call, checked against the eager graph):
+another 1.5-1.8x on a single crop, faster than the TFLite interpreter on the landmark crops.
 
 Supported operators: CONV_2D, DEPTHWISE_CONV_2D (fused NONE / RELU / RELU6 / RELU_N1_TO_1 / TANH,
 SAME / VALID padding as TFLite pads: SAME puts the odd pixel at the bottom / right, any stride and
