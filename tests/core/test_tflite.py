@@ -327,6 +327,16 @@ def test_onednn_graph_compiles_recurring_shapes_and_never_serves_stale_weights()
     for m in (compiled, eager):
         m.load_state_dict(state)
     check("a state_dict loaded: eager")
+    # Parameters replaced by new objects (assign=True), not edited: caught by the load hook.
+    fresh = load_pose_detector(path)
+    with torch.inference_mode():
+        fresh(x), fresh(x)
+    assert len(fresh.onednn_graph.compiled) == 1
+    fresh.load_state_dict(state, assign=True)
+    with pytest.warns(RuntimeWarning, match="weights changed after the graph was compiled"):
+        with torch.inference_mode():
+            got = fresh(x)
+    _check_close(got, {k: v.numpy() for k, v in eager(x).items()}, FP32_RTOL, "assigned state_dict")
     # Every check fails at rtol < 0: the warning, then the eager graph for good.
     compiled.onednn_graph = failing = OneDNNGraphCache(compile_after=1, rtol=-1.0)
     with pytest.warns(RuntimeWarning, match="compilation failed.*differ from the eager graph"):

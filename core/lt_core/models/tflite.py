@@ -500,6 +500,11 @@ class TFLiteModule(nn.Module):
         self.memory_format = memory_format
         # Set by build_tflite_module(onednn_graph=True): see OneDNNGraphCache.
         self.onednn_graph: OneDNNGraphCache | None = None
+        self.register_load_state_dict_post_hook(TFLiteModule._weights_loaded)
+
+    def _weights_loaded(self, incompatible_keys) -> None:
+        if self.onednn_graph is not None:
+            self.onednn_graph.weights_replaced()
 
     def forward(self, x: Tensor) -> dict[str, Tensor]:
         if x.dim() != 4 or tuple(x.shape[1:]) != self.input_shape:
@@ -1057,7 +1062,11 @@ class OneDNNGraphCache:
         self.rtol = rtol
         self.compiled: dict[tuple, torch.jit.ScriptModule] = {}
         self.calls: dict[tuple, int] = {}  # calls per signature not compiled (bounded)
-        self.weights: tuple | None = None  # the parameters' (version, storage) when compiled
+        # The parameters compiled in and their (version, storage) then; the list is kept because
+        # net.parameters() walks the modules (0.2 ms a call); replacing parameters objects
+        # (load_state_dict(assign=True)) is caught by TFLiteModule's load hook (weights_replaced).
+        self.params: list[nn.Parameter] = []
+        self.weights: tuple | None = None
         self.disabled: str | None = None  # why the module runs eager, once it must
 
     def applies(self, net: nn.Module, x: Tensor) -> bool:
@@ -1073,8 +1082,7 @@ class OneDNNGraphCache:
 
     def __call__(self, net: nn.Module, x: Tensor) -> dict[str, Tensor]:
         """``net(x)``, through the compiled graph of ``x``'s signature where there is one."""
-        weights = tuple((p._version, p.data_ptr()) for p in net.parameters())
-        if self.weights is not None and weights != self.weights:
+        if self.weights is not None and _weights_signature(self.params) != self.weights:
             return self._disable(net, x, "the weights changed after the graph was compiled")
         key = (tuple(x.shape), x.stride())
         compiled = self.compiled.get(key)
@@ -1090,10 +1098,16 @@ class OneDNNGraphCache:
             except Exception as e:  # noqa: BLE001 - any failure of the fuser: eager from here on
                 return self._disable(net, x, f"compilation failed ({type(e).__name__}: {e})")
             self.compiled[key] = compiled
-            self.weights = weights
+            self.params = list(net.parameters())
+            self.weights = _weights_signature(self.params)
             del self.calls[key]
         with _onednn_fusion():
             return compiled(x)
+
+    def weights_replaced(self) -> None:
+        """The module's parameters were loaded or replaced: the compiled graphs are stale."""
+        if self.compiled:
+            self.weights = ("replaced",)
 
     def _disable(self, net: nn.Module, x: Tensor, why: str) -> dict[str, Tensor]:
         self.disabled = why
@@ -1127,6 +1141,10 @@ class OneDNNGraphCache:
 
     def __getstate__(self) -> dict:
         return vars(OneDNNGraphCache(self.capacity, self.compile_after, self.rtol))
+
+
+def _weights_signature(params: list[nn.Parameter]) -> tuple:
+    return tuple((p._version, p.data_ptr()) for p in params)
 
 
 def _any_requires_grad(net: nn.Module) -> bool:
