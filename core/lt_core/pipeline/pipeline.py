@@ -256,13 +256,16 @@ class PosePipeline:
         previous = self._previous  # one read: process() may replace it meanwhile
         if self._finder is None or not self._trusted(previous):
             return [1] * len(cameras)
-        unit = self.model_config.unit  # the tracked skeleton's (see process)
-        cameras = [c if c is None or c.unit == unit else c.with_unit(unit) for c in cameras]
+        cameras = self._in_model_unit(cameras)  # the tracked skeleton's unit (see process)
         rois = rois_from_3d(previous.keypoints_3d, self.model_config.pelvis_index, cameras)
         room = rois[:, 2] / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)  # NaN: no crop in that view
         room = np.where(np.isfinite(room) & (room > 1.0), room, 1.0)
         factors = np.minimum(2.0 ** np.floor(np.log2(room)), MAX_INPUT_REDUCTION)
         return [int(f) for f in factors]
+
+    def _in_model_unit(self, cameras: Sequence[Camera | None]) -> list[Camera | None]:
+        unit = self.model_config.unit
+        return [c if c is None or c.unit == unit else c.with_unit(unit) for c in cameras]
 
     def _trusted(self, result: PoseResult | None) -> bool:
         if result is None or not self.config.track:
@@ -300,10 +303,9 @@ class PosePipeline:
         known = [c for c in cameras if c is not None]
         model_unit = self.model_config.unit
         unit = check_camera_list(known)[0].unit if known else model_unit
-        if unit != model_unit:
-            # The models' sizes (cube sides, bone lengths, margins) are in their own unit: the
-            # world goes into it here, and the result comes back in the cameras' unit at the end.
-            cameras = [None if c is None else c.with_unit(model_unit) for c in cameras]
+        # The models' sizes (cube sides, bone lengths, margins) are in their own unit: the world
+        # goes into it here, and the result comes back in the cameras' unit at the end.
+        cameras = self._in_model_unit(cameras)
 
         status = [ViewStatus.OK] * n
         rgb: list[np.ndarray | None] = [None] * n
