@@ -13,6 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Skeleton3D.msg"
   "msg/CameraCalibration.msg"
   "msg/CameraRig.msg"
+  "msg/Person.msg"
+  "msg/People.msg"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
 )
 
