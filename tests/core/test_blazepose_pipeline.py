@@ -54,11 +54,11 @@ def test_real_frames_match_the_reference(trial, reference, pipeline):
     assert {im.shape[1] for im in frames[0]} == {1080, 1088}  # encoder-cropped videos among them
     pipeline.reset()
     results = [pipeline.process(images, cameras, color_order="bgr") for images in frames]
-    assert [r.box_source for r in results] == ["coarse", "tracking", "tracking"]
+    assert [r.people[0].box_source for r in results] == ["coarse", "tracking", "tracking"]
     for r in results:
         assert r.view_status == [ViewStatus.OK] * 4, r.view_status
-        assert r.valid.sum() >= 15 and np.isfinite(r.reprojection_errors).all()
-    predicted = np.stack([r.keypoints_3d for r in results])
+        assert r.people[0].valid.sum() >= 15 and np.isfinite(r.people[0].reprojection_errors).all()
+    predicted = np.stack([r.people[0].keypoints_3d for r in results])
     errors = evaluate_against_reference(predicted, reference)
     # Figures on 3 frames: the whole trial is measured by lt_core.tools.evaluate_footage.
     assert errors["median"] < 50.0 and errors["failures"] <= 3, errors
@@ -69,20 +69,20 @@ def test_real_frames_match_the_reference(trial, reference, pipeline):
 def test_while_tracking_the_previous_skeleton_goes_to_the_swap_repair(trial, pipeline, monkeypatch):
     cameras, frames = trial
     priors = []
-    forward = pipeline.model.forward
+    forward = pipeline.model.triangulate_views  # the 3D stage (the 2D one runs before association)
 
     def spy(*args, prior=None, **kwargs):
         priors.append(None if prior is None else prior.clone())
         return forward(*args, prior=prior, **kwargs)
 
-    monkeypatch.setattr(pipeline.model, "forward", spy)
+    monkeypatch.setattr(pipeline.model, "triangulate_views", spy)
     pipeline.reset()
     results = [pipeline.process(images, cameras, color_order="bgr") for images in frames[:2]]
-    assert [r.box_source for r in results] == ["coarse", "tracking"]
+    assert [r.people[0].box_source for r in results] == ["coarse", "tracking"]
     # The coarse frame (and its whole-frame pass) has none; the tracked one gets frame 0's joints
     # in the cameras' world (mm), NaN where frame 0's joint was not valid.
     assert all(p is None for p in priors[:-1]) and priors[-1] is not None
-    expected = np.where(results[0].valid[:, None], results[0].keypoints_3d, np.nan)
+    expected = np.where(results[0].people[0].valid[:, None], results[0].people[0].keypoints_3d, np.nan)
     np.testing.assert_allclose(priors[-1][0].numpy(), expected, rtol=1e-6)
 
 
@@ -97,7 +97,7 @@ def test_tracked_frames_can_be_decoded_reduced(trial, reference, pipeline):
     assert pipeline.input_reduction(cameras) == [1, 1, 1, 1]  # detection reads full frames
     first = pipeline.process(frames[0], cameras, color_order="bgr")
     factors = pipeline.input_reduction(cameras)
-    rois = rois_from_3d(first.keypoints_3d, PELVIS, cameras)
+    rois = rois_from_3d(first.people[0].keypoints_3d, PELVIS, cameras)
     for f, side in zip(factors, rois[:, 2]):
         assert f in (1, 2, 4, 8) and side / f >= 1.25 * 256 and (f == 8 or side / (2 * f) < 1.25 * 256)
     assert max(factors) >= 2, (factors, rois[:, 2])  # a person ~1000 px tall in these views
@@ -113,12 +113,12 @@ def test_tracked_frames_can_be_decoded_reduced(trial, reference, pipeline):
         [c.reduced(f) for c, f in zip(cameras, factors)],
         color_order="bgr",
     )
-    assert reduced.box_source == "tracking" and reduced.view_status == [ViewStatus.OK] * 4
-    both = full.valid & reduced.valid
+    assert reduced.people[0].box_source == "tracking" and reduced.view_status == [ViewStatus.OK] * 4
+    both = full.people[0].valid & reduced.people[0].valid
     assert both.sum() >= 15
-    gap = np.linalg.norm(full.keypoints_3d[both] - reduced.keypoints_3d[both], axis=-1)
+    gap = np.linalg.norm(full.people[0].keypoints_3d[both] - reduced.people[0].keypoints_3d[both], axis=-1)
     assert np.median(gap) < 10.0 and gap.max() < 60.0, gap
-    errors = evaluate_against_reference(reduced.keypoints_3d[None], reference[1:2])
+    errors = evaluate_against_reference(reduced.people[0].keypoints_3d[None], reference[1:2])
     assert errors["median"] < 50.0, errors
 
 
@@ -135,12 +135,19 @@ def test_cameras_in_metres_give_the_same_skeleton_in_metres(trial, pipeline):
         runs[unit].append(pipeline.input_reduction(cameras))
     *results_m, reduction_m = runs["m"]
     *results_mm, reduction_mm = runs["mm"]
-    assert [r.box_source for r in results_m] == ["coarse", "tracking"] and reduction_m == reduction_mm
+    assert [r.people[0].box_source for r in results_m] == [
+        "coarse",
+        "tracking",
+    ] and reduction_m == reduction_mm
     for m, mm in zip(results_m, results_mm):
         assert m.unit == "m" and mm.unit == "mm"
-        assert m.valid.sum() >= 15 and np.array_equal(m.valid, mm.valid)
+        assert m.people[0].valid.sum() >= 15 and np.array_equal(m.people[0].valid, mm.people[0].valid)
         # Within 0.1 mm: fp32, and the 2D stage compiled (oneDNN Graph) in one run, not yet in the other.
-        np.testing.assert_allclose(m.keypoints_3d[m.valid], mm.keypoints_3d[mm.valid] / 1000.0, atol=1e-4)
+        np.testing.assert_allclose(
+            m.people[0].keypoints_3d[m.people[0].valid],
+            mm.people[0].keypoints_3d[mm.people[0].valid] / 1000.0,
+            atol=1e-4,
+        )
 
 
 def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
@@ -151,9 +158,9 @@ def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
     full = pipeline.process(frames[0], cameras, color_order="bgr")
     assert full.view_status[0] == ViewStatus.OK
     images = [im.copy() for im in frames[0]]
-    left, top, right, bottom = (int(v) for v in np.nan_to_num(full.boxes[0]).round())
+    left, top, right, bottom = (int(v) for v in np.nan_to_num(full.people[0].boxes[0]).round())
     images[0][max(top, 0) : bottom, max(left, 0) : right] = 90  # the subject gone from cam_01
-    l3, t3, r3, b3 = (int(v) for v in full.boxes[2].round())
+    l3, t3, r3, b3 = (int(v) for v in full.people[0].boxes[2].round())
     impostor = frames[0][2][max(t3, 0) : b3, max(l3, 0) : r3][::2, ::2]  # cam_03's view, half size
     h, w = impostor.shape[:2]
     images[0][1920 - h - 20 : 1920 - 20, 1080 - w - 10 : 1080 - 10] = impostor
@@ -161,8 +168,8 @@ def test_an_inconsistent_person_in_one_view_is_not_the_subject(trial, pipeline):
     result = pipeline.process(images, cameras, color_order="bgr")
     assert result.view_status[0] == ViewStatus.NO_PERSON, result.view_status
     assert result.view_status[1:] == [ViewStatus.OK] * 3
-    both = full.valid & result.valid
-    moved = np.linalg.norm(result.keypoints_3d[both] - full.keypoints_3d[both], axis=1)
+    both = full.people[0].valid & result.people[0].valid
+    moved = np.linalg.norm(result.people[0].keypoints_3d[both] - full.people[0].keypoints_3d[both], axis=1)
     assert both.sum() >= 12 and np.median(moved) < 40.0, moved
 
 
@@ -175,15 +182,15 @@ def test_missing_views_bad_calibration_and_given_boxes(trial, pipeline):
     cams = list(cameras)
     cams[2] = None
     pipeline.reset()
-    result = pipeline.process(images, cams, boxes=list(tracked.boxes), color_order="bgr")
-    assert result.box_source == "given"
+    result = pipeline.process(images, cams, boxes=list(tracked.people[0].boxes), color_order="bgr")
+    assert result.people[0].box_source == "given"
     assert result.view_status == [
         ViewStatus.OK,
         ViewStatus.OK,
         ViewStatus.BAD_CALIBRATION,
         ViewStatus.MISSING,
     ]
-    assert result.valid.sum() >= 12
+    assert result.people[0].valid.sum() >= 12
     # An image far from its calibrated size cannot be an encoder's crop of it.
     images = [im[:-100] for im in frames[1]]
     assert (
@@ -235,6 +242,8 @@ def test_evaluate_footage_scores_the_default_pipeline(tmp_path):
     (row,) = report["methods"]
     assert row["method"].startswith("default (blazepose_") and row["frames"] == 2
     assert row["frames_with_skeleton"] == 2 and row["views_off_subject"] == 0
+    # One person, one track, nobody else (the trial's bystanders are too small for the detector).
+    assert row["subject_track_ids"] == [1] and row["frames_with_others"] == 0
     assert row["limb_median_mm"] < 60.0 and row["detector_frames"] == 1
     assert "| default (blazepose_" in out.with_suffix(".md").read_text()
 
@@ -255,6 +264,7 @@ def test_evaluate_footage_scores_the_frames_after_the_tuning_frames_apart():
         "method": "m", "limb_median_mm": 50.0, "limb_mean_mm": 50.0, "limb_failures": 0,
         "limb_count": len(LIMB_JOINTS) * frames, "per_joint_median_mm": {"a": 1.0}, "frames": frames,
         "frames_with_skeleton": frames, "views_off_subject": 0, "views_used": 4 * frames,
+        "subject_track_ids": [1], "frames_with_others": 0, "max_others": 0,
         "ms_tracked_median": 1.0, "ms_detector_frames_median": 2.0, "detector_frames": 1, **held,
     }  # fmt: skip
     text = ef.markdown("balancing", [row], "note")
@@ -270,8 +280,8 @@ def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis
     assert pipe.model.uses_cube and pipe.model_config.method == "volumetric"
     assert pipe.model.fine_cube_side == 400.0  # coarse V2V, then the fine per-joint cubes
     results = [pipe.process(images, cameras, color_order="bgr") for images in frames[:2]]
-    assert [r.box_source for r in results] == ["coarse", "tracking"]
-    errors = evaluate_against_reference(np.stack([r.keypoints_3d for r in results]), reference[:2])
+    assert [r.people[0].box_source for r in results] == ["coarse", "tracking"]
+    errors = evaluate_against_reference(np.stack([r.people[0].keypoints_3d for r in results]), reference[:2])
     assert errors["failures"] == 0 and errors["median"] < 60.0, errors
     # The coarse stage alone (78 mm voxels) is further from the reference than coarse + fine.
     coarse = PosePipeline(
@@ -279,7 +289,7 @@ def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis
     )
     assert coarse.model.fine_cube_side == 0.0
     coarse_points = np.stack(
-        [coarse.process(images, cameras, color_order="bgr").keypoints_3d for images in frames[:2]]
+        [coarse.process(images, cameras, color_order="bgr").people[0].keypoints_3d for images in frames[:2]]
     )
     coarse_errors = evaluate_against_reference(coarse_points, reference[:2])
     assert coarse_errors["failures"] == 0 and errors["median"] < coarse_errors["median"] - 3.0, (

@@ -101,29 +101,29 @@ def make_pipeline(joints, preset="tiny_alg", **settings):
 def test_coarse_then_tracking_recovers_the_pose(cameras, poses):
     pipe, oracle = make_pipeline(poses[0], box_margin=1.3)
     result = pipe.process(render(cameras, poses[0]), cameras)
-    assert result.box_source == "coarse"
+    assert result.people[0].box_source == "coarse"
     assert len(oracle.calls) == 2  # the whole-frame pass, then the crops
-    assert result.valid.all() and result.is_valid and result.num_views_used == 4
-    np.testing.assert_allclose(result.keypoints_3d, poses[0], atol=0.05)  # mm
+    assert result.people[0].valid.all() and result.is_valid and result.people[0].num_views_used == 4
+    np.testing.assert_allclose(result.people[0].keypoints_3d, poses[0], atol=0.05)  # mm
     # Per-view 2D joints come back in raw (distorted) image pixels.
     for k, cam in enumerate(cameras):
-        np.testing.assert_allclose(result.keypoints_2d[k], cam.project(poses[0]), atol=0.05)
-    assert np.all(result.confidences > 0.99)
-    assert np.all(result.reprojection_errors < 0.05)
+        np.testing.assert_allclose(result.people[0].keypoints_2d[k], cam.project(poses[0]), atol=0.05)
+    assert np.all(result.people[0].confidences > 0.99)
+    assert np.all(result.people[0].reprojection_errors < 0.05)
     # The patches showed the pelvis where their cameras project it (crop/undistort/normalise).
     assert float(oracle.pelvis_offsets.max()) < 1.0
     # Boxes contain every joint of their view (pinhole plane).
     for k, cam in enumerate(cameras):
         uv = cam.project(poses[0], distort=False)
-        box = result.boxes[k]
+        box = result.people[0].boxes[k]
         assert np.all((uv >= box[:2]) & (uv <= box[2:]))
     assert pipe.tracking
 
     # Next frame: boxes from the previous 3D result, one model call.
     oracle.joints = torch.as_tensor(poses[1])
     result2 = pipe.process(render(cameras, poses[1]), cameras)
-    assert result2.box_source == "tracking" and len(oracle.calls) == 3
-    np.testing.assert_allclose(result2.keypoints_3d, poses[1], atol=0.05)
+    assert result2.people[0].box_source == "tracking" and len(oracle.calls) == 3
+    np.testing.assert_allclose(result2.people[0].keypoints_3d, poses[1], atol=0.05)
     assert {"crop", "model", "post", "total"} <= set(result2.timings_ms)
 
 
@@ -132,8 +132,8 @@ def test_given_boxes_and_published_convention(cameras, poses):
     pipe, oracle = make_pipeline(joints, preset="tiny_alg", model_overrides={"pixel_convention": "published"})
     boxes = list(boxes_from_3d(joints, cameras, 1.25, 32.0))
     result = pipe.process(render(cameras, joints), cameras, boxes=boxes)
-    assert result.box_source == "given" and len(oracle.calls) == 1
-    np.testing.assert_allclose(result.keypoints_3d, joints, atol=0.05)
+    assert result.people[0].box_source == "given" and len(oracle.calls) == 1
+    np.testing.assert_allclose(result.people[0].keypoints_3d, joints, atol=0.05)
     assert float(oracle.pelvis_offsets.max()) < 1.5  # published K differs by < 0.5 px from exact
 
 
@@ -148,10 +148,10 @@ def test_given_boxes_are_squared_like_the_training_crops(cameras, poses):
     tall[:, 0], tall[:, 2] = centre_x - width / 4, centre_x + width / 4  # half as wide as high
     result = pipe.process(render(cameras, joints), cameras, boxes=list(tall))
     side = np.maximum(tall[:, 2] - tall[:, 0], tall[:, 3] - tall[:, 1])
-    np.testing.assert_allclose(result.boxes[:, 2] - result.boxes[:, 0], side)
-    np.testing.assert_allclose(result.boxes[:, 3] - result.boxes[:, 1], side)
-    np.testing.assert_allclose(result.boxes[:, [0, 2]].mean(1), tall[:, [0, 2]].mean(1))
-    np.testing.assert_allclose(result.keypoints_3d, joints, atol=0.05)
+    np.testing.assert_allclose(result.people[0].boxes[:, 2] - result.people[0].boxes[:, 0], side)
+    np.testing.assert_allclose(result.people[0].boxes[:, 3] - result.people[0].boxes[:, 1], side)
+    np.testing.assert_allclose(result.people[0].boxes[:, [0, 2]].mean(1), tall[:, [0, 2]].mean(1))
+    np.testing.assert_allclose(result.people[0].keypoints_3d, joints, atol=0.05)
     bad = [square[0], (np.nan, 0, 10, 10), (50, 50, 40, 60), None]
     result = pipe.process(render(cameras, joints), cameras, boxes=bad)
     assert result.view_status == ["ok", "no_person", "no_person", "no_person"]
@@ -166,13 +166,15 @@ def test_missing_and_bad_views(cameras, poses):
     result = pipe.process(images, cameras)
     assert result.view_status == ["ok", "missing", "bad_calibration", "ok"]
     assert result.view_used.tolist() == [True, False, False, True]
-    assert np.isnan(result.keypoints_2d[1]).all() and np.isnan(result.reprojection_errors[2])
-    np.testing.assert_allclose(result.keypoints_3d, joints, atol=0.05)
+    assert np.isnan(result.people[0].keypoints_2d[1]).all() and np.isnan(
+        result.people[0].reprojection_errors[2]
+    )
+    np.testing.assert_allclose(result.people[0].keypoints_3d, joints, atol=0.05)
 
     pipe3, _ = make_pipeline(joints, track=False, min_views=3)
     result3 = pipe3.process(images, cameras)
     assert not result3.is_valid and "usable view" in result3.reason
-    assert np.isnan(result3.keypoints_3d).all()
+    assert result3.people == ()  # nobody: an empty list, the reason says why
 
     float_images = [img.astype(np.float32) if img is not None else None for img in render(cameras, joints)]
     result4 = pipe.process(float_images, cameras)
@@ -186,8 +188,8 @@ def test_disagreeing_view_lowers_confidence(cameras, poses):
     oracle.corrupt_view = 3
     result = pipe.process(render(cameras, joints), cameras, boxes=boxes)
     # Three views agree, one is off by a few patch pixels: agreement falls below 1 for every joint.
-    assert result.confidences.max() < 0.9 and result.confidences.min() > 0.0
-    assert result.reprojection_errors[3] > result.reprojection_errors[:3].max()
+    assert result.people[0].confidences.max() < 0.9 and result.people[0].confidences.min() > 0.0
+    assert result.people[0].reprojection_errors[3] > result.people[0].reprojection_errors[:3].max()
 
 
 def test_lost_person_resets_tracking(cameras, poses):
@@ -225,11 +227,15 @@ def test_real_networks_run_through_the_pipeline(cameras, poses, preset, precisio
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8) for c in cameras]
     result = pipe.process(images, cameras, boxes=[(300, 200, 700, 600)] * 4)
-    assert result.keypoints_3d.shape == (17, 3) and result.keypoints_2d.shape == (4, 17, 2)
+    assert result.people[0].keypoints_3d.shape == (17, 3) and result.people[0].keypoints_2d.shape == (
+        4,
+        17,
+        2,
+    )
     assert result.method == get_config(preset).method and result.unit == "mm"
     assert result.view_used.all()
-    assert np.all((result.confidences >= 0) & (result.confidences <= 1))
-    assert np.isnan(result.keypoints_3d[~result.valid]).all()
+    assert np.all((result.people[0].confidences >= 0) & (result.people[0].confidences <= 1))
+    assert np.isnan(result.people[0].keypoints_3d[~result.people[0].valid]).all()
     assert result.timings_ms["model"] > 0
 
 
@@ -239,7 +245,7 @@ def test_grey_images_are_accepted(cameras, poses):
     grey = [img[:, :, 0].copy() for img in render(cameras, joints)]
     result = pipe.process(grey, cameras)
     assert result.view_status == ["ok"] * 4
-    np.testing.assert_allclose(result.keypoints_3d, joints, atol=0.05)
+    np.testing.assert_allclose(result.people[0].keypoints_3d, joints, atol=0.05)
 
 
 def test_input_errors(cameras):

@@ -206,22 +206,29 @@ def test_pipeline_rejects_what_a_wrong_2d_stage_reports(clips, cameras, plausibi
     reported[L_WRIST] += [3000.0, 0.0, 0.0]  # a wrist 3 m from the body, seen so by both views
     reported[R_WRIST] += [60_000.0, 0.0, 0.0]  # a hand 60 m away
     result = _two_view_pipeline(joints, cameras, torch.as_tensor(reported), plausibility=plausibility)
-    assert result.num_views_used == 2 and np.isfinite(result.reprojection_errors[[0, 2]]).all()
+    assert (
+        result.people[0].num_views_used == 2
+        and np.isfinite(result.people[0].reprojection_errors[[0, 2]]).all()
+    )
     if not plausibility:  # the precondition: both views agree with the absurd joints
-        assert result.valid.all() and result.rejected == {}
+        assert result.people[0].valid.all() and result.people[0].rejected == {}
         return
-    assert result.valid.tolist() == [j not in (L_WRIST, R_WRIST) for j in range(NUM_JOINTS)]
-    assert result.rejected[pl.OUTSIDE_VOLUME] == 1 and result.rejected[pl.BONE_LENGTH] == 1
-    assert np.isnan(result.keypoints_3d[[L_WRIST, R_WRIST]]).all()
-    assert (result.confidences[[L_WRIST, R_WRIST]] == 0).all()
-    np.testing.assert_allclose(result.keypoints_3d[result.valid], joints[result.valid], atol=0.05)
+    assert result.people[0].valid.tolist() == [j not in (L_WRIST, R_WRIST) for j in range(NUM_JOINTS)]
+    assert (
+        result.people[0].rejected[pl.OUTSIDE_VOLUME] == 1 and result.people[0].rejected[pl.BONE_LENGTH] == 1
+    )
+    assert np.isnan(result.people[0].keypoints_3d[[L_WRIST, R_WRIST]]).all()
+    assert (result.people[0].confidences[[L_WRIST, R_WRIST]] == 0).all()
+    np.testing.assert_allclose(
+        result.people[0].keypoints_3d[result.people[0].valid], joints[result.people[0].valid], atol=0.05
+    )
 
 
 def test_pipeline_rejected_skeleton_says_why(clips, cameras):
     joints = clips["01_03"][3]
     giant = joints[PELVIS] + (joints - joints[PELVIS]) * 10.0
     result = _two_view_pipeline(joints, cameras, torch.as_tensor(giant))
-    assert not result.is_valid and not result.valid.any()
-    assert result.rejected[pl.IMPLAUSIBLE_SKELETON] > 0 and "implausible skeleton" in result.reason
+    assert not result.is_valid and not result.people[0].valid.any()
+    assert result.people[0].rejected[pl.IMPLAUSIBLE_SKELETON] > 0 and "implausible skeleton" in result.reason
     # No plausible joint to measure a view's reprojection error on.
-    assert np.isnan(result.reprojection_errors).all()
+    assert np.isnan(result.people[0].reprojection_errors).all()

@@ -8,7 +8,13 @@
 - :mod:`.association`: choosing one subject among several detected people across views.
 """
 
-from lt_core.geometry.association import SubjectSelection, fix_left_right_swaps, select_subject
+from lt_core.geometry.association import (
+    SubjectSelection,
+    associate_people,
+    fix_left_right_swaps,
+    match_readings_to_tracks,
+    select_subject,
+)
 from lt_core.geometry.projection import (
     PIXEL_CONVENTIONS,
     from_homogeneous,
@@ -38,6 +44,8 @@ from lt_core.geometry.volume import (
 )
 
 __all__ = [
+    "associate_people",
+    "match_readings_to_tracks",
     "SubjectSelection",
     "select_subject",
     "fix_left_right_swaps",

@@ -1,4 +1,11 @@
-"""Choosing the one subject among several detected people, consistently across views.
+"""Associating detected 2D people across views into 3D people, consistently.
+
+``associate_people`` finds every person of a frame: the best cross-view hypothesis (below),
+its 2D candidates removed, repeated until no hypothesis has ``min_views`` supporting views or
+``max_people`` are found; the single subject of one-person callers is its first element
+(``select_subject``). ``match_readings_to_tracks`` gives 2D people to known 3D tracks first (per
+view, an optimal gated assignment on the same robust reprojection distance), so that only the
+leftovers are associated anew.
 
 With several people in a view, which detection is the subject is decided by cross-view
 consistency, never per view: a person seen by one or two cameras (a bystander) or a detector's
@@ -40,6 +47,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from lt_core.assignment import gated_assignment
 from lt_core.geometry.triangulation import triangulate_dlt
 
 
@@ -285,6 +293,135 @@ def select_subject(
         num_hypotheses=H,
         tracked=bool(tracked[h]),
     )
+
+
+def associate_people(
+    candidates: Sequence[np.ndarray],
+    confidences: Sequence[np.ndarray],
+    cameras: Sequence,
+    *,
+    max_people: int = 8,
+    duplicate_threshold: float = 0.1,
+    **select_kwargs,
+) -> list[SubjectSelection]:
+    """Every person of a frame, by cross-view consistency: :func:`select_subject` on the
+    candidates left, its candidates removed, repeated.
+
+    Each 2D candidate belongs to at most one person, a person is supported by at least
+    ``min_views`` views, and a person whose skeleton repeats one already found (median joint
+    distance below ``duplicate_threshold`` x that person's size: the same body detected twice in
+    some views) is dropped with its candidates, so one person never splits into two.
+
+    Args:
+        candidates, confidences, cameras: as :func:`select_subject`.
+        max_people: at most this many people (>= 1).
+        select_kwargs: ``select_subject``'s keywords (``min_confidence``, ``threshold``,
+            ``min_views``, ``min_joints``, ``undistort``); not ``previous_3d``.
+
+    Returns:
+        One :class:`SubjectSelection` per person (``indices`` into the given candidates), in the
+        order found: the best supported first.
+    """
+    if max_people < 1:
+        raise ValueError(f"max_people must be >= 1, got {max_people}")
+    if "previous_3d" in select_kwargs:
+        raise ValueError("associate_people finds people anew; match tracks with match_readings_to_tracks")
+    left = [np.arange(len(c)) for c in candidates]
+    people: list[SubjectSelection] = []
+    for _ in range(sum(len(k) for k in left)):  # each round removes at least one candidate
+        if len(people) >= max_people:
+            break
+        selection = select_subject(
+            [np.asarray(c)[k] for c, k in zip(candidates, left)],
+            [np.asarray(w)[k] for w, k in zip(confidences, left)],
+            cameras,
+            **select_kwargs,
+        )
+        if not selection.found:
+            break
+        chosen = selection.indices
+        indices = np.array([k[i] if i >= 0 else -1 for k, i in zip(left, chosen)])
+        left = [np.delete(k, i) if i >= 0 else k for k, i in zip(left, chosen)]
+        if not any(same_person(selection.points_3d, p.points_3d, duplicate_threshold) for p in people):
+            people.append(dataclasses.replace(selection, indices=indices))
+    return people
+
+
+def same_person(a: np.ndarray, b: np.ndarray, threshold: float = 0.1) -> bool:
+    """Whether two (J, 3) skeletons (NaN where unknown) are one body: median joint distance below
+    ``threshold`` x the size of ``b``."""
+    gap = _nanmedian(np.linalg.norm(a - b, axis=-1)[None], axis=-1)[0]
+    return bool(np.isfinite(gap) and gap < threshold * _sizes(b))
+
+
+def match_readings_to_tracks(
+    tracks_3d: np.ndarray,
+    readings: np.ndarray,
+    confidences: np.ndarray,
+    reading_views: np.ndarray,
+    cameras: Sequence,
+    *,
+    threshold: float = 0.25,
+    duplicate_threshold: float = 0.1,
+    min_confidence: float = 0.3,
+    min_joints: int = 4,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Give 2D people ("readings") to known 3D people ("tracks"), per view.
+
+    In each view, readings of the same body (median joint distance below ``duplicate_threshold``
+    x the reading's size: two tracks' crops that both read the person in front) count once, the
+    most confident; then tracks and readings are matched by an optimal assignment on the robust
+    reprojection distance of :func:`select_subject` (median pixel error of the track's projected
+    joints / the reading's size), pairs at or above ``threshold`` never made. So a track gets at
+    most one reading per view and a reading belongs to at most one track: two people who overlap
+    in one image are never both given the same 2D person.
+
+    Args:
+        tracks_3d: (T, J, 3) the tracks' (predicted) skeletons, NaN where unknown.
+        readings: (R, J, 2) pinhole pixels (undistorted) of the readings in their views.
+        confidences: (R, J); joints below ``min_confidence`` are not compared.
+        reading_views: (R,) int, each reading's view (index into ``cameras``).
+        cameras: per view, a camera (``projection_matrix``: the pinhole projection).
+
+    Returns:
+        owner: (R,) int, the track index of each reading, -1 for none.
+        duplicate: (R,) bool, readings dropped as a repeat of a more confident one.
+    """
+    tracks_3d = np.asarray(tracks_3d, dtype=np.float64)
+    readings = np.asarray(readings, dtype=np.float64)
+    confidences = np.asarray(confidences, dtype=np.float64)
+    reading_views = np.asarray(reading_views, dtype=np.int64)
+    R = len(readings)
+    if readings.shape[:1] != confidences.shape[:1] or reading_views.shape != (R,):
+        raise ValueError(
+            f"readings {readings.shape}, confidences {confidences.shape} and reading_views "
+            f"{reading_views.shape} must have one entry per reading"
+        )
+    owner = np.full(R, -1)
+    duplicate = np.zeros(R, dtype=bool)
+    if R == 0:
+        return owner, duplicate
+    seen = (confidences >= min_confidence) & np.isfinite(readings).all(-1)
+    uv = np.where(seen[..., None], readings, np.nan)
+    sizes = _sizes(uv)
+    strength = np.where(seen, confidences, 0.0).mean(-1)
+    for v in np.unique(reading_views):
+        members = np.flatnonzero(reading_views == v)
+        members = members[np.argsort(-strength[members], kind="stable")]
+        kept: list[int] = []
+        for r in members:  # most confident first: a repeat of a kept reading is a duplicate
+            gaps = _nanmedian(np.linalg.norm(uv[kept] - uv[r][None], axis=-1), axis=-1) if kept else []
+            if len(kept) and np.any(np.asarray(gaps) < duplicate_threshold * sizes[r]):
+                duplicate[r] = True
+            else:
+                kept.append(int(r))
+        if len(tracks_3d) == 0 or not kept:
+            continue
+        P = np.asarray(cameras[v].projection_matrix, dtype=np.float64)
+        cost = _match(tracks_3d, uv[kept], sizes[kept], P, min_joints)  # (T, len(kept))
+        rows, cols = gated_assignment(cost, threshold)
+        owner[np.asarray(kept)[cols]] = rows
+    return owner, duplicate
 
 
 def fix_left_right_swaps(

@@ -151,7 +151,42 @@ class BlazePoseNet(nn.Module):
             pose.confidences,
             pose.heatmaps,
         )
-        with torch.autocast(images.device.type, enabled=False):
+        return self.triangulate_views(
+            keypoints_2d,
+            confidences,
+            heatmaps,
+            proj_matrices,
+            view_mask=view_mask,
+            pelvis=pelvis,
+            cube_rotation=cube_rotation,
+            generator=generator,
+            prior=prior,
+        )
+
+    def triangulate_views(
+        self,
+        keypoints_2d: Tensor,
+        confidences: Tensor,
+        heatmaps: Tensor,
+        proj_matrices: Tensor,
+        *,
+        view_mask: Tensor,
+        pelvis: Tensor | None = None,
+        cube_rotation: Tensor | None = None,
+        generator: torch.Generator | None = None,
+        prior: Tensor | None = None,
+    ) -> TriangulationOutput:
+        """The 3D stage on given 2D readings: ``forward`` after :meth:`detect_2d`, for callers that
+        decide which reading belongs to which person before triangulating (the pipeline's
+        association of several people; B = people).
+
+        keypoints_2d (B, V, J, 2) crop pixels, confidences (B, V, J), heatmaps (B, V, J, h, w) as
+        :class:`BlazePose2D` gives them per crop (anything where ``view_mask`` is False),
+        proj_matrices (B, V, 3, 4), view_mask (B, V) bool; the rest as ``forward``."""
+        keypoints_2d = torch.where(view_mask[..., None, None], keypoints_2d.float(), float("nan"))
+        confidences = torch.where(view_mask[..., None], confidences.float(), 0.0)
+        heatmaps = torch.where(view_mask[..., None, None, None], heatmaps.float(), 0.0)
+        with torch.autocast(keypoints_2d.device.type, enabled=False):
             proj = proj_matrices.float()
             if self.fix_swaps:
                 keypoints_2d, confidences, swapped = fix_left_right_swaps(

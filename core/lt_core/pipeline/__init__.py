@@ -1,6 +1,6 @@
-"""Inference pipeline: synchronised images + cameras -> 3D skeleton (see pipeline.py)."""
+"""Inference pipeline: synchronised images + cameras -> every person's 3D skeleton (see pipeline.py)."""
 
-from .pipeline import PipelineConfig, PosePipeline, PoseResult
+from .pipeline import PipelineConfig, PosePipeline
 from .plausibility import REJECTION_REASONS, PlausibilityLimits, check_plausibility
 from .preprocess import (
     box_around_points,
@@ -10,10 +10,15 @@ from .preprocess import (
     normalize_patches,
     square_box,
 )
+from .result import PersonPose, PoseResult
 from .status import ViewStatus
+from .tracking import PersonTracker, TrackerConfig
 
 __all__ = [
+    "PersonPose",
+    "PersonTracker",
     "PipelineConfig",
+    "TrackerConfig",
     "PoseResult",
     "PosePipeline",
     "PlausibilityLimits",

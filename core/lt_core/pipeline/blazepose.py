@@ -8,12 +8,11 @@ crops do). Two ways to get one:
 - tracking: :func:`rois_from_3d`, the previous frame's 3D skeleton projected into each camera
   (centre at the pelvis, side 2.5 x the body's projected radius as MediaPipe sizes its ROIs,
   turned upright along pelvis -> thorax);
-- detection (:class:`SubjectFinder`, when tracking is lost): BlazePose's person detector on every
-  whole frame (letterboxed to 224 x 224), ALL people of every view, each one's landmarks
-  (one batch over every candidate of every view), then the subject chosen by cross-view
-  consistency (:func:`lt_core.geometry.select_subject`): a person seen by one or two cameras
-  only, or inconsistent with the others, never becomes the subject, and views where no candidate
-  agrees get no crop (``no_person``).
+- detection (:class:`PersonDetector`, on the pipeline's schedule): BlazePose's person detector on
+  every whole frame (letterboxed to 224 x 224), ALL people of every view; the pipeline reads their
+  landmarks in the same batch as the tracked crops and associates them across views
+  (:func:`lt_core.geometry.associate_people`): a person seen by one camera only, or
+  inconsistent with the others, never becomes a person.
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ import numpy as np
 import torch
 
 from ..camera import Camera
-from ..geometry.association import select_subject
 from ..models.blazepose import DETECTOR_OUTPUTS, load_pose_detector
 from ..pose2d import (
     DETECTOR_INPUT_SIZE,
@@ -45,7 +43,7 @@ ROI_SCALE = 1.25  # MediaPipe's rect transformation scale for the pose ROI (pose
 # the ankles: about a tenth of the radius.
 BODY_EXTENT = 1.1
 
-__all__ = ["SubjectFinder", "crop_patch", "patch_to_pinhole", "roi_box", "rois_from_3d"]
+__all__ = ["PersonDetector", "crop_patch", "patch_to_pinhole", "roi_box", "rois_from_3d"]
 
 
 def rois_from_3d(points: np.ndarray, pelvis_index: int, cameras: Sequence[Camera | None]) -> np.ndarray:
@@ -94,20 +92,18 @@ def patch_to_pinhole(points: np.ndarray, patch_camera: Camera, camera: Camera) -
     return h[..., :2] / h[..., 2:]
 
 
-class SubjectFinder:
-    """Detection of every person in every view and the choice of the subject across views.
+class PersonDetector:
+    """BlazePose's person detector on whole frames: every person of every view.
 
     Args:
-        landmarks_2d: ``(N, 3, 256, 256) crops in [0, 1] -> (keypoints (N, 17, 2) crop pixels,
-            confidences (N, 17))``, the 2D stage (``BlazePoseNet.detect_2d`` wrapped).
         device: where the detector runs.
-        min_confidence: joints below this take no part in the choice.
+        min_confidence: joints of the readings below this take no part in the association (the
+            pipeline reads it).
     """
 
-    def __init__(self, landmarks_2d, device: torch.device, min_confidence: float = 0.3):
+    def __init__(self, device: torch.device, min_confidence: float = 0.3):
         self.detector = load_pose_detector().to(device).eval()
         self.anchors = ssd_anchors().to(device)
-        self.landmarks_2d = landmarks_2d
         self.device = device
         self.min_confidence = min_confidence
 
@@ -149,46 +145,3 @@ class SubjectFinder:
             mp_rois = detection_to_roi(torch.as_tensor(pinhole)).numpy()  # (P, 5) cx cy w h rotation
             rois[i] = np.stack([mp_rois[:, 0], mp_rois[:, 1], mp_rois[:, 2], mp_rois[:, 4]], axis=1)
         return rois
-
-    def choose(
-        self,
-        rgb: Sequence[np.ndarray | None],
-        cameras: Sequence[Camera | None],
-        candidates: Sequence[np.ndarray],
-        color_order: str,
-        normalize,
-    ) -> np.ndarray:
-        """(N, 4) the subject's ROI per view (NaN where no candidate agrees with the others).
-
-        ``normalize(patches (P, 256, 256, 3) uint8, color_order) -> (P, 3, 256, 256)`` model input.
-        """
-        n = len(rgb)
-        chosen = np.full((n, 4), np.nan)
-        owners = [(i, k) for i in range(n) for k in range(len(candidates[i]))]
-        if len({i for i, _ in owners}) < 2:
-            return chosen  # one view cannot tell the subject from a bystander
-        patches, patch_cameras = [], []
-        for i, k in owners:
-            patch, patch_camera = crop_patch(rgb[i], cameras[i], candidates[i][k])
-            patches.append(patch)
-            patch_cameras.append(patch_camera)
-        with torch.inference_mode():
-            keypoints, confidences = self.landmarks_2d(normalize(np.stack(patches), color_order))
-        keypoints, confidences = keypoints.double().cpu().numpy(), confidences.double().cpu().numpy()
-        points = [np.zeros((0, keypoints.shape[1], 2)) for _ in range(n)]
-        scores = [np.zeros((0, keypoints.shape[1])) for _ in range(n)]
-        for (i, _), kp, conf, patch_camera in zip(owners, keypoints, confidences, patch_cameras):
-            points[i] = np.concatenate([points[i], patch_to_pinhole(kp, patch_camera, cameras[i])[None]])
-            scores[i] = np.concatenate([scores[i], conf[None]])
-        usable = [i for i in range(n) if cameras[i] is not None]
-        selection = select_subject(
-            [points[i] for i in usable],
-            [scores[i] for i in usable],
-            [cameras[i] for i in usable],
-            min_confidence=self.min_confidence,
-            undistort=False,
-        )
-        for i, k in zip(usable, selection.indices):
-            if k >= 0:
-                chosen[i] = candidates[i][k]
-        return chosen

@@ -1,31 +1,38 @@
-"""The inference pipeline: N images + N cameras -> one 3D skeleton. The one entry point that the
-ROS node, the bag tools and the evaluation call.
+"""The inference pipeline: N images + N cameras -> every person's 3D skeleton, with a track id.
+The one entry point of the ROS node, the bag tools and the evaluation.
 
-Per frame:
-1. Person boxes per view: given by the caller, else the previous frame's 3D result reprojected
-   into each camera (with a margin) while tracking is trustworthy, else a *coarse pass*: the
-   whole image (letterboxed square) goes through the same backbone and each view's box is drawn
-   around that view's 2D joints. The coarse pass costs one extra backbone pass, only on frames
-   where tracking is lost.
-2. Crop + resize (+ undistortion, one remap) of every usable view to the model's input size; the
-   cameras are updated to the crops.
-3. One batched model call over all views (under ``torch.inference_mode()``, bf16 autocast where
-   the precision says so: ``"auto"`` picks bf16 only where the device computes it natively, see
-   :mod:`lt_core.precision`). While tracking, the previous frame's pelvis goes to the model: the
-   volumetric model centres its cube on it, the others ignore it; without it the volumetric model
-   triangulates the centre from its own heatmaps (same backbone pass).
-4. Per-joint confidence from multi-view agreement: for each joint, the mean over used views of
-   exp(-e^2 / (2 sigma^2)), e being the distance (pixels of the original image) between the
-   reprojected 3D joint and that view's 2D detection, sigma a fraction of the view's box size.
-   This is method independent, so RANSAC, algebraic and volumetric results read the same way.
-5. Plausibility (:mod:`lt_core.pipeline.plausibility`): a joint stays valid only inside the
-   capture volume, in front of and agreeing with at least two of its views, and with human bone
-   lengths; what was removed is counted by reason in ``PoseResult.rejected``.
+Per set:
+1. People to read, tracks first: every person tracked in the previous set is cropped where its
+   skeleton, moved at its velocity, projects (:func:`.blazepose.rois_from_3d`). The whole-frame
+   person search (BlazePose's detector on every view, or the renderer-trained presets' coarse
+   pass) runs when nobody is tracked, when a tracked person was lost in the previous set, and
+   every ``detect_interval`` sets otherwise (a person walking in is found within that many
+   sets), never once ``max_people`` are tracked.
+2. One 2D call over every crop of every view and person (BlazePose presets: the 2D stage alone).
+   Per view, the readings are given to the tracks by an optimal gated assignment on a robust
+   reprojection distance (:func:`lt_core.geometry.match_readings_to_tracks`; two tracks' crops
+   reading the same body count once); the detector's people left over are associated across
+   views into new people (:func:`lt_core.geometry.associate_people`, supported by ``min_views``).
+   A 2D person belongs to at most one 3D person. The renderer-trained presets find at most one
+   person (their coarse pass reads one per view) and run their nets on the crops directly.
+3. One batched 3D call for all people of the set (people on the batch dimension, a view mask
+   per person): the algebraic triangulation, then the volumetric one at each person's pelvis, the
+   fine stage, the left/right repair (each person's previous skeleton as a judge). Under
+   ``torch.inference_mode()``, bf16 autocast where the precision says so (``"auto"``: bf16 only
+   where the device computes it natively, :mod:`lt_core.precision`).
+4. Per person, per-joint confidence from multi-view agreement: the mean over the person's views
+   of exp(-e^2 / (2 sigma^2)), e the pixel distance between the reprojected joint and that view's
+   2D joint, sigma a fraction of the view's box; then plausibility
+   (:mod:`lt_core.pipeline.plausibility`: inside the capture volume, supported by two views,
+   human bone lengths), what was removed counted by reason.
+5. Tracking (:mod:`lt_core.pipeline.tracking`): ids, births after ``track_birth_frames`` sets,
+   survival through ``track_lost_timeout_s`` of occlusion, re-identification, deaths, and each
+   track's One-Euro smoothing when asked (:meth:`PosePipeline.set_filter`).
 
 Missing views (``None`` images), views without a camera (``None``), images whose size does not
-match their camera, and cameras that cannot see the person are excluded and reported per view as a
-:class:`ViewStatus`, so callers pass all N views and get all N back; fewer than ``min_views``
-usable views gives an all-invalid result with a reason, never an exception.
+match their camera are reported per view as a :class:`ViewStatus`, so callers pass all N views and
+get all N back; fewer than ``min_views`` usable views gives nobody, with a reason, never an
+exception. The result type is :class:`lt_core.pipeline.result.PoseResult`.
 """
 
 from __future__ import annotations
@@ -41,12 +48,19 @@ import numpy as np
 import torch
 
 from ..camera import MAX_ENCODER_CROP_PX, Camera, check_camera_list, pad_to_camera
+from ..geometry.association import associate_people, match_readings_to_tracks, same_person
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..models.weights import default_weights_path
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
-from ..skeleton import JOINT_NAMES, PELVIS
 from ..units import convert
-from .blazepose import LANDMARK_INPUT_SIZE, SubjectFinder, crop_patch, patch_to_pinhole, roi_box, rois_from_3d
+from .blazepose import (
+    LANDMARK_INPUT_SIZE,
+    PersonDetector,
+    crop_patch,
+    patch_to_pinhole,
+    roi_box,
+    rois_from_3d,
+)
 from .plausibility import PlausibilityLimits, capture_volume, check_plausibility, view_support
 from .preprocess import (
     as_three_channel_uint8,
@@ -57,13 +71,20 @@ from .preprocess import (
     normalize_patches,
     square_box,
 )
+from .result import PersonPose, PoseResult
 from .status import ViewStatus
+from .tracking import PersonTracker, TrackerConfig
 
 WEIGHTS_SHIPPED = "shipped"  # PipelineConfig.weights: the preset's weights, found without a path
 # PosePipeline.input_reduction: a reduced image keeps this many times the landmark model's input
 # side across the tracked crop, and is reduced at most this much (what JPEG decoders offer).
 REDUCTION_MARGIN = 1.25
 MAX_INPUT_REDUCTION = 8
+# Sets without a stamp (``process(stamp_s=None)``) are taken this far apart, for the tracker.
+DEFAULT_SET_PERIOD_S = 1.0 / 25.0
+# A detector candidate centred this close (x its side) to a tracked crop of the same view is that
+# tracked person: not read a second time.
+TRACKED_OVERLAP = 0.25
 
 
 @dataclass
@@ -100,6 +121,15 @@ class PipelineConfig:
     bone_tolerance: float = 1.6  # factor a bone may be off the person's scale ...
     bone_slack_m: float = 0.08  # ... plus this, m
     max_threads: int | None = None  # torch intra-op threads (None: leave torch's default)
+    # Several people (lt_core.pipeline.tracking, lt_core.geometry.association).
+    max_people: int = 8  # at most this many people per set (1: the single best-supported person)
+    detect_interval: int = 5  # while everyone is tracked, the whole-frame search every this many sets
+    association_threshold: float = 0.1  # a view supports a new person within this relative 2D error
+    track_threshold: float = 0.25  # a view's reading continues a track within this relative 2D error
+    track_birth_frames: int = 3  # consecutive sets before a track is confirmed
+    track_lost_timeout_s: float = 1.0  # a confirmed track survives this long unseen
+    track_reid_radius_m: float = 0.5  # re-identification gate around a track's prediction ...
+    track_max_speed_m_s: float = 2.5  # ... growing by this speed while it is unseen
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> PipelineConfig:
@@ -140,8 +170,25 @@ class PipelineConfig:
             raise ValueError(f"box_margin must be >= 1, got {self.box_margin}")
         if not 0.0 < self.agreement_sigma:
             raise ValueError(f"agreement_sigma must be > 0, got {self.agreement_sigma}")
+        for name in ("max_people", "detect_interval"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("association_threshold", "track_threshold"):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
+        self.tracker_config.validate()
         self.plausibility_limits.validate()
         get_config(self.model, **self.model_overrides)  # unknown preset or field -> ValueError
+
+    @property
+    def tracker_config(self) -> TrackerConfig:
+        return TrackerConfig(
+            birth_frames=self.track_birth_frames,
+            lost_timeout_s=self.track_lost_timeout_s,
+            reid_radius_m=self.track_reid_radius_m,
+            max_speed_m_s=self.track_max_speed_m_s,
+        )
 
     @property
     def plausibility_limits(self) -> PlausibilityLimits:
@@ -156,38 +203,37 @@ class PipelineConfig:
 
 
 @dataclass
-class PoseResult:
-    """One frame's 3D pose. Arrays are numpy; world coordinates in ``unit``."""
+class _Person:
+    """A person to lift in this set (internal): where it is read in each of the N views.
 
-    keypoints_3d: np.ndarray  # (J, 3), NaN where invalid
-    confidences: np.ndarray  # (J,) in [0, 1]
-    valid: np.ndarray  # (J,) bool
-    keypoints_2d: np.ndarray  # (N, J, 2) per input view, original (raw) image pixels; NaN if unused
-    view_used: np.ndarray  # (N,) bool, per input view
-    view_status: list[ViewStatus]  # (N,) per input view
-    reprojection_errors: np.ndarray  # (N,) mean pixels over valid joints; NaN if unused
-    boxes: np.ndarray  # (N, 4) pinhole-plane boxes used (left, top, right, bottom); NaN if none
-    box_source: str  # "given" | "tracking" | "coarse"
-    method: str
-    model: str
-    unit: str
-    joint_names: tuple[str, ...] = JOINT_NAMES
-    timings_ms: dict = field(default_factory=dict)
-    reason: str = ""  # why the result is invalid, when it is
-    # Joints the plausibility rules made invalid, by reason (plausibility.REJECTION_REASONS).
-    rejected: dict = field(default_factory=dict)
+    ``rois``: (N, 4) BlazePose's rotated crops (cx, cy, side, angle) or, for the renderer-trained
+    presets, axis-aligned boxes (left, top, right, bottom); NaN rows: not in that view.
+    ``readings``: (N,) index of the view's 2D reading in the set's batch, -1: none (BlazePose).
+    ``hint``: the track whose crops found it; ``prior``: that track's predicted skeleton (J, 3).
+    """
 
-    @property
-    def is_valid(self) -> bool:
-        return bool(self.valid.any())
+    rois: np.ndarray
+    source: str
+    readings: np.ndarray | None = None
+    hint: int | None = None
+    prior: np.ndarray | None = None
 
-    @property
-    def num_views_used(self) -> int:
-        return int(self.view_used.sum())
+
+@dataclass
+class _Readings:
+    """The set's 2D readings (BlazePose presets): one per crop, R crops."""
+
+    views: np.ndarray  # (R,) int, the view of each reading
+    rois: np.ndarray  # (R, 4) the crop read
+    patch_cameras: list  # (R,) the crops' cameras
+    keypoints_2d: torch.Tensor | None = None  # (R, J, 2) crop pixels
+    confidences: torch.Tensor | None = None  # (R, J)
+    heatmaps: torch.Tensor | None = None  # (R, J, h, w)
+    pinhole: np.ndarray | None = None  # (R, J, 2) the joints in their camera's pinhole pixels
 
 
 class PosePipeline:
-    """Stateful (tracking) multi-view 3D pose estimation over a fixed camera set.
+    """Stateful (tracking) multi-view, multi-person 3D pose estimation over a fixed camera set.
 
     ``precision`` is the resolved precision the model runs in ("fp32" or "bf16"): the config's
     ``"auto"`` is decided once here, for ``device``. Forcing "bf16" where it is emulated works but
@@ -222,23 +268,36 @@ class PosePipeline:
             # Inference only from here on: batch norms folded into the convolutions.
             model = fuse_batch_norms(model)
         self.model = model.to(self.device).eval()
-        # Real-image presets find people with BlazePose's detector and crop them rotated upright;
-        # the renderer-trained ones with a coarse pass of their own backbone and axis-aligned boxes.
-        self._finder = (
-            SubjectFinder(self._landmarks_2d, self.device)
-            if self.model_config.backbone == "blazepose"
-            else None
-        )
-        self._previous: PoseResult | None = None
+        # Real-image presets find people with BlazePose's detector, read them with its 2D stage
+        # and associate the readings before the 3D stage; the renderer-trained ones find one
+        # person with a coarse pass of their own backbone and run their nets on its crops.
+        self._finder = PersonDetector(self.device) if hasattr(self.model, "triangulate_views") else None
+        self.tracker = PersonTracker(self.config.tracker_config, self.model_config.unit)
+        # Trusted people of the last set: id -> (J, 3) skeleton (input_reduction reads it).
+        self._tracked: dict[int, np.ndarray] = {}
+        self._lost_last_set = False  # a tracked person was not found again in the last set
+        self._sets_since_detection = 0
+        self._pending_ended: tuple[int, ...] = ()  # ended by reset(), reported with the next set
+        self._last_time: float | None = None
+        self._sets = 0
 
     # -- state -----------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the previous frame (tracking lost, bag looped, cameras changed)."""
-        self._previous = None
+        """Forget every track (time went back, bag looped, cameras changed); the tracks ended are
+        reported in the next result's ``tracks_ended``."""
+        self._pending_ended += self.tracker.reset()
+        self._tracked = {}
+        self._lost_last_set = False
+        self._last_time = None
+
+    def set_filter(self, min_cutoff_hz: float | None, beta_per_m: float = 0.0) -> None:
+        """One-Euro smoothing of each track's joints (None: off); see ``PersonTracker.set_filter``."""
+        self.tracker.set_filter(min_cutoff_hz, beta_per_m)
 
     @property
     def tracking(self) -> bool:
-        return self._trusted(self._previous)
+        """Somebody was tracked in the last set (their crops are read next)."""
+        return bool(self._tracked)
 
     def input_reduction(self, cameras: Sequence[Camera | None]) -> list[int]:
         """Per view, the factor (1, 2, 4 or 8) by which the next image may be smaller than its
@@ -247,18 +306,21 @@ class PosePipeline:
         resize of the crop's window after it). Give ``process`` the reduced image with
         ``camera.reduced(factor)``.
 
-        Only while tracking with the BlazePose 2D stage: the crop about to be read, from the
-        tracked skeleton as ``process`` will place it, keeps at least ``REDUCTION_MARGIN`` times
-        the landmark model's input side in reduced pixels (the skeleton moves between frames;
-        the crop is resampled to that side anyway). 1 elsewhere: the detector and the other
-        presets' crops read full images. May be called from another thread than ``process``.
+        Only while tracking with the BlazePose 2D stage, and when the next set does not search
+        whole frames: every tracked person's crop keeps at least ``REDUCTION_MARGIN`` times the
+        landmark model's input side in reduced pixels (the smallest crop of a view decides). 1
+        elsewhere. May be called from another thread than ``process``.
         """
-        previous = self._previous  # one read: process() may replace it meanwhile
-        if self._finder is None or not self._trusted(previous):
+        tracked = dict(self._tracked)  # one read: process() may replace it meanwhile
+        if self._finder is None or not tracked or self._detection_due(len(tracked)):
             return [1] * len(cameras)
-        cameras = self._in_model_unit(cameras)  # the tracked skeleton's unit (see process)
-        rois = rois_from_3d(previous.keypoints_3d, self.model_config.pelvis_index, cameras)
-        room = rois[:, 2] / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)  # NaN: no crop in that view
+        cameras = self._in_model_unit(cameras)  # the tracked skeletons' unit (see process)
+        sides = np.stack(
+            [rois_from_3d(s, self.model_config.pelvis_index, cameras)[:, 2] for s in tracked.values()]
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # views nobody is in: all-NaN
+            room = np.nanmin(sides, axis=0) / (LANDMARK_INPUT_SIZE * REDUCTION_MARGIN)
         room = np.where(np.isfinite(room) & (room > 1.0), room, 1.0)
         factors = np.minimum(2.0 ** np.floor(np.log2(room)), MAX_INPUT_REDUCTION)
         return [int(f) for f in factors]
@@ -267,13 +329,24 @@ class PosePipeline:
         unit = self.model_config.unit
         return [c if c is None or c.unit == unit else c.with_unit(unit) for c in cameras]
 
-    def _trusted(self, result: PoseResult | None) -> bool:
-        if result is None or not self.config.track:
+    def _trusted(self, person: PersonPose) -> bool:
+        """Whether a person's skeleton is good enough to place next set's crops."""
+        if not self.config.track:
             return False
-        n_valid = int(result.valid.sum())
+        n_valid = int(person.valid.sum())
         if n_valid < self.config.min_tracked_joints:
             return False
-        return float(result.confidences[result.valid].mean()) >= self.config.min_tracked_confidence
+        return float(person.confidences[person.valid].mean()) >= self.config.min_tracked_confidence
+
+    def _detection_due(self, num_tracked: int) -> bool:
+        """Whether this set searches whole frames for people (module docstring, step 1)."""
+        if not self.config.coarse_pass or num_tracked >= self.config.max_people:
+            return False
+        if num_tracked == 0 or self._lost_last_set:
+            return True
+        if self._finder is None:
+            return False  # the renderer-trained presets' coarse pass finds one person only
+        return self._sets_since_detection + 1 >= self.config.detect_interval
 
     # -- main entry --------------------------------------------------------------------------------
     def process(
@@ -282,16 +355,19 @@ class PosePipeline:
         cameras: Sequence[Camera | None],
         boxes: Sequence[Sequence[float] | None] | None = None,
         color_order: str = "rgb",
+        stamp_s: float | None = None,
     ) -> PoseResult:
-        """Estimate the pose in one synchronised set.
+        """Every person in one synchronised set.
 
         Args:
             images: N images, uint8 (H, W, 3) in ``color_order`` or (H, W) grey; None = missing.
             cameras: N cameras of those images (raw, with their distortion), world in one unit;
                 None = no usable calibration for that view (reported ``bad_calibration``).
-            boxes: optional N person boxes (left, top, right, bottom) in pinhole-plane pixels,
-                squared about their centre (side = the longer side) as in training; None or an
-                empty box: that view has no person.
+            boxes: optional N boxes (left, top, right, bottom; pinhole-plane pixels) of ONE
+                person, squared about their centre as in training; None or an empty box: that
+                view has no person. No search and no tracked crops then: that person alone.
+            stamp_s: the set's time in seconds, for the tracks (velocity, occlusion timeout);
+                None: ``DEFAULT_SET_PERIOD_S`` after the previous set.
         """
         t_start = time.perf_counter()
         timings: dict[str, float] = {}
@@ -300,6 +376,14 @@ class PosePipeline:
             raise ValueError(f"got {n} images but {len(cameras)} cameras")
         if boxes is not None and len(boxes) != n:
             raise ValueError(f"got {n} images but {len(boxes)} boxes")
+        if stamp_s is None:
+            t = DEFAULT_SET_PERIOD_S if self._last_time is None else self._last_time + DEFAULT_SET_PERIOD_S
+        else:
+            t = float(stamp_s)
+            if not np.isfinite(t):
+                raise ValueError(f"stamp_s must be a finite number of seconds, got {stamp_s!r}")
+            if self._last_time is not None and t < self._last_time:
+                self.reset()  # callers reset on time jumps; this keeps the tracks consistent anyway
         known = [c for c in cameras if c is not None]
         model_unit = self.model_config.unit
         unit = check_camera_list(known)[0].unit if known else model_unit
@@ -321,93 +405,230 @@ class PosePipeline:
                     status[i] = ViewStatus.BAD_IMAGE
                 if rgb[i] is None and status[i] == ViewStatus.OK:
                     status[i] = ViewStatus.BAD_CALIBRATION  # the calibration is of another image size
-
-        if self._finder is not None:
-            view_rois, box_source = self._locate_rois(rgb, cameras, boxes, color_order, timings)
-            view_boxes = roi_box(view_rois)
-        else:
-            view_rois = None
-            view_boxes, box_source = self._locate_boxes(rgb, cameras, boxes, color_order, timings)
-
-        for i in range(n):
-            if status[i] == ViewStatus.OK and not np.isfinite(view_boxes[i]).all():
-                status[i] = ViewStatus.NO_PERSON
         usable = [i for i in range(n) if status[i] == ViewStatus.OK]
-        prior = None
-        if box_source == "tracking" and self._previous is not None:
-            prior = np.where(self._previous.valid[:, None], self._previous.keypoints_3d, np.nan)
+        present = [cameras[i] if status[i] == ViewStatus.OK else None for i in range(n)]
 
-        result = self._fine_pass(
-            rgb, cameras, view_boxes, view_rois, usable, status, color_order, prior, model_unit, timings
-        )
-        result.box_source = box_source
-        self._previous = result if self._trusted(result) else None  # tracked in the model's unit
-        result.timings_ms["total"] = _ms(t_start)
-        if unit != model_unit:
-            result = replace(result, keypoints_3d=convert(result.keypoints_3d, model_unit, unit), unit=unit)
-        return result
-
-    # -- stages ------------------------------------------------------------------------------------
-    def _locate_boxes(self, rgb, cameras, boxes, color_order, timings) -> tuple[np.ndarray, str]:
-        """(N, 4) axis-aligned person boxes (pinhole plane) and where they came from."""
-        n = len(rgb)
-        view_boxes = np.full((n, 4), np.nan)
-        if boxes is not None:
-            box_source = "given"
-            for i, b in enumerate(boxes):
-                if b is not None and rgb[i] is not None:
-                    # Square, as the networks were trained: a detector's tall box would otherwise
-                    # be squeezed into the square crop.
-                    try:
-                        view_boxes[i] = square_box(b)
-                    except (TypeError, ValueError):  # not 4 finite numbers, or empty: no_person
-                        pass
-        elif self._trusted(self._previous):
-            box_source = "tracking"
-            prev = self._previous
-            view_boxes = boxes_from_3d(
-                prev.keypoints_3d[prev.valid], cameras, self.config.box_margin, self.config.min_box_size
+        tracked = {} if boxes is not None else {k: self.tracker.predicted(k, t) for k in self._tracked}
+        tracked = {k: v for k, v in tracked.items() if v is not None}
+        detect = boxes is None and self._detection_due(len(tracked))
+        reason = ""
+        if len(usable) < self.config.min_views:
+            people_in, readings = [], None
+            reason = f"{len(usable)} usable view(s), {self.config.min_views} needed"
+        elif self._finder is not None:
+            people_in, readings = self._find_people_2d(
+                rgb, present, boxes, tracked, detect, color_order, timings
             )
         else:
-            box_source = "coarse"
-        if box_source == "coarse" and self.config.coarse_pass:
-            t0 = time.perf_counter()
-            view_boxes = self._coarse_boxes(rgb, cameras, color_order)
-            timings["coarse_pass"] = _ms(t0)
-        elif box_source == "coarse":
-            for i in range(n):
-                if rgb[i] is not None:
-                    view_boxes[i] = full_image_box(cameras[i])
-        return view_boxes, box_source
+            people_in, readings = self._find_people_boxes(
+                rgb, present, boxes, tracked, detect, color_order, timings
+            )
+        if detect:
+            self._sets_since_detection = 0
+        else:
+            self._sets_since_detection += 1
 
-    def _locate_rois(self, rgb, cameras, boxes, color_order, timings) -> tuple[np.ndarray, str]:
-        """(N, 4) rotated person crops (cx, cy, side, angle; pinhole plane) and their source: given
-        boxes (upright), the previous skeleton (tracking), or detection + the cross-view choice."""
+        people = (
+            self._lift(rgb, cameras, people_in, readings, color_order, model_unit, timings)
+            if people_in
+            else []
+        )
+        t0 = time.perf_counter()
+        update = self.tracker.update(
+            t, [(p.keypoints_3d, p.valid, src.hint) for p, src in zip(people, people_in)]
+        )
+        tracked_people = []
+        for person, track_id, confirmed, smoothed in zip(
+            people, update.track_ids, update.confirmed, update.keypoints_3d
+        ):
+            if track_id:
+                person = replace(
+                    person,
+                    track_id=track_id,
+                    track_confirmed=confirmed,
+                    keypoints_3d=np.where(person.valid[:, None], smoothed, np.nan),
+                )
+            tracked_people.append(person)
+        # Next set's crops: this set's trusted people, by id (their unsmoothed skeletons are the
+        # tracker's). A tracked person not found again makes the next set search whole frames.
+        trusted = {p.track_id for p in tracked_people if p.track_id and self._trusted(p)}
+        self._lost_last_set = bool(set(tracked) - trusted)
+        self._tracked = {k: self.tracker.predicted(k, t) for k in trusted}  # one assignment: threads
+        self._last_time = t
+        self._sets += 1
+        timings["tracking"] = _ms(t0)
+
+        order = sorted(tracked_people, key=lambda p: (not p.is_valid, p.track_id == 0, p.track_id))
+        view_status = [
+            ViewStatus.OK
+            if status[i] == ViewStatus.OK and any(p.view_used[i] for p in order)
+            else (ViewStatus.NO_PERSON if status[i] == ViewStatus.OK else status[i])
+            for i in range(n)
+        ]
+        if not reason and not any(p.is_valid for p in order):
+            reasons = [p.reason for p in order if p.reason]
+            reason = reasons[0] if reasons else "no person found in at least two views"
+        if unit != model_unit:
+            order = [replace(p, keypoints_3d=convert(p.keypoints_3d, model_unit, unit)) for p in order]
+        ended = self._pending_ended + update.ended
+        self._pending_ended = ()
+        timings["total"] = _ms(t_start)
+        return PoseResult(
+            people=tuple(order),
+            view_status=view_status,
+            method=self.model_config.method,
+            model=self.config.model,
+            unit=unit,
+            timings_ms=timings,
+            reason=reason,
+            tracks_born=update.born,
+            tracks_ended=tuple(sorted(set(ended))),
+            detector_ran=detect,
+            refused_hints=update.refused_hints,
+        )
+
+    # -- finding people ------------------------------------------------------------------------------
+    def _find_people_2d(self, rgb, cameras, boxes, tracked, detect, color_order, timings):
+        """BlazePose presets: the people to lift and the set's 2D readings (module docstring)."""
         n = len(rgb)
-        rois = np.full((n, 4), np.nan)
+        pelvis_index = self.model_config.pelvis_index
+        rois, views, owners = [], [], []  # the crops to read; owner: tracked person index, -1
+        people: list[_Person] = []
         if boxes is not None:
+            person_rois = np.full((n, 4), np.nan)
             for i, b in enumerate(boxes):
-                if b is not None and rgb[i] is not None:
+                if b is not None and cameras[i] is not None:
                     try:
                         left, top, right, bottom = square_box(b)
                     except (TypeError, ValueError):  # not 4 finite numbers, or empty: no_person
                         continue
-                    rois[i] = (0.5 * (left + right), 0.5 * (top + bottom), right - left, 0.0)
-            return rois, "given"
-        if self._trusted(self._previous):
-            prev = self._previous
-            present = [c if rgb[i] is not None else None for i, c in enumerate(cameras)]
-            return rois_from_3d(prev.keypoints_3d, self.model_config.pelvis_index, present), "tracking"
-        if not self.config.coarse_pass:
-            return rois, "coarse"
+                    person_rois[i] = (0.5 * (left + right), 0.5 * (top + bottom), right - left, 0.0)
+            people.append(_Person(person_rois, "given", readings=np.full(n, -1)))
+        for track_id, skeleton in tracked.items():
+            people.append(
+                _Person(
+                    rois_from_3d(skeleton, pelvis_index, cameras),
+                    "tracking",
+                    readings=np.full(n, -1),
+                    hint=track_id,
+                    prior=skeleton,
+                )
+            )
+        for k, person in enumerate(people):
+            for i in np.flatnonzero(np.isfinite(person.rois).all(axis=1)):
+                rois.append(person.rois[i])
+                views.append(i)
+                owners.append(k)
+        if detect:
+            t0 = time.perf_counter()
+            candidates = self._finder.detect(rgb, cameras, color_order)
+            timings["detector"] = _ms(t0)
+            for i, found in enumerate(candidates):
+                mine = np.array([r for r, v in zip(rois, views) if v == i]).reshape(-1, 4)
+                for roi in found:
+                    near = np.linalg.norm(mine[:, :2] - roi[:2], axis=1) < TRACKED_OVERLAP * mine[:, 2]
+                    if not near.any():
+                        rois.append(roi)
+                        views.append(i)
+                        owners.append(-1)
+        if not rois:
+            return [], None
         t0 = time.perf_counter()
-        candidates = self._finder.detect(rgb, cameras, color_order)
-        timings["detector"] = _ms(t0)
-        t0 = time.perf_counter()
-        rois = self._finder.choose(rgb, cameras, candidates, color_order, self._normalize)
-        timings["subject_choice"] = _ms(t0)
-        return rois, "coarse"
+        readings = self._read_2d(rgb, cameras, np.array(rois), np.array(views), color_order)
+        timings["landmarks"] = _ms(t0)
 
+        t0 = time.perf_counter()
+        owners = np.array(owners)
+        if boxes is not None:
+            for r, i in enumerate(readings.views):
+                people[0].readings[i] = r
+            timings["association"] = _ms(t0)
+            return people, readings
+        conf = readings.confidences.double().cpu().numpy()
+        min_views = max(2, self.config.min_views)
+        duplicate = np.zeros(len(owners), dtype=bool)
+        if tracked:
+            predicted = np.stack([p.prior for p in people])
+            owner, duplicate = match_readings_to_tracks(
+                predicted,
+                readings.pinhole,
+                conf,
+                readings.views,
+                cameras,
+                threshold=self.config.track_threshold,
+                min_confidence=self._finder.min_confidence,
+            )
+            for r in np.flatnonzero(owner >= 0):
+                people[owner[r]].readings[readings.views[r]] = r
+        else:
+            owner = np.full(len(owners), -1)
+        kept = [p for p in people if (p.readings >= 0).sum() >= min_views]
+        # Leftovers of the search: associated across views into new people.
+        spare = np.flatnonzero((owners == -1) & (owner == -1) & ~duplicate)
+        room = self.config.max_people - len(kept)
+        if len(spare) and room > 0:
+            per_view = [spare[readings.views[spare] == i] for i in range(n)]
+            found = associate_people(
+                [readings.pinhole[idx] for idx in per_view],
+                [conf[idx] for idx in per_view],
+                [c if c is not None else _PLACEHOLDER_CAMERA for c in cameras],
+                max_people=room,
+                min_confidence=self._finder.min_confidence,
+                threshold=self.config.association_threshold,
+                min_views=min_views,
+                undistort=False,
+            )
+            for selection in found:
+                if any(same_person(selection.points_3d, p.prior) for p in kept if p.prior is not None):
+                    continue  # a tracked person found again by the search: not a second person
+                chosen = np.array([idx[k] if k >= 0 else -1 for idx, k in zip(per_view, selection.indices)])
+                person_rois = np.full((n, 4), np.nan)
+                person_rois[chosen >= 0] = readings.rois[chosen[chosen >= 0]]
+                kept.append(_Person(person_rois, "coarse", readings=chosen))
+        timings["association"] = _ms(t0)
+        return kept[: self.config.max_people], readings
+
+    def _find_people_boxes(self, rgb, cameras, boxes, tracked, detect, color_order, timings):
+        """Renderer-trained presets: axis-aligned boxes of the given, tracked or coarse person."""
+        n = len(rgb)
+        if boxes is not None:
+            person_boxes = np.full((n, 4), np.nan)
+            for i, b in enumerate(boxes):
+                if b is not None and cameras[i] is not None:
+                    # Square, as the networks were trained: a detector's tall box would otherwise
+                    # be squeezed into the square crop.
+                    try:
+                        person_boxes[i] = square_box(b)
+                    except (TypeError, ValueError):  # not 4 finite numbers, or empty: no_person
+                        pass
+            return [_Person(person_boxes, "given")], None
+        people = [
+            _Person(
+                boxes_from_3d(
+                    skeleton[np.isfinite(skeleton).all(axis=1)],
+                    cameras,
+                    self.config.box_margin,
+                    self.config.min_box_size,
+                ),
+                "tracking",
+                hint=track_id,
+                prior=skeleton,
+            )
+            for track_id, skeleton in tracked.items()
+        ]
+        if detect:
+            t0 = time.perf_counter()
+            people.append(_Person(self._coarse_boxes(rgb, cameras, color_order), "coarse"))
+            timings["coarse_pass"] = _ms(t0)
+        elif not tracked and not self.config.coarse_pass:
+            whole = np.full((n, 4), np.nan)
+            for i in range(n):
+                if cameras[i] is not None:
+                    whole[i] = full_image_box(cameras[i])
+            people.append(_Person(whole, "coarse"))
+        return people, None
+
+    # -- the model -----------------------------------------------------------------------------------
     def _normalize(self, patches: np.ndarray, color_order: str) -> torch.Tensor:
         """(V, H, W, 3) uint8 patches -> (V, 3, H, W) model input on the device."""
         cfg = self.model_config
@@ -421,52 +642,147 @@ class PosePipeline:
             max_value=cfg.input_max_value,
         )
 
-    def _landmarks_2d(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The 2D stage alone (BlazePose presets): crops -> (keypoints, confidences)."""
+    def _read_2d_raw(self, images: torch.Tensor):
+        """The 2D stage alone (BlazePose presets): (R, 3, 256, 256) crops -> ``BlazePose2D``."""
         with torch.inference_mode(), autocast(self.precision, self.device):
-            pose = self.model.detect_2d(images)
-        return pose.keypoints_2d, pose.confidences
+            return self.model.detect_2d(images)
 
-    def _run_model(self, patches: np.ndarray, proj: np.ndarray, color_order: str, pelvis=None, prior=None):
-        images = self._normalize(patches, color_order)
-        proj_t = torch.as_tensor(proj, dtype=torch.float32, device=self.device)[None]
-        pelvis_t = None
-        if pelvis is not None:
-            pelvis_t = torch.as_tensor(pelvis, dtype=torch.float32, device=self.device)[None]
-        extra = {}
-        if prior is not None and getattr(self.model, "uses_prior", False):
-            extra["prior"] = torch.as_tensor(prior, dtype=torch.float32, device=self.device)[None]
-        with torch.inference_mode(), autocast(self.precision, self.device):
-            return self.model(images[None], proj_t, pelvis=pelvis_t, **extra)
-
-    def _crop_all(self, rgb, cameras, view_boxes, views, view_rois=None):
-        """Crops of ``views`` (rotated ``view_rois`` when given, else the axis-aligned boxes)."""
-        size = tuple(self.model_config.image_size)
+    def _read_2d(self, rgb, cameras, rois: np.ndarray, views: np.ndarray, color_order: str) -> _Readings:
+        """One 2D call over the crops ``rois`` (R, 4) of ``views`` (R,)."""
+        size = self.model_config.image_size[0]
         patches, patch_cameras = [], []
-        for i in views:
-            if view_rois is not None:
-                patch, patch_cam = crop_patch(rgb[i], cameras[i], view_rois[i], size[0])
-            else:
-                patch, patch_cam = crop_view(
-                    rgb[i], cameras[i], view_boxes[i], size, self.model_config.pixel_convention
-                )
+        for roi, i in zip(rois, views):
+            patch, patch_camera = crop_patch(rgb[i], cameras[i], roi, size)
             patches.append(patch)
-            patch_cameras.append(patch_cam)
-        return np.stack(patches), patch_cameras
+            patch_cameras.append(patch_camera)
+        pose = self._read_2d_raw(self._normalize(np.stack(patches), color_order))
+        keypoints = pose.keypoints_2d.double().cpu().numpy()
+        pinhole = np.stack(
+            [patch_to_pinhole(kp, pc, cameras[i]) for kp, pc, i in zip(keypoints, patch_cameras, views)]
+        )
+        return _Readings(
+            views=views,
+            rois=rois,
+            patch_cameras=patch_cameras,
+            keypoints_2d=pose.keypoints_2d,
+            confidences=pose.confidences,
+            heatmaps=pose.heatmaps,
+            pinhole=pinhole,
+        )
+
+    def _lift(self, rgb, cameras, people: list[_Person], readings, color_order, unit, timings):
+        """One batched 3D call for every person (B = people, V = views) -> their PersonPoses."""
+        n = len(rgb)
+        cfg = self.model_config
+        views_of = [np.flatnonzero(p.readings >= 0) if p.readings is not None else
+                    np.flatnonzero(np.isfinite(p.rois).all(axis=1)) for p in people]  # fmt: skip
+        used = sorted({int(i) for v in views_of for i in v})
+        if not used:
+            return []
+        col = {i: k for k, i in enumerate(used)}
+        B, V = len(people), len(used)
+        mask = np.zeros((B, V), dtype=bool)
+        for b, v in enumerate(views_of):
+            mask[b, [col[int(i)] for i in v]] = True
+        proj = np.zeros((B, V, 3, 4))
+        patch_cams = [[None] * V for _ in range(B)]
+        prior = np.full((B, cfg.num_joints, 3), np.nan)
+        for b, person in enumerate(people):
+            if person.prior is not None:
+                prior[b] = person.prior
+        pelvis_prior = prior[:, cfg.pelvis_index]
+        t0 = time.perf_counter()
+        if readings is not None:  # BlazePose presets: the readings associated above
+            index = np.full((B, V), 0)
+            for b, person in enumerate(people):
+                for i in views_of[b]:
+                    r = int(person.readings[i])
+                    index[b, col[int(i)]] = r
+                    patch_cams[b][col[int(i)]] = readings.patch_cameras[r]
+                    proj[b, col[int(i)]] = readings.patch_cameras[r].projection_matrix
+            timings["crop"] = 0.0  # read with the 2D stage (timings["landmarks"])
+            idx = torch.as_tensor(index, device=self.device)
+            mask_t = torch.as_tensor(mask, device=self.device)
+            with torch.inference_mode(), autocast(self.precision, self.device):
+                out = self.model.triangulate_views(
+                    readings.keypoints_2d[idx],
+                    readings.confidences[idx],
+                    readings.heatmaps[idx],
+                    torch.as_tensor(proj, dtype=torch.float32, device=self.device),
+                    view_mask=mask_t,
+                    pelvis=_tensor_or_none(pelvis_prior, self.device),
+                    prior=_tensor_or_none(prior, self.device),
+                )
+        else:  # renderer-trained presets: crop, then the whole net
+            size = tuple(cfg.image_size)
+            patches = np.zeros((B, V, size[0], size[1], 3), dtype=np.uint8)
+            for b, person in enumerate(people):
+                for i in views_of[b]:
+                    patch, patch_cam = crop_view(
+                        rgb[i], cameras[i], person.rois[i], size, cfg.pixel_convention
+                    )
+                    patches[b, col[int(i)]] = patch
+                    patch_cams[b][col[int(i)]] = patch_cam
+                    proj[b, col[int(i)]] = patch_cam.projection_matrix
+            timings["crop"] = _ms(t0)
+            t0 = time.perf_counter()
+            images = self._normalize(patches.reshape(B * V, *patches.shape[2:]), color_order)
+            images = images.reshape(B, V, *images.shape[1:])
+            extra = {}
+            if getattr(self.model, "uses_prior", False):
+                extra["prior"] = _tensor_or_none(prior, self.device)
+            with torch.inference_mode(), autocast(self.precision, self.device):
+                out = self.model(
+                    images,
+                    torch.as_tensor(proj, dtype=torch.float32, device=self.device),
+                    pelvis=_tensor_or_none(pelvis_prior, self.device),
+                    view_mask=torch.as_tensor(mask, device=self.device),
+                    **extra,
+                )
+        timings["model"] = _ms(t0)
+        t0 = time.perf_counter()
+        points = out.keypoints_3d.float().cpu().numpy().astype(np.float64)  # (B, J, 3)
+        valid = out.valid.cpu().numpy().astype(bool) & np.isfinite(points).all(axis=-1)
+        kp2d = out.keypoints_2d.float().cpu().numpy()  # (B, V, J, 2)
+        rig = [c for c in cameras if c is not None]
+        volume = (
+            capture_volume(rig, self.config.plausibility_limits, unit) if self.config.plausibility else None
+        )
+        poses = []
+        for b, person in enumerate(people):
+            rois = person.rois
+            boxes = roi_box(rois) if readings is not None else rois
+            views = [int(i) for i in views_of[b]]
+            detected = {
+                i: patch_to_pinhole(kp2d[b, col[i]], patch_cams[b][col[i]], cameras[i]) for i in views
+            }
+            poses.append(
+                self._person_pose(
+                    points[b], valid[b], detected, boxes, person.source, cameras, volume, unit, n
+                )
+            )
+        timings["post"] = _ms(t0)
+        return poses
 
     def _coarse_boxes(self, rgb, cameras, color_order) -> np.ndarray:
-        """Whole-frame pass: per view, a box around that view's 2D joints."""
+        """Whole-frame pass (renderer-trained presets): per view, a box around its 2D joints."""
         n = len(cameras)
         boxes = np.full((n, 4), np.nan)
-        views = [i for i in range(n) if rgb[i] is not None]
+        views = [i for i in range(n) if rgb[i] is not None and cameras[i] is not None]
         if not views:
             return boxes
-        full_boxes = np.full((n, 4), np.nan)
+        size = tuple(self.model_config.image_size)
+        patches, patch_cams = [], []
         for i in views:
-            full_boxes[i] = full_image_box(cameras[i])
-        patches, patch_cams = self._crop_all(rgb, cameras, full_boxes, views)
-        proj = np.stack([c.projection_matrix for c in patch_cams])
-        out = self._run_model(patches, proj, color_order)
+            patch, patch_cam = crop_view(
+                rgb[i], cameras[i], full_image_box(cameras[i]), size, self.model_config.pixel_convention
+            )
+            patches.append(patch)
+            patch_cams.append(patch_cam)
+        images = self._normalize(np.stack(patches), color_order)[None]
+        proj = torch.as_tensor(np.stack([c.projection_matrix for c in patch_cams]), dtype=torch.float32)[None]
+        with torch.inference_mode(), autocast(self.precision, self.device):
+            out = self.model(images, proj.to(self.device))
         kp2d = out.keypoints_2d[0].float().cpu().numpy()  # (V, J, 2) patch pixels
         for k, i in enumerate(views):
             pinhole = patch_to_pinhole(kp2d[k], patch_cams[k], cameras[i])
@@ -475,102 +791,88 @@ class PosePipeline:
                 boxes[i] = box
         return boxes
 
-    def _fine_pass(
-        self, rgb, cameras, view_boxes, view_rois, usable, status, color_order, prior, unit, timings
-    ) -> PoseResult:
-        """``prior``: the tracked skeleton (J, 3), NaN where it was invalid, or None: its pelvis
-        centres the cube, all of it judges views read mirrored."""
-        cfg = self.model_config
-        n, j = len(cameras), cfg.num_joints
+    def _person_pose(self, points, valid, detected, boxes, source, cameras, volume, unit, n) -> PersonPose:
+        """One person's agreement confidences, plausibility and per-view figures.
+
+        ``detected``: view -> (J, 2) the person's 2D joints in that camera's pinhole pixels.
+        """
+        j = len(points)
+        views = sorted(detected)
         kp2d_all = np.full((n, j, 2), np.nan)
         reproj = np.full(n, np.nan)
         view_used = np.zeros(n, dtype=bool)
-        invalid = PoseResult(
-            keypoints_3d=np.full((j, 3), np.nan),
-            confidences=np.zeros(j),
-            valid=np.zeros(j, dtype=bool),
-            keypoints_2d=kp2d_all,
-            view_used=view_used,
-            view_status=list(status),
-            reprojection_errors=reproj,
-            boxes=view_boxes,
-            box_source="",
-            method=cfg.method,
-            model=self.config.model,
-            unit=unit,
-            timings_ms=timings,
-        )
-        if len(usable) < self.config.min_views:
-            invalid.reason = f"{len(usable)} usable view(s), {self.config.min_views} needed"
-            return invalid
-
-        t0 = time.perf_counter()
-        patches, patch_cams = self._crop_all(rgb, cameras, view_boxes, usable, view_rois)
-        proj = np.stack([c.projection_matrix for c in patch_cams])
-        timings["crop"] = _ms(t0)
-        t0 = time.perf_counter()
-        pelvis = prior[PELVIS] if prior is not None and np.isfinite(prior[PELVIS]).all() else None
-        out = self._run_model(patches, proj, color_order, pelvis, prior)
-        timings["model"] = _ms(t0)
-
-        t0 = time.perf_counter()
-        points = out.keypoints_3d[0].float().cpu().numpy().astype(np.float64)  # (J, 3)
-        valid = out.valid[0].cpu().numpy().astype(bool) & np.isfinite(points).all(axis=1)
-        kp2d_patch = out.keypoints_2d[0].float().cpu().numpy()  # (V, J, 2)
-
         # Multi-view agreement in original-image pixels (pinhole plane: distortion would only
         # bend both sides of the comparison the same way).
-        used_cams = [cameras[i] for i in usable]
-        errors = np.full((len(usable), j), np.nan)
-        for k, i in enumerate(usable):
-            detected = patch_to_pinhole(kp2d_patch[k], patch_cams[k], cameras[i])
+        errors = np.full((len(views), j), np.nan)
+        for k, i in enumerate(views):
             kp2d_all[i] = (
-                cameras[i].distort_points(detected) if cameras[i].distortion_model != "none" else detected
+                cameras[i].distort_points(detected[i])
+                if cameras[i].distortion_model != "none"
+                else detected[i]
             )
             with np.errstate(invalid="ignore", over="ignore"):
                 projected = cameras[i].project(np.where(valid[:, None], points, 0.0), distort=False)
-                errors[k] = np.linalg.norm(projected - detected, axis=1)
+                errors[k] = np.linalg.norm(projected - detected[i], axis=1)
             view_used[i] = True
-        box_sides = np.array([view_boxes[i, 2] - view_boxes[i, 0] for i in usable])
+        box_sides = np.array([boxes[i, 2] - boxes[i, 0] for i in views])
         sigma = self.config.agreement_sigma * box_sides[:, None]
         with np.errstate(invalid="ignore", over="ignore"):
             agreement = np.exp(-0.5 * (errors / sigma) ** 2)
         agreement[~np.isfinite(agreement)] = 0.0
         confidences = np.where(valid, agreement.mean(axis=0), 0.0)
         rejected: dict[str, int] = {}
+        reason = ""
         if self.config.plausibility and valid.any():
+            used_cams = [cameras[i] for i in views]
             support = view_support(points, errors, used_cams, box_sides, self.config.max_reprojection)
-            # The whole rig's volume (every calibrated camera, used or not): two cameras side by
-            # side bound no volume in front of them.
-            rig = [c for c in cameras if c is not None]
-            volume = capture_volume(rig, self.config.plausibility_limits, unit)
             check = check_plausibility(points, valid, support, volume, self.config.plausibility_limits, unit)
-            valid, rejected = check.valid, check.rejected
-            invalid.reason = check.reason
+            valid, rejected, reason = check.valid, check.rejected, check.reason
             confidences = np.where(valid, confidences, 0.0)
         # Reprojection errors over every plausible joint the model triangulated, before the
         # agreement gate: they are what tells a user which camera disagrees. A joint's error is
         # capped at the image diagonal (one that projects off the image, or to infinity near the
         # camera plane, is as wrong as can be), so the figure stays finite and in range.
-        for k, i in enumerate(usable):
+        for k, i in enumerate(views):
             diagonal = float(np.hypot(cameras[i].width, cameras[i].height))
             e = np.where(np.isfinite(errors[k][valid]), np.minimum(errors[k][valid], diagonal), diagonal)
             reproj[i] = float(e.mean()) if e.size else np.nan
-        valid &= confidences >= self.config.min_joint_confidence
-        points[~valid] = np.nan
-        timings["post"] = _ms(t0)
-
-        result = invalid
-        result.keypoints_3d, result.confidences, result.valid = points, confidences, valid
-        result.rejected = rejected
-        if not valid.any() and not result.reason:
+        valid = valid & (confidences >= self.config.min_joint_confidence)
+        points = np.where(valid[:, None], points, np.nan)
+        if not valid.any() and not reason:
             removed = {k: v for k, v in rejected.items() if v}
-            result.reason = (
+            reason = (
                 f"no plausible joint (rejected: {removed})"
                 if removed
                 else "no joint passed the multi-view agreement check (no person visible?)"
             )
-        return result
+        return PersonPose(
+            keypoints_3d=points,
+            confidences=confidences,
+            valid=valid,
+            keypoints_2d=kp2d_all,
+            view_used=view_used,
+            reprojection_errors=reproj,
+            boxes=np.where(view_used[:, None], boxes, np.nan),
+            box_source=source,
+            reason=reason,
+            rejected=rejected,
+        )
+
+
+class _NoCamera:
+    """Stands in for a view without a usable camera in the association (it has no candidates)."""
+
+    projection_matrix = np.zeros((3, 4))
+
+
+_PLACEHOLDER_CAMERA = _NoCamera()
+
+
+def _tensor_or_none(x: np.ndarray, device) -> torch.Tensor | None:
+    """(B, ...) float array with NaN rows for unknowns -> a tensor, or None when all are unknown."""
+    if not np.isfinite(x).any():
+        return None
+    return torch.as_tensor(x, dtype=torch.float32, device=device)
 
 
 def _ms(t0: float) -> float:

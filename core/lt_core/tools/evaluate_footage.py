@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,6 @@ from lt_core.datasets.pose2sim import TRIALS, demo_trial
 from lt_core.datasets.video import VideoReader
 from lt_core.metrics import LIMB_JOINTS, evaluate_against_reference
 from lt_core.pipeline import PipelineConfig, PosePipeline
-from lt_core.skeleton import JOINT_NAMES
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CONFIG = REPO_ROOT / "config" / "pipeline" / "default.yaml"
@@ -41,6 +41,9 @@ OFF_SUBJECT = 0.15
 # The balancing trial's first 30 frames served as tuning frames for the fine stage of the BlazePose
 # volumetric net (heatmaps or 2D joints as its evidence); the report also scores the 70 after them.
 TUNING_FRAMES = 30
+# The person whose mean joint error to the reference is below this is the subject (the others are
+# other people, or a second skeleton of the subject: a split, which must not happen).
+SUBJECT_GATE_MM = 300.0
 
 
 def default_methods() -> dict[str, PipelineConfig]:
@@ -62,26 +65,46 @@ def default_methods() -> dict[str, PipelineConfig]:
 
 
 def run_method(config: PipelineConfig, videos: list[Path], cameras, num_frames: int) -> dict:
-    """Every frame through a fresh pipeline: (F, 17, 3) joints, (F, V, 17, 2) 2D, sources, times."""
+    """Every frame through a fresh pipeline: per frame every valid person's (J, 3) joints, (V, J, 2)
+    2D, track id and crop source, and the time."""
     pipeline = PosePipeline(config)
     readers = [VideoReader(v) for v in videos]
-    points = np.full((num_frames, len(JOINT_NAMES), 3), np.nan)
-    points_2d = np.full((num_frames, len(videos), len(JOINT_NAMES), 2), np.nan)
-    sources, times_ms, statuses = [], [], []
+    people, times_ms, statuses = [], [], []
     try:
-        for f in range(num_frames):
+        for _ in range(num_frames):
             images = [r.read() for r in readers]
             t0 = time.perf_counter()
             result = pipeline.process(images, cameras, color_order="bgr")
             times_ms.append(1000.0 * (time.perf_counter() - t0))
-            points[f], points_2d[f] = result.keypoints_3d, result.keypoints_2d
-            sources.append(result.box_source)
+            people.append(
+                [(p.keypoints_3d, p.keypoints_2d, p.track_id, p.box_source) for p in result.valid_people]
+            )
             statuses.append([str(s) for s in result.view_status])
     finally:
         for r in readers:
             r.close()
-    return {"points": points, "points_2d": points_2d, "sources": sources, "times_ms": times_ms,
-            "statuses": statuses}  # fmt: skip
+    return {"people": people, "times_ms": times_ms, "statuses": statuses}
+
+
+def subject_of(run: dict, reference: np.ndarray, num_views: int) -> dict:
+    """Per frame, the person closest to the reference (mean error over the joints both have,
+    below ``SUBJECT_GATE_MM``) is the subject; every other person is someone else (a bystander,
+    or a second skeleton of the subject). (F, J, 3) subject joints, (F, V, J, 2) its 2D, its track
+    ids (0: no subject) and crop sources, and the count of the others."""
+    F, J = reference.shape[:2]
+    points = np.full((F, J, 3), np.nan)
+    points_2d = np.full((F, num_views, J, 2), np.nan)
+    ids, sources, others = [0] * F, [""] * F, [0] * F
+    for f, people in enumerate(run["people"]):
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a person with no joint in common
+            errors = np.array([np.nanmean(np.linalg.norm(p[0] - reference[f], axis=-1)) for p in people])
+        close = np.flatnonzero(np.nan_to_num(errors, nan=np.inf) < SUBJECT_GATE_MM)
+        others[f] = len(people) - min(len(close), 1)
+        if len(close):
+            best = close[np.argmin(errors[close])]
+            points[f], points_2d[f], ids[f], sources[f] = people[best]
+    return {"points": points, "points_2d": points_2d, "track_ids": ids, "sources": sources, "others": others}
 
 
 def off_subject_views(points_2d: np.ndarray, reference: np.ndarray, cameras) -> np.ndarray:
@@ -97,10 +120,12 @@ def off_subject_views(points_2d: np.ndarray, reference: np.ndarray, cameras) -> 
 
 
 def summarize(name: str, run: dict, reference: np.ndarray, cameras) -> dict:
-    errors = evaluate_against_reference(run["points"], reference, LIMB_JOINTS)
+    subject = subject_of(run, reference, len(cameras))
+    errors = evaluate_against_reference(subject["points"], reference, LIMB_JOINTS)
     times = np.asarray(run["times_ms"])
-    tracked = np.array([s == "tracking" for s in run["sources"]])
-    off = off_subject_views(run["points_2d"], reference, cameras)
+    tracked = np.array([s == "tracking" for s in subject["sources"]])
+    off = off_subject_views(subject["points_2d"], reference, cameras)
+    subject_ids = sorted({i for i in subject["track_ids"] if i})
     return {
         "method": name,
         "limb_median_mm": errors["median"],
@@ -109,14 +134,17 @@ def summarize(name: str, run: dict, reference: np.ndarray, cameras) -> dict:
         "limb_count": errors["count"],
         "per_joint_median_mm": {k: v["median"] for k, v in errors["per_joint"].items()},
         "frames": len(times),
-        "frames_with_skeleton": int(np.isfinite(run["points"]).all(-1).any(-1).sum()),
+        "frames_with_skeleton": int(np.isfinite(subject["points"]).all(-1).any(-1).sum()),
+        "subject_track_ids": subject_ids,
+        "frames_with_others": int(np.count_nonzero(subject["others"])),
+        "max_others": int(max(subject["others"], default=0)),
         "views_off_subject": int(off.sum()),
-        "views_used": int(np.isfinite(run["points_2d"]).all(-1).any(-1).sum()),
+        "views_used": int(np.isfinite(subject["points_2d"]).all(-1).any(-1).sum()),
         "ms_per_frame_median": float(np.median(times)),
         "ms_tracked_median": float(np.median(times[tracked])) if tracked.any() else float("nan"),
         "ms_detector_frames_median": float(np.median(times[~tracked])) if (~tracked).any() else float("nan"),
         "detector_frames": int((~tracked).sum()),
-        **held_out_errors(run["points"], reference),
+        **held_out_errors(subject["points"], reference),
     }
 
 
@@ -145,9 +173,9 @@ def markdown(trial: str, rows: list[dict], reference_note: str) -> str:
             if held_out
             else ""
         )
-        + "failed joints | frames with a skeleton | views off the subject | ms per frame: tracked / "
-        "detector frames |",
-        "|---|---:|" + ("---:|" if held_out else "") + "---:|---:|---:|---:|",
+        + "failed joints | frames with a skeleton | subject's track ids | frames with other people "
+        "(most at once) | views off the subject | ms per frame: tracked / detector frames |",
+        "|---|---:|" + ("---:|" if held_out else "") + "---:|---:|---|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
@@ -158,7 +186,10 @@ def markdown(trial: str, rows: list[dict], reference_note: str) -> str:
                 else ""
             )
             + f"{r['limb_failures']} of {r['limb_count'] + r['limb_failures']} | "
-            f"{r['frames_with_skeleton']} / {r['frames']} | {r['views_off_subject']} of {r['views_used']} | "
+            f"{r['frames_with_skeleton']} / {r['frames']} | "
+            f"{', '.join(map(str, r['subject_track_ids'])) or '-'} | "
+            f"{r['frames_with_others']} ({r['max_others']}) | "
+            f"{r['views_off_subject']} of {r['views_used']} | "
             f"{r['ms_tracked_median']:.0f} / {r['ms_detector_frames_median']:.0f} ({r['detector_frames']}) |"
         )
     lines += [
