@@ -546,22 +546,22 @@ class PosePipeline:
             return people, readings
         conf = readings.confidences.double().cpu().numpy()
         min_views = max(2, self.config.min_views)
-        duplicate = np.zeros(len(owners), dtype=bool)
-        if tracked:
-            predicted = np.stack([p.prior for p in people])
-            owner, duplicate = match_readings_to_tracks(
-                predicted,
-                readings.pinhole,
-                conf,
-                readings.views,
-                cameras,
-                threshold=self.config.track_threshold,
-                min_confidence=self._finder.min_confidence,
-            )
-            for r in np.flatnonzero(owner >= 0):
-                people[owner[r]].readings[readings.views[r]] = r
-        else:
-            owner = np.full(len(owners), -1)
+        # Per view, readings of one body count once; the tracks take theirs first (none tracked:
+        # only the repeats are found).
+        tracked_people = [p for p in people if p.prior is not None]
+        owner, duplicate = match_readings_to_tracks(
+            np.stack([p.prior for p in tracked_people])
+            if tracked_people
+            else np.zeros((0, conf.shape[1], 3)),
+            readings.pinhole,
+            conf,
+            readings.views,
+            cameras,
+            threshold=self.config.track_threshold,
+            min_confidence=self._finder.min_confidence,
+        )
+        for r in np.flatnonzero(owner >= 0):
+            tracked_people[owner[r]].readings[readings.views[r]] = r
         kept = [p for p in people if (p.readings >= 0).sum() >= min_views]
         # Leftovers of the search: associated across views into new people.
         spare = np.flatnonzero((owners == -1) & (owner == -1) & ~duplicate)
