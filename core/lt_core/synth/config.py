@@ -16,16 +16,21 @@ import numpy as np
 from ..datasets.mocap import MOTIONS, motion_split
 
 __all__ = [
+    "MAX_PEOPLE",
     "MAX_SEQUENCES",
+    "PATHS",
     "RANDOM_RIG_IMAGE_SIZE",
     "RIGS",
     "SynthConfig",
     "camera_range",
     "check_motions",
     "image_size_wh",
+    "people_range",
 ]
 
 RIGS = ("h36m", "random")
+PATHS = ("static", "crossing")  # how the people of a scene move (see SynthConfig.paths)
+MAX_PEOPLE = 4  # people per scene
 H36M_NUM_CAMERAS = 4
 RANDOM_RIG_CAMERAS = (2, 8)  # the camera counts random rigs may have
 RANDOM_RIG_IMAGE_SIZE = (1000, 1000)  # (width, height) of random rigs' cameras given no image_size
@@ -114,6 +119,15 @@ class SynthConfig:
     mirror_prob: float = 0.0
     # Std. dev. of random limb rotations of every frame's pose (poses.perturb_pose); 0: as captured.
     pose_jitter_deg: float = 0.0
+    # People per scene (1..MAX_PEOPLE), or (lo, hi): a random lo..hi per sequence. Each has its own
+    # body, clothing, placement and window of the motion (windows do not overlap). Anything but
+    # the integer 1 adds the people file (people_file.PEOPLE_FILENAME; (1, 1): one person with
+    # it); 1 writes what it always did.
+    num_people: int | tuple[int, int] = 1
+    # "static": people move as captured, each at its own place and heading; "crossing": each root
+    # also walks a straight line (people.WALK_SPEED_MM_S) and the ground paths of persons 1 and 2
+    # (and 3 and 4) cross in the volume; needs num_people of at least 2.
+    paths: str = "static"
 
     def validate(self) -> None:
         """``ValueError`` naming the first setting that is out of range (and its value)."""
@@ -142,6 +156,13 @@ class SynthConfig:
         if not isinstance(self.undistorted_copies, (bool, np.bool_)):
             raise ValueError(f"undistorted_copies must be True or False, got {self.undistorted_copies!r}")
         image_size_wh(self.rig, self.image_size)
+        lo_people, _ = people_range(self.num_people)
+        if self.paths not in PATHS:
+            raise ValueError(f"paths must be one of {PATHS}, got {self.paths!r}")
+        if self.paths == "crossing" and lo_people < 2:
+            raise ValueError(
+                f"paths='crossing' needs at least 2 people per scene, got num_people={self.num_people!r}"
+            )
 
     @property
     def motion_name(self) -> str:
@@ -156,6 +177,17 @@ class SynthConfig:
     def image_size_wh(self) -> tuple[int, int] | str | None:
         """``image_size`` as (width, height) ints, "random" or None."""
         return image_size_wh(self.rig, self.image_size)
+
+    @property
+    def people_range(self) -> tuple[int, int]:
+        """(lo, hi) people per scene; the people file has hi people per frame."""
+        return people_range(self.num_people)
+
+    @property
+    def multi_person(self) -> bool:
+        """Whether the dataset has the people file: ``num_people`` is not the integer 1 (a range,
+        ``(1, 1)`` included, or more people)."""
+        return not (_is_integer(self.num_people) and self.num_people == 1)
 
 
 def camera_range(rig: str, num_cameras) -> tuple[int, int]:
@@ -201,3 +233,16 @@ def image_size_wh(rig: str, image_size) -> tuple[int, int] | str | None:
             f"got {image_size!r}"
         )
     return size
+
+
+def people_range(num_people) -> tuple[int, int]:
+    """(lo, hi) people per scene of a ``num_people`` setting (see SynthConfig): 1..MAX_PEOPLE."""
+    if _is_integer(num_people):
+        lo = hi = int(num_people)
+    elif isinstance(num_people, (tuple, list)) and len(num_people) == 2 and all(map(_is_integer, num_people)):
+        lo, hi = (int(v) for v in num_people)
+    else:
+        raise ValueError(f"num_people must be an integer or (lo, hi) integers, got {num_people!r}")
+    if not 1 <= lo <= hi <= MAX_PEOPLE:
+        raise ValueError(f"num_people must lie in 1..{MAX_PEOPLE} with lo <= hi, got {num_people!r}")
+    return lo, hi

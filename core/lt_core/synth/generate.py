@@ -15,8 +15,34 @@ Written files (``out_dir``):
   ``rate_hz`` (so file numbers are motion time);
 - raw (distorted) JPEG images in ``imageSequence`` (what a camera delivers; readers undistort),
   and with ``undistorted_copies`` also ``imageSequence-undistorted``;
-- ``lt-synth.json``: the motion, its split, the seed and the settings (``SynthConfig``), and
-  which Human3.6M calibration or random rig each subject got.
+- ``lt-synth.json``: the motion, its split, the seed and the settings (``SynthConfig``, with
+  ``num_people`` as [lo, hi] and ``paths``), and which Human3.6M calibration or random rig each
+  subject got; in multi-person datasets also each subject's ``people``: per person its ``id``,
+  motion ``frames`` [first, last], placement (``people.Placement.to_json``), ``shape``
+  (``body.BodyShape``) and ``look`` (``body.Appearance``), enough to rebuild its body;
+- multi-person datasets (``num_people`` anything but the integer 1) also get ``people.npz``
+  (``people_file``; read it with ``lt_core.synth.load_people(out_dir) -> PeopleLabels``), with
+  F rows (the labels file's rows, every sequence's frames), P people (the most per scene), C
+  cameras (the labels file's) and J = 17 joints:
+
+  - ``subject_names`` (S,) str and ``camera_names`` (C,) str: the labels file's;
+  - ``subject_idx`` (F,) int32: the row's sequence; ``frame_idx`` (F,) int32: its image file
+    number (the labels file's ``frame_idx``);
+  - ``person_ids`` (P,) int32: 1..P, each the same person in every frame of a sequence;
+  - ``present`` (F, P) bool: the person is in the scene (sequences may have fewer than P);
+  - ``joints_mm`` (F, P, J, 3) float32: world mm, the rendered pose (NaN where absent);
+  - ``motion_frames`` (F, P) int32: the frame of the motion the person plays (-1 where absent);
+  - ``visible_views`` (F, P, C) bool: every joint inside the view with the 150 mm margin of
+    ``visible_views`` (occlusion ignored), False for unused cameras;
+  - ``boxes_tlbr`` (F, P, C, 4) int16: the person's own box, the labels file's box semantics
+    with everyone else ignored (zeros where no pixel of the person is in the image);
+  - ``pixel_person`` (F, P, C, J) int8: whose body the image shows at the pixel nearest to the
+    joint's (distorted) projection: a person id (another one's: the joint is hidden by that
+    person), 0 (background, floor or an occluding object) or -1 (outside the image, unused
+    camera, absent person); ``PeopleLabels.joints_visible`` is where it is the person's own id.
+
+  Their labels file holds person 1 (its keypoints and its own box), so single-person readers
+  see one person among others.
 
 What is rendered is a ``SynthConfig`` (``config``); the random ranges of the scenes are the
 constants of ``scene`` (light, floor, occluders, camera effects), ``body`` (proportions,
@@ -24,17 +50,27 @@ clothing), ``backdrop`` and ``rigs``.
 
 Decisions:
 
+- **People.** ``num_people`` people per scene (1..4, or a random lo..hi per sequence), each a CMU
+  body with its own proportions and clothing, playing its own window of the one motion (windows
+  of a scene never overlap) at its own place and heading, pelvises 0.6 m apart in every frame;
+  all are rendered in one scene, so they hide each other where they overlap in a view. With
+  ``paths="crossing"`` each root also walks a straight line (0.5-1.2 m/s) and the paths of
+  persons 1 and 2 (and 3 and 4) cross in the volume: their pelvises pass closer than 0.6 m on
+  the ground, never closer than 0.3 m in 3D (``people`` has the rules). Image file numbers
+  (``frame_idx``) are person 1's motion frames.
 - **Splits.** A dataset holds one motion split only: the training capture ``01_01`` or the
   held-out ``01_03`` (``lt_core.datasets.MOTIONS``). Asking for both raises ``ValueError``.
 - **Camera count.** Every rig of a dataset has the file's camera count M. With
   ``num_cameras=(lo, hi)`` (random rigs only) M = hi and each sequence uses a random subset of
   ``lo``..``hi`` of its cameras; the others are calibrated cameras of the rig that recorded
   nothing: their boxes are all zeros (the format's "view missing") and they have no images.
-- **Visibility.** The placement is redrawn until the person (every joint with a 150 mm margin)
+- **Visibility.** The placement is redrawn until each person (every joint with a 150 mm margin)
   is inside at least two of the used cameras in every frame of the window; boxes are zeros in
   the views where no body pixel lands in the image.
 - **Determinism.** Everything is drawn from ``numpy`` generators seeded with (seed, sequence)
-  and (seed, sequence, frame): the same settings give identical files.
+  and (seed, sequence, frame): the same settings give identical files. One person
+  (``num_people=1``) draws what it drew before people came: its files are the same, byte for
+  byte, but for the manifest's two new keys.
 """
 
 from __future__ import annotations
@@ -57,8 +93,10 @@ from .. import skeleton as sk
 from ..datasets import h36m_format as fmt
 from ..datasets.mocap import load_cmu_motion, motion_split, place_motion
 from .backdrop import random_background
-from .body import body_items, random_appearance, random_body_shape
+from .body import Appearance, BodyShape, body_items, random_appearance, random_body_shape
 from .config import RANDOM_RIG_IMAGE_SIZE, RIGS, SynthConfig, check_motions
+from .people import Placement, disjoint_windows, place_people, visible_views
+from .people_file import NOBODY, NOT_SEEN, PEOPLE_FILENAME, PeopleLabels, save_people
 from .poses import mirror_pose, perturb_pose
 from .postprocess import NoiseField, finish_image
 from .render import ViewRenderer
@@ -74,6 +112,7 @@ from .scene import (
 
 __all__ = [
     "MANIFEST_NAME",
+    "PEOPLE_FILENAME",
     "RIGS",
     "GenerateSummary",
     "SynthConfig",
@@ -86,7 +125,6 @@ __all__ = [
 
 MANIFEST_NAME = "lt-synth.json"
 H36M_CALIBRATIONS = ("S1", "S2", "S3", "S4", "S5", "S6", "S7", "S8", "S9", "S10", "S11")
-_VISIBILITY_MARGIN_MM = 150.0  # body surface beyond the joints (hands, feet, hair)
 
 
 @dataclass(frozen=True)
@@ -101,38 +139,13 @@ class GenerateSummary:
     images_written: int
     seconds_total: float
     seconds_rendering: float
+    people_path: Path | None = None  # the people file of multi-person datasets
 
     @property
     def frames_per_second(self) -> float:
         """Multi-view frames per second of rendering and writing (with the rays of each camera, which
         are computed the first time the person covers a part of its image; backdrops excluded)."""
         return self.num_frames / self.seconds_rendering if self.seconds_rendering > 0 else float("inf")
-
-
-def visible_views(joints: np.ndarray, cameras, margin_mm: float = _VISIBILITY_MARGIN_MM) -> np.ndarray:
-    """(F, V) bool: every joint of the frame is in front of the camera and inside its image,
-    ``margin_mm`` (projected at the joint's depth) away from the border.
-
-    Args:
-        joints: (F, J, 3) world mm.
-    """
-    f, j, _ = joints.shape
-    out = np.zeros((f, len(cameras)), dtype=bool)
-    pts = joints.reshape(-1, 3)
-    for v, cam in enumerate(cameras):
-        depth = cam.depth(pts)
-        uv = cam.project(pts)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            margin = cam.fx * margin_mm / depth
-        inside = (
-            (depth > margin_mm)
-            & (uv[:, 0] >= margin)
-            & (uv[:, 0] <= cam.width - 1 - margin)
-            & (uv[:, 1] >= margin)
-            & (uv[:, 1] <= cam.height - 1 - margin)
-        )
-        out[:, v] = inside.reshape(f, j).all(axis=1)
-    return out
 
 
 def place_in_rig(
@@ -194,6 +207,7 @@ def _prepare_out_dir(out: Path, overwrite: bool) -> None:
                 if target.is_dir() and target.parent == out:
                     shutil.rmtree(target)
             (out / fmt.LABELS_FILENAME).unlink(missing_ok=True)
+            (out / PEOPLE_FILENAME).unlink(missing_ok=True)
             manifest.unlink()
     out.mkdir(parents=True, exist_ok=True)
 
@@ -217,6 +231,13 @@ def _stride_frames(clip, config: SynthConfig) -> tuple[list[int], int]:
         raise ValueError(
             f"frames={frames} with every_nth={every_nth} needs {(frames - 1) * every_nth + 1} frames; "
             f"motion {name!r} has {clip.num_frames} at {config.rate_hz} Hz"
+        )
+    _, most_people = config.people_range
+    if most_people * count > len(stride_frames):
+        raise ValueError(
+            f"num_people={config.num_people!r}: {most_people} people need {most_people} windows of "
+            f"{count} frames (frames={frames}) that do not overlap; motion {name!r} has "
+            f"{len(stride_frames)} at {config.rate_hz} Hz with every_nth={every_nth}: give fewer frames"
         )
     if clip.num_frames > np.iinfo(np.int16).max:
         raise ValueError(
@@ -254,6 +275,11 @@ def _sequence_rig(config: SynthConfig, k: int, subject: str, rng, image_size, le
 def _motion_window(clip, stride_frames: list[int], count: int, every_nth: int, rng):
     """A random window of ``count`` strided frames: (their motion frame indices, the clip of them)."""
     start = int(rng.integers(0, len(stride_frames) - count + 1))
+    return _window_at(clip, stride_frames, start, count, every_nth)
+
+
+def _window_at(clip, stride_frames: list[int], start: int, count: int, every_nth: int):
+    """The window of ``count`` strided frames from ``start``: (motion frame indices, the clip of them)."""
     frame_ids = np.array(stride_frames[start : start + count])
     window = dataclasses.replace(
         clip,
@@ -276,6 +302,109 @@ def _view_renderers(rig: Rig, active, rng, floor_prob: float) -> tuple[dict, dic
             renderers[cam.name] = ViewRenderer(cam, background=backdrop, floor=floor, light=light)
             noises[cam.name] = NoiseField(cam.height, cam.width, rng)
     return renderers, noises
+
+
+@dataclass(frozen=True)
+class _Person:
+    """One person of a sequence: motion frames (F,), placement, proportions and clothing."""
+
+    frame_ids: np.ndarray
+    placement: Placement
+    shape: BodyShape
+    look: Appearance
+
+
+def _people_count(config: SynthConfig, k: int) -> int:
+    """People in sequence ``k``: drawn from their own stream, so one person draws nothing."""
+    lo, hi = config.people_range
+    if lo == hi:
+        return lo
+    return int(np.random.default_rng([int(config.seed), 4, k]).integers(lo, hi + 1))
+
+
+def _sequence_people(config: SynthConfig, k: int, clip, stride_frames, count: int, rig, active, rng):
+    """The people of sequence ``k``: windows, placements, then each one's shape and clothing.
+
+    A lone person draws exactly what the single-person writer drew (one window, ``place_in_rig``).
+    """
+    num, every_nth = _people_count(config, k), int(config.every_nth)
+    if num == 1:
+        frame_ids, window = _motion_window(clip, stride_frames, count, every_nth, rng)
+        shift, heading = place_in_rig(window, rig, active, rng)
+        joints = place_motion(window, shift, heading).joints
+        frames, placements = [frame_ids], [Placement(shift, heading, np.zeros(2), 0, joints)]
+    else:
+        starts = disjoint_windows(len(stride_frames), count, num, rng)
+        frames, windows = zip(*(_window_at(clip, stride_frames, int(s), count, every_nth) for s in starts))
+        placements = place_people(windows, rig, active, rng, paths=config.paths)
+    # Each person's shape, then clothing, in person order (one person: the draws it always had).
+    return [
+        _Person(frames[p], placements[p], random_body_shape(rng), random_appearance(rng)) for p in range(num)
+    ]
+
+
+def _pose_rng(seed: int, k: int, p: int, motion_frame: int) -> np.random.Generator:
+    """The stream of a person's pose changes in a frame (person 1's is the single-person one)."""
+    key = [seed, 3, k, int(motion_frame)]
+    return np.random.default_rng(key if p == 0 else key + [p])
+
+
+def _scene_bodies(poses, people) -> tuple[list, list]:
+    """Every person's body items of a frame, and the person index of each item."""
+    items, groups = [], []
+    for p, (pose, person) in enumerate(zip(poses, people)):
+        body = body_items(pose, person.shape, person.look)
+        items += body
+        groups += [p] * len(body)
+    return items, groups
+
+
+def _pixel_people(view, cam, poses: np.ndarray, groups: list) -> np.ndarray:
+    """(P, J) int8: the id (person index + 1) whose body ``view`` shows at the pixel nearest to
+    each joint's projection; ``NOBODY`` for background, floor and objects, ``NOT_SEEN`` outside."""
+    pts = poses.reshape(-1, 3)
+    with np.errstate(invalid="ignore"):
+        uv = np.rint(cam.project(pts))
+    inside = (cam.depth(pts) > 0) & np.isfinite(uv).all(axis=1)
+    inside &= (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+    out = np.full(len(pts), NOT_SEEN, dtype=np.int8)
+    u, v = uv[inside].astype(np.int64).T
+    item = view.item_index[v, u].astype(np.int64)
+    person = np.append(np.asarray(groups, dtype=np.int64), -1)[item]  # item -1: no item
+    out[inside] = np.where(person >= 0, person + 1, NOBODY)
+    return out.reshape(poses.shape[:2])
+
+
+def _empty_people(rows: int, people: int, cameras: int) -> dict:
+    """The people file's per-row arrays (see the module notes), all absent."""
+    j = sk.NUM_JOINTS
+    return {
+        "present": np.zeros((rows, people), dtype=bool),
+        "joints_mm": np.full((rows, people, j, 3), np.nan, dtype=np.float32),
+        "motion_frames": np.full((rows, people), -1, dtype=np.int32),
+        "visible_views": np.zeros((rows, people, cameras), dtype=bool),
+        "boxes_tlbr": np.zeros((rows, people, cameras, 4), dtype=np.int16),
+        "pixel_person": np.full((rows, people, cameras, j), NOT_SEEN, dtype=np.int8),
+    }
+
+
+def _record_people(rows: dict, row: int, people, f: int, poses: np.ndarray, cameras, active) -> None:
+    """Fill row ``row`` of the people arrays (boxes and pixels are filled per view) for frame ``f``."""
+    num = len(people)
+    rows["present"][row, :num] = True
+    rows["joints_mm"][row, :num] = poses.astype(np.float32)
+    rows["motion_frames"][row, :num] = [int(person.frame_ids[f]) for person in people]
+    rows["visible_views"][row, :num] = visible_views(poses, cameras) & np.asarray(active)[None]
+
+
+def _person_json(p: int, person: _Person) -> dict:
+    return {
+        "id": p + 1,
+        "frames": [int(person.frame_ids[0]), int(person.frame_ids[-1])],
+        **person.placement.to_json(),
+        "shape": dataclasses.asdict(person.shape),
+        "look": dataclasses.asdict(person.look),
+    }
 
 
 def _frame_pose(captured: np.ndarray, prng, config: SynthConfig) -> np.ndarray:
@@ -305,6 +434,8 @@ def _manifest(config: SynthConfig, count: int, camera_names: list, subjects: dic
         "floor_prob": config.floor_prob,
         "mirror_prob": config.mirror_prob,
         "pose_jitter_deg": config.pose_jitter_deg,
+        "num_people": list(config.people_range),
+        "paths": config.paths,
         "jpeg_quality": int(config.jpeg_quality),
         "camera_names": camera_names,
         "subjects": subjects,
@@ -337,7 +468,7 @@ def generate_dataset(
     config = dataclasses.replace(config or SynthConfig(), **settings)
     config.validate()
     name, split, seed = config.motion_name, motion_split(config.motion_name), int(config.seed)
-    num_rigs, every_nth = int(config.num_rigs), int(config.every_nth)
+    num_rigs = int(config.num_rigs)
     _, hi_cams = config.camera_range
     clip = _motion(name, float(config.rate_hz))
     stride_frames, count = _stride_frames(clip, config)
@@ -358,39 +489,49 @@ def generate_dataset(
     lenses = None
     if not h36m and config.lens_pool is not None:
         lenses = random_lens_pool(np.random.default_rng([seed, 2]), int(config.lens_pool), rig_image_size)
+    multi = config.multi_person
+    people_rows = None
+    if multi:
+        people_rows = _empty_people(num_rigs * count, config.people_range[1], len(camera_names))
     row = 0
     for k, subject in enumerate(subjects):
         rng = np.random.default_rng([seed, 0, k])
         calibration, rig, active = _sequence_rig(config, k, subject, rng, rig_image_size, lenses)
         cameras_by_subject[subject] = {c.name: c for c in rig.cameras}
         used_cams = [c for c, on in zip(rig.cameras, active) if on]
-        frame_ids, window = _motion_window(clip, stride_frames, count, every_nth, rng)
-        shift, heading = place_in_rig(window, rig, active, rng)
-        joints = place_motion(window, shift, heading).joints
-        shape, look = random_body_shape(rng), random_appearance(rng)
+        people = _sequence_people(config, k, clip, stride_frames, count, rig, active, rng)
+        frame_ids, first = people[0].frame_ids, people[0].placement
         renderers, noises = _view_renderers(rig, active, rng, config.floor_prob)
         manifest_subjects[subject] = {
             "calibration": calibration,
             "frames": [int(frame_ids[0]), int(frame_ids[-1])],
-            "translation_xy_mm": [float(v) for v in shift],
-            "heading_rad": float(heading),
+            "translation_xy_mm": [float(v) for v in first.translation_xy],
+            "heading_rad": float(first.heading_rad),
             "used_cameras": [c.name for c in used_cams],
         }
+        if multi:
+            manifest_subjects[subject]["people"] = [_person_json(p, one) for p, one in enumerate(people)]
 
         for f, frame_idx in enumerate(frame_ids):
             t0 = time.perf_counter()
             frng = np.random.default_rng([seed, 1, k, int(frame_idx)])
             # Pose changes draw from their own stream: the same seed renders the same scenes
             # (placement, clothes, occluders, noise) with or without them.
-            pose = _frame_pose(joints[f], np.random.default_rng([seed, 3, k, int(frame_idx)]), config)
-            items = body_items(pose, shape, look)
+            poses = np.stack(
+                [
+                    _frame_pose(one.placement.joints[f], _pose_rng(seed, k, p, one.frame_ids[f]), config)
+                    for p, one in enumerate(people)
+                ]
+            )
+            items, groups = _scene_bodies(poses, people)
             if frng.random() < config.occluder_prob:
-                items += random_occluders(frng, pose, used_cams, count=random_occluder_count(frng))
+                items += random_occluders(frng, poses, used_cams, count=random_occluder_count(frng))
+            groups += [-1] * (len(items) - len(groups))
             boxes = np.zeros((len(camera_names), 4), dtype=np.int16)
             for v, cam in enumerate(rig.cameras):
                 if not active[v]:
                     continue
-                view = renderers[cam.name].render(items, maps=False)
+                view = renderers[cam.name].render(items, maps=multi, groups=groups if multi else None)
                 fx = random_camera_effects(frng)
                 rgb = finish_image(
                     view.rgb,
@@ -400,7 +541,11 @@ def generate_dataset(
                     gain=fx.gain,
                     noise=noises[cam.name],
                 )
-                boxes[v] = view.box
+                boxes[v] = view.group_boxes[0] if multi else view.box
+                if multi:
+                    seen = people_rows["pixel_person"]
+                    people_rows["boxes_tlbr"][row, : len(people), v] = view.group_boxes
+                    seen[row, : len(people), v] = _pixel_people(view, cam, poses, groups)
                 path = fmt.image_path(out, subject, name, cam.name, int(frame_idx))
                 _write_jpeg(path, rgb, config.jpeg_quality)
                 if config.undistorted_copies:
@@ -410,7 +555,9 @@ def generate_dataset(
                         config.jpeg_quality,
                     )
                 images += 1
-            table[row] = (k, 0, int(frame_idx), pose.astype(np.float32), boxes)
+            if multi:
+                _record_people(people_rows, row, people, f, poses, rig.cameras, active)
+            table[row] = (k, 0, int(frame_idx), poses[0].astype(np.float32), boxes)
             row += 1
             render_seconds += time.perf_counter() - t0
             bar.update(1)
@@ -418,6 +565,17 @@ def generate_dataset(
 
     labels = fmt.build_labels(subjects, camera_names, [name], cameras_by_subject, table)
     labels_path = fmt.save_labels(labels, out / fmt.LABELS_FILENAME, overwrite=True)
+    people_path = None
+    if multi:
+        people_labels = PeopleLabels(
+            subject_names=tuple(subjects),
+            camera_names=tuple(camera_names),
+            subject_idx=table["subject_idx"].astype(np.int32),
+            frame_idx=table["frame_idx"].astype(np.int32),
+            person_ids=np.arange(1, config.people_range[1] + 1, dtype=np.int32),
+            **people_rows,
+        )
+        people_path = save_people(out / PEOPLE_FILENAME, people_labels)
     manifest = _manifest(config, count, camera_names, manifest_subjects)
     (out / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     return GenerateSummary(
@@ -431,4 +589,5 @@ def generate_dataset(
         images_written=images,
         seconds_total=time.perf_counter() - t_start,
         seconds_rendering=render_seconds,
+        people_path=people_path,
     )

@@ -76,12 +76,15 @@ class ViewRender:
             a mask-based box would be), grown by one pixel per side so it holds the silhouette
             between the pixel samples too; clipped to the image. All zeros when no body pixel is
             in the image.
+        group_boxes: (G, 4) int64, the ``box`` of each group's body items alone (other groups
+            ignored too: the whole extent of each person), when rendered with ``groups``; else None.
     """
 
     rgb: np.ndarray
     item_index: np.ndarray
     body_mask: np.ndarray
     box: tuple
+    group_boxes: np.ndarray | None = None
 
 
 class ViewRenderer:
@@ -198,17 +201,21 @@ class ViewRenderer:
         out[drawn] = rect
         return out
 
-    def render(self, items, *, maps: bool = True) -> ViewRender:
+    def render(self, items, *, maps: bool = True, groups=None) -> ViewRender:
         """Render ``items`` (a sequence of ``Item``) over the backdrop and floor.
 
         ``maps=False`` skips the full-size ``item_index`` and ``body_mask`` (None then), which
         a dataset writer does not need. Primitives that come within 50 mm of the camera plane
         are not drawn in this view (a generator keeps objects away from the cameras; the person
         never comes that close).
+
+        ``groups``: (N,) ints, the person (0..G-1) each item belongs to, -1 for none; the view's
+        ``group_boxes`` then hold each person's own box. The image does not depend on it.
         """
         cam = self.camera
         h, w = cam.height, cam.width
         items = list(items)
+        group_of, extents = _group_extents(groups, len(items))
         prims = [it.primitive.in_camera(cam.R, cam.t) for it in items]
         rects = self._rects(prims)
         rgb = self.background.copy()
@@ -216,7 +223,7 @@ class ViewRenderer:
         body_mask = np.zeros((h, w), dtype=bool) if maps else None
         valid = (rects[:, 2] > rects[:, 0]) & (rects[:, 3] > rects[:, 1])
         if not valid.any():
-            return ViewRender(rgb, index, body_mask, (0, 0, 0, 0))
+            return ViewRender(rgb, index, body_mask, (0, 0, 0, 0), _group_boxes(extents, h, w))
         # Buffers over the union of the rectangles; rays and floor depth per rectangle, so the
         # rays of the empty space between a person and a distant object are never computed.
         top, left = rects[valid, 0].min(), rects[valid, 1].min()
@@ -234,6 +241,9 @@ class ViewRenderer:
             t = prims[i].hit(x, y)
             floor_t = self._floor_hit(x, y)
             front = t < floor_t
+            if items[i].is_body and group_of is not None and group_of[i] >= 0 and front.any():
+                fy, fx = y[front], x[front]
+                _extend(extents[group_of[i]], K[0, 0] * fx + K[0, 1] * fy + K[0, 2], K[1, 1] * fy + K[1, 2])
             if items[i].is_body:
                 cover = front & ~body_cover[r0:r1, c0:c1]
                 if cover.any():
@@ -260,11 +270,50 @@ class ViewRenderer:
         box = (0, 0, 0, 0)
         if body_u:
             u, v = np.concatenate(body_u), np.concatenate(body_v)
-            # The silhouette reaches up to a pixel spacing past the outermost body pixel centres
-            # (the next centre is not on the body): the box keeps that pixel, so it contains the
-            # body itself and not only its samples. Pixel i covers [i - 0.5, i + 0.5].
-            b_top, b_left = max(int(np.floor(v.min() - 0.5)), 0), max(int(np.floor(u.min() - 0.5)), 0)
-            b_bottom, b_right = min(int(np.ceil(v.max() + 1.5)), h), min(int(np.ceil(u.max() + 1.5)), w)
-            if b_bottom > b_top and b_right > b_left:
-                box = (b_top, b_left, b_bottom, b_right)
-        return ViewRender(rgb, index, body_mask, box)
+            box = _pixel_box(u.min(), u.max(), v.min(), v.max(), h, w)
+        return ViewRender(rgb, index, body_mask, box, _group_boxes(extents, h, w))
+
+
+def _pixel_box(u_min, u_max, v_min, v_max, h: int, w: int) -> tuple:
+    """(top, left, bottom, right) whole-pixel box of body pixel centres spanning these extremes.
+
+    The silhouette reaches up to a pixel spacing past the outermost body pixel centres (the next
+    centre is not on the body): the box keeps that pixel, so it contains the body itself and not
+    only its samples. Pixel i covers [i - 0.5, i + 0.5]. All zeros when nothing is in the image.
+    """
+    b_top, b_left = max(int(np.floor(v_min - 0.5)), 0), max(int(np.floor(u_min - 0.5)), 0)
+    b_bottom, b_right = min(int(np.ceil(v_max + 1.5)), h), min(int(np.ceil(u_max + 1.5)), w)
+    if b_bottom > b_top and b_right > b_left:
+        return (b_top, b_left, b_bottom, b_right)
+    return (0, 0, 0, 0)
+
+
+def _group_extents(groups, count: int):
+    """(per-item group array, per-group [u_min, u_max, v_min, v_max]) of a ``groups`` argument,
+    or (None, None) without one."""
+    if groups is None:
+        return None, None
+    group_of = np.asarray(groups, dtype=np.int64).reshape(-1)
+    if len(group_of) != count:
+        raise ValueError(f"groups must give one group per item ({count}), got {len(group_of)}")
+    if (group_of < -1).any():
+        raise ValueError("groups must be person indices >= 0, or -1 for items of no person")
+    size = int(group_of.max()) + 1 if count else 0
+    return group_of, [[np.inf, -np.inf, np.inf, -np.inf] for _ in range(size)]
+
+
+def _extend(extent: list, u: np.ndarray, v: np.ndarray) -> None:
+    """Grow a group's [u_min, u_max, v_min, v_max] by body pixel centres (u, v)."""
+    extent[0], extent[1] = min(extent[0], float(u.min())), max(extent[1], float(u.max()))
+    extent[2], extent[3] = min(extent[2], float(v.min())), max(extent[3], float(v.max()))
+
+
+def _group_boxes(extents, h: int, w: int) -> np.ndarray | None:
+    """(G, 4) int64 boxes of the groups' extents (zeros for a group with no body pixel)."""
+    if extents is None:
+        return None
+    out = np.zeros((len(extents), 4), dtype=np.int64)
+    for g, (u_min, u_max, v_min, v_max) in enumerate(extents):
+        if u_min <= u_max:
+            out[g] = _pixel_box(u_min, u_max, v_min, v_max, h, w)
+    return out

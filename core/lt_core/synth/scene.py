@@ -124,16 +124,21 @@ def random_occluders(rng: np.random.Generator, joints: np.ndarray, cameras, *, c
 
     Each object is put on the line from a camera to the pelvis, at least 0.9 m from the person
     and 1.2 m from the camera (horizontally), and kept away from every camera of the rig so that
-    all views see it from the outside; draws that fit nowhere are skipped.
+    all views see it from the outside; draws that fit nowhere are skipped. With several people
+    each draw picks the person at random, and the object keeps clear of everyone's joints.
 
     Args:
-        joints: (17, 3) world mm of the frame.
+        joints: (17, 3) world mm of the frame's person, or (P, 17, 3) of its people.
     """
     items = []
-    pelvis = joints[sk.PELVIS]
+    people = np.asarray(joints).reshape(-1, sk.NUM_JOINTS, 3)
+    everyone = people.reshape(-1, 3)
+    pelvis = people[0, sk.PELVIS]
     centres = np.array([c.center for c in cameras])
     for _ in range(count):
         for _attempt in range(OCCLUDER_TRIES):
+            if len(people) > 1:  # one person draws nothing here: its datasets stay as they were
+                pelvis = people[int(rng.integers(len(people))), sk.PELVIS]
             cam = cameras[int(rng.integers(len(cameras)))]
             to_cam = cam.center[:2] - pelvis[:2]
             dist = np.linalg.norm(to_cam)
@@ -144,7 +149,7 @@ def random_occluders(rng: np.random.Generator, joints: np.ndarray, cameras, *, c
             offset = rng.uniform(-OCCLUDER_SIDE_OFFSET_MM, OCCLUDER_SIDE_OFFSET_MM)
             xy = pelvis[:2] + to_cam / dist * along + side * offset
             prim, reach = _random_occluder_shape(rng, xy)
-            body_gap = np.linalg.norm(joints[:, :2] - xy, axis=1).min() - reach
+            body_gap = np.linalg.norm(everyone[:, :2] - xy, axis=1).min() - reach
             cam_gap = np.linalg.norm(centres[:, :2] - xy, axis=1).min() - reach
             if body_gap < OCCLUDER_BODY_GAP_MM or cam_gap < OCCLUDER_CAMERA_GAP_MM:
                 continue

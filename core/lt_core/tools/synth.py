@@ -4,6 +4,7 @@ Example::
 
     lt-synth --out data/synth-train --motion 01_01 --frames 200 --num-rigs 4
     lt-synth --out data/synth-test --motion 01_03 --frames 200 --seed 1
+    lt-synth --out data/synth-people --motion 01_03 --frames 100 --num-people 2 4 --paths crossing
 
 The training capture (01_01) and the held-out test capture (01_03) go to separate folders; see
 ``lt_core.synth.generate`` for the layout and the decisions.
@@ -15,7 +16,7 @@ import argparse
 import sys
 
 from ..datasets.mocap import MOTIONS
-from ..synth.config import RIGS, SynthConfig
+from ..synth.config import MAX_PEOPLE, PATHS, RIGS, SynthConfig
 from ..synth.generate import generate_dataset
 
 _DEFAULTS = SynthConfig()
@@ -100,6 +101,22 @@ def _parser() -> argparse.ArgumentParser:
         help="std. dev. of random limb rotations per frame, degrees (training sets; default 0)",
     )
     p.add_argument(
+        "--num-people",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="N",
+        help=f"people per scene (1..{MAX_PEOPLE}), or LO HI for a random count per sequence; more than "
+        f"one person (or a range) adds the per-person ground truth people.npz (default 1)",
+    )
+    p.add_argument(
+        "--paths",
+        choices=PATHS,
+        default=_DEFAULTS.paths,
+        help="static: people move as captured; crossing: each also walks a straight line and the paths "
+        "of persons 1 and 2 (3 and 4) cross (needs 2 or more people; default %(default)s)",
+    )
+    p.add_argument(
         "--jpeg-quality", type=int, default=_DEFAULTS.jpeg_quality, help="1..100 (default %(default)s)"
     )
     p.add_argument("--undistorted-copies", action="store_true", help="also write imageSequence-undistorted")
@@ -109,12 +126,18 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace) -> SynthConfig:
-    """The ``SynthConfig`` of parsed ``lt-synth`` flags (``ValueError`` for a malformed --num-cameras)."""
+    """The ``SynthConfig`` of parsed ``lt-synth`` flags (``ValueError`` for a malformed --num-cameras
+    or --num-people)."""
     num_cameras = None
     if args.num_cameras is not None:
         if len(args.num_cameras) > 2:
             raise ValueError("--num-cameras takes N or LO HI")
         num_cameras = args.num_cameras[0] if len(args.num_cameras) == 1 else tuple(args.num_cameras)
+    num_people = _DEFAULTS.num_people
+    if args.num_people is not None:
+        if len(args.num_people) > 2:
+            raise ValueError("--num-people takes N or LO HI")
+        num_people = args.num_people[0] if len(args.num_people) == 1 else tuple(args.num_people)
     return SynthConfig(
         motion=args.motion,
         frames=args.frames,
@@ -132,6 +155,8 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
         undistorted_copies=args.undistorted_copies,
         mirror_prob=args.mirror_prob,
         pose_jitter_deg=args.pose_jitter_deg,
+        num_people=num_people,
+        paths=args.paths,
     )
 
 
@@ -151,6 +176,8 @@ def main(argv=None) -> int:
         f"motion {s.motion} ({s.split} split), {len(s.camera_names)} cameras, {s.images_written} images"
     )
     print(f"  labels: {s.labels_path}")
+    if s.people_path is not None:
+        print(f"  people: {s.people_path} (lt_core.synth.load_people)")
     print(f"  images: {s.out_dir}/<subject>/{s.motion}/imageSequence/<camera>/img_%06d.jpg")
     print(
         f"  speed: {s.frames_per_second:.2f} multi-view frames/s rendering + writing "
