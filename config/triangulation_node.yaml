@@ -31,6 +31,10 @@
     model_process: true           # the model in a child process (its own GIL); false = threads of the node
     method: ""                    # '' = the preset's; ransac | algebraic | volumetric
     min_views: 2
+    # Several people: at most max_people per set, each with a track id on ~/people; a new person
+    # is published once seen in track_birth_frames consecutive sets. Both fixed at start.
+    max_people: 8
+    track_birth_frames: 3
     # Synchronisation: a set's stamp spread is strictly below sync_slop (> 0, as message_filters;
     # keep it below half the frame period).
     sync_slop: 0.02
@@ -40,7 +44,7 @@
     # A camera silent this long is missing; one whose stamps fit no set for this long is stale
     # (left out until they fit again); the others carry on.
     camera_timeout: 1.0
-    # One-Euro smoothing of the joints (restarts when tracking is lost).
+    # One-Euro smoothing of the joints, per person track (a new track starts afresh).
     temporal_filter: false
     filter_min_cutoff: 1.0        # Hz
     filter_beta: 0.0              # 1/m

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import struct
@@ -20,8 +21,10 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker
 
 from learnable_triangulation.conversions import (
+    LABEL_ABOVE_M,
     MAX_IMAGE_PIXELS,
     SUPPORTED_ENCODINGS,
+    TRACK_PALETTE,
     ImageConversionError,
     camera_from_camera_info,
     camera_info_to_dict,
@@ -38,17 +41,19 @@ from learnable_triangulation.conversions import (
     numpy_to_compressed,
     numpy_to_image,
     pose_result_to_markers,
+    pose_result_to_people,
     pose_result_to_pose_array,
     pose_result_to_skeleton,
     quaternion_to_rotation,
     rig_to_cameras,
     rotation_to_quaternion,
     stamp_to_ns,
+    track_color,
 )
 from lt_core.camera.model import FOCAL_RANGE_PER_SIDE, Camera, CameraError
-from lt_core.pipeline import PoseResult, ViewStatus
+from lt_core.pipeline import PersonPose, PoseResult, ViewStatus
 from lt_core.skeleton import BONES, JOINT_NAMES
-from lt_msgs.msg import CameraContribution, CameraRig, Skeleton3D
+from lt_msgs.msg import CameraContribution, CameraRig, People, Skeleton3D
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -1022,38 +1027,54 @@ def test_stamp_errors_and_durations():
 # --- pose outputs -----------------------------------------------------------------------------
 
 
-def make_result(unit="mm", n_views=4):
+def make_person(
+    track_id=1, confirmed=True, offset_mm=0.0, n_views=4, invalid=(3, 9), view_used=(True, False, True, False)
+):
+    """One PersonPose in millimetres: joint j at 1000 + 10 (3 j + axis) mm (+ ``offset_mm`` on x),
+    joints ``invalid`` invalid, confidences 0..1 over the joints."""
     j = len(JOINT_NAMES)
     kp = np.arange(j * 3, dtype=np.float64).reshape(j, 3) * 10.0 + 1000.0
+    kp[:, 0] += offset_mm
     valid = np.ones(j, dtype=bool)
-    valid[[3, 9]] = False
+    valid[list(invalid)] = False
     kp[~valid] = np.nan
-    conf = np.linspace(0.0, 1.0, j)
-    return PoseResult(
+    return PersonPose(
         keypoints_3d=kp,
-        confidences=conf,
+        confidences=np.linspace(0.0, 1.0, j),
         valid=valid,
         keypoints_2d=np.full((n_views, j, 2), np.nan),
-        view_used=np.array([True, False, True, False])[:n_views],
-        view_status=["ok", "missing", "ok", "no_person"][:n_views],
+        view_used=np.array(view_used)[:n_views],
         reprojection_errors=np.array([1.5, np.nan, 0.25, np.nan])[:n_views],
         boxes=np.full((n_views, 4), np.nan),
         box_source="coarse",
+        track_id=track_id,
+        track_confirmed=confirmed,
+    )
+
+
+def make_result(unit="mm", n_views=4, people=None, **fields):
+    """A PoseResult of ``people`` (default: one confirmed person of track 1, ``make_person``)."""
+    people = (make_person(n_views=n_views),) if people is None else tuple(people)
+    return PoseResult(
+        people=people,
+        view_status=tuple(["ok", "missing", "ok", "no_person"][:n_views]),
         method="algebraic",
         model="h36m_algebraic",
         unit=unit,
+        **fields,
     )
 
 
 def test_pose_array_in_metres_with_nan_for_invalid():
     result = make_result()
+    person = result.people[0]
     header = Header(frame_id="world", stamp=Time(sec=5))
     msg = pose_result_to_pose_array(result, header)
     assert msg.header.frame_id == "world" and len(msg.poses) == len(JOINT_NAMES)
     for j, pose in enumerate(msg.poses):
         xyz = [pose.position.x, pose.position.y, pose.position.z]
-        if result.valid[j]:
-            np.testing.assert_allclose(xyz, result.keypoints_3d[j] / 1000.0)
+        if person.valid[j]:
+            np.testing.assert_allclose(xyz, person.keypoints_3d[j] / 1000.0)
         else:
             assert all(math.isnan(v) for v in xyz)
         assert (pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w) == (
@@ -1068,13 +1089,14 @@ def test_pose_array_in_metres_with_nan_for_invalid():
 
 def test_skeleton_message():
     result = make_result()
+    person = result.people[0]
     header = Header(frame_id="world", stamp=Time(sec=5, nanosec=7))
     msg = pose_result_to_skeleton(result, header, ["c0", "c1", "c2", "c3"], "my_model", latency_ns=42_000_000)
     msg = deserialize_message(serialize_message(msg), Skeleton3D)
     assert list(msg.joint_names) == list(JOINT_NAMES)
     assert msg.positions[0].x == pytest.approx(1.0) and math.isnan(msg.positions[3].x)
-    assert list(msg.valid) == result.valid.tolist()
-    np.testing.assert_allclose(msg.confidences, result.confidences, atol=1e-7)
+    assert list(msg.valid) == person.valid.tolist()
+    np.testing.assert_allclose(msg.confidences, person.confidences, atol=1e-7)
     assert (msg.method, msg.model) == ("algebraic", "my_model")
     assert (msg.latency.sec, msg.latency.nanosec) == (0, 42_000_000)
     states = [(c.name, c.used, c.state) for c in msg.cameras]
@@ -1096,43 +1118,164 @@ def test_skeleton_message():
 
 def test_skeleton_bad_image_and_errors():
     result = make_result()
-    result.view_status[2] = "bad_image"
+    result = dataclasses.replace(result, view_status=("ok", "missing", "bad_image", "no_person"))
     msg = pose_result_to_skeleton(result, Header(), ["a", "b", "c", "d"], "m", 0)
     assert msg.cameras[2].state == CameraContribution.STATE_BAD_IMAGE
     with pytest.raises(ValueError, match="3 camera names for a result with 4 views"):
         pose_result_to_skeleton(result, Header(), ["a", "b", "c"], "m", 0)
-    result.view_status[0] = "exploded"
+    result = dataclasses.replace(result, view_status=("exploded", "missing", "bad_image", "no_person"))
     with pytest.raises(ValueError, match="unknown view status 'exploded'"):
         pose_result_to_skeleton(result, Header(), ["a", "b", "c", "d"], "m", 0)
 
 
+# Two confirmed people (tracks 5 and 2, given out of order), a tentative one (7), one the
+# plausibility rules left without a valid joint (track 0), and track 3 ended at this set.
+def two_people_result(**fields):
+    people = (
+        make_person(track_id=5, offset_mm=2000.0, view_used=(False, False, True, False), invalid=(0,)),
+        make_person(track_id=2),
+        make_person(track_id=7, confirmed=False, offset_mm=-2000.0),
+        make_person(track_id=0, confirmed=False, invalid=range(len(JOINT_NAMES))),
+    )
+    fields.setdefault("tracks_ended", (3,))
+    return make_result(people=people, **fields)
+
+
+def test_people_message_has_the_valid_confirmed_people_by_track_id():
+    result = two_people_result(tracks_born=(5,))
+    by_id = {p.track_id: p for p in result.people}
+    header = Header(frame_id="world", stamp=Time(sec=5, nanosec=7))
+    names = ["c0", "c1", "c2", "c3"]
+    msg = pose_result_to_people(result, header, names, "my_model", latency_ns=42_000_000)
+    msg = deserialize_message(serialize_message(msg), People)
+    assert msg.header == header
+    assert [p.track_id for p in msg.people] == [2, 5]  # tentative 7 not born yet, 0 not valid
+    assert [p.body_id for p in msg.people] == ["b2", "b5"]
+    assert list(msg.ended_track_ids) == [3]
+    for entry in msg.people:
+        person, skeleton = by_id[entry.track_id], entry.skeleton
+        assert skeleton.header == header and skeleton.model == "my_model"
+        assert list(skeleton.joint_names) == list(JOINT_NAMES)
+        assert list(skeleton.valid) == person.valid.tolist()
+        for p, xyz, ok in zip(skeleton.positions, person.keypoints_3d, person.valid):
+            if ok:
+                np.testing.assert_allclose([p.x, p.y, p.z], xyz / 1000.0)  # metres
+            else:
+                assert math.isnan(p.x)
+        # Each person's own views and reprojection errors; the states are the set's.
+        assert [c.used for c in skeleton.cameras] == person.view_used.tolist()
+        assert [c.state for c in skeleton.cameras] == [
+            CameraContribution.STATE_OK,
+            CameraContribution.STATE_MISSING,
+            CameraContribution.STATE_OK,
+            CameraContribution.STATE_NO_PERSON,
+        ]
+        assert (skeleton.latency.sec, skeleton.latency.nanosec) == (0, 42_000_000)
+    # ... and each Skeleton3D is the one pose_result_to_skeleton builds for that person.
+    primary = pose_result_to_skeleton(result, header, names, "my_model", latency_ns=42_000_000)
+    np.testing.assert_equal(
+        [[p.x, p.y, p.z] for p in primary.positions],
+        [[p.x, p.y, p.z] for p in msg.people[0].skeleton.positions],
+    )
+    assert [c.used for c in primary.cameras] == [c.used for c in msg.people[0].skeleton.cameras]
+    # Nobody: an empty list, the ended tracks still said.
+    empty = pose_result_to_people(make_result(people=(), tracks_ended=(2, 5)), header, names)
+    assert list(empty.people) == [] and list(empty.ended_track_ids) == [2, 5]
+
+
+def test_single_skeleton_outputs_carry_the_primary_person():
+    header = Header(frame_id="world")
+    names = ["c0", "c1", "c2", "c3"]
+    # The lowest confirmed track (2), not the first listed (5) nor the tentative one.
+    msg = pose_result_to_skeleton(two_people_result(), header, names)
+    assert msg.positions[0].x == pytest.approx(1.0)
+    poses = pose_result_to_pose_array(two_people_result(), header)
+    assert poses.poses[0].position.x == pytest.approx(1.0)
+    # Nobody confirmed: the tentative person (the pipeline's PoseResult.primary).
+    tentative = make_result(people=(make_person(track_id=7, confirmed=False, offset_mm=-2000.0),))
+    assert pose_result_to_skeleton(tentative, header, names).positions[0].x == pytest.approx(-1.0)
+    # Nobody valid: every joint invalid with NaN positions; the views read count as used.
+    for result in (
+        make_result(people=(), reason="no person found in at least two views"),
+        make_result(people=(make_person(track_id=0, confirmed=False, invalid=range(len(JOINT_NAMES))),)),
+    ):
+        msg = pose_result_to_skeleton(result, header, names)
+        assert not any(msg.valid) and len(msg.positions) == len(JOINT_NAMES)
+        assert all(math.isnan(v) for p in msg.positions for v in (p.x, p.y, p.z))
+        assert list(msg.confidences) == [0.0] * len(JOINT_NAMES)
+        assert [c.used for c in msg.cameras] == [True, False, True, False]  # result.view_used
+        assert all(math.isnan(c.mean_reprojection_error) for c in msg.cameras)
+        assert all(math.isnan(p.position.x) for p in pose_result_to_pose_array(result, header).poses)
+
+
 def test_markers():
     result = make_result()
+    person = result.people[0]
     header = Header(frame_id="world", stamp=Time(sec=5))
     arr = pose_result_to_markers(result, header, lifetime_s=0.25, namespace="person")
-    lines, spheres = arr.markers
-    assert (lines.type, spheres.type) == (Marker.LINE_LIST, Marker.SPHERE_LIST)
-    assert lines.id != spheres.id and lines.ns == spheres.ns == "person"
+    lines, spheres, label = arr.markers
+    assert (lines.type, spheres.type, label.type) == (
+        Marker.LINE_LIST,
+        Marker.SPHERE_LIST,
+        Marker.TEXT_VIEW_FACING,
+    )
+    assert len({lines.id, spheres.id, label.id}) == 3 and lines.ns == spheres.ns == label.ns == "person_1"
     for m in arr.markers:
         assert m.action == Marker.ADD and not m.frame_locked and m.header.frame_id == "world"
         assert (m.lifetime.sec, m.lifetime.nanosec) == (0, 250_000_000)
-        assert len(m.colors) == len(m.points)
-    good_bones = [(a, b) for a, b in BONES if result.valid[a] and result.valid[b]]
+    good_bones = [(a, b) for a, b in BONES if person.valid[a] and person.valid[b]]
     assert len(lines.points) == 2 * len(good_bones) and len(good_bones) < len(BONES)
-    assert len(spheres.points) == int(result.valid.sum())
+    assert len(spheres.points) == len(spheres.colors) == int(person.valid.sum())
     first = spheres.points[0]
-    assert (first.x, first.y, first.z) == pytest.approx(tuple(result.keypoints_3d[0] / 1000.0))
-    # Joint 0 has confidence 0 (red), the last joint 1 (green).
+    assert (first.x, first.y, first.z) == pytest.approx(tuple(person.keypoints_3d[0] / 1000.0))
+    # Joint 0 has confidence 0 (red), the last joint 1 (green); the bones take the track's colour.
     assert (spheres.colors[0].r, spheres.colors[0].g) == (1.0, 0.0)
     assert (spheres.colors[-1].r, spheres.colors[-1].g) == (0.0, 1.0)
+    assert lines.color == track_color(1) and not lines.colors
     assert all(math.isfinite(v) for p in lines.points + spheres.points for v in (p.x, p.y, p.z))
+    # The id, above the highest valid joint.
+    top = np.nanmax(person.keypoints_3d[:, 2]) / 1000.0
+    assert label.text == "1" and label.color == track_color(1)
+    assert label.pose.position.z == pytest.approx(top + LABEL_ABOVE_M) and label.scale.z > 0.0
 
 
-def test_markers_with_nothing_valid_delete_their_ids():
-    result = make_result()
-    result.valid[:] = False
-    arr = pose_result_to_markers(result, Header())
-    assert [m.action for m in arr.markers] == [Marker.DELETE, Marker.DELETE]
-    assert all(not m.points for m in arr.markers)
+def test_markers_per_track_and_deletes_for_ended_tracks():
+    result = two_people_result()
+    arr = pose_result_to_markers(result, Header(frame_id="world"))
+    adds = [m for m in arr.markers if m.action == Marker.ADD]
+    deletes = [m for m in arr.markers if m.action == Marker.DELETE]
+    # One namespace per published track (confirmed, valid), three markers each.
+    assert sorted({m.ns for m in adds}) == ["body_2", "body_5"]
+    for ns in ("body_2", "body_5"):
+        assert sorted((m.id, m.type) for m in adds if m.ns == ns) == [
+            (0, Marker.LINE_LIST),
+            (1, Marker.SPHERE_LIST),
+            (2, Marker.TEXT_VIEW_FACING),
+        ]
+    colours = {m.ns: m.color for m in adds if m.type == Marker.LINE_LIST}
+    assert colours["body_2"] == track_color(2) and colours["body_5"] == track_color(5)
+    assert colours["body_2"] != colours["body_5"]
+    assert {m.ns: m.text for m in adds if m.type == Marker.TEXT_VIEW_FACING} == {"body_2": "2", "body_5": "5"}
+    spheres = {m.ns: m for m in adds if m.type == Marker.SPHERE_LIST}
+    assert spheres["body_5"].points[0].x == pytest.approx(result.people[0].keypoints_3d[1, 0] / 1000.0)
+    # The ended track 3: its three markers deleted.
+    assert sorted((m.ns, m.id) for m in deletes) == [("body_3", 0), ("body_3", 1), ("body_3", 2)]
+    # The palette is fixed by id: the same colour for a track in every set.
+    assert track_color(2) == track_color(2 + len(TRACK_PALETTE)) and track_color(1) != track_color(2)
+
+
+def test_markers_with_nobody_to_draw_delete_everything():
+    for result in (
+        make_result(people=(), tracks_ended=(4,)),
+        make_result(people=(make_person(track_id=7, confirmed=False),)),  # tentative: not drawn
+        make_result(people=(make_person(track_id=0, confirmed=False, invalid=range(len(JOINT_NAMES))),)),
+    ):
+        arr = pose_result_to_markers(result, Header())
+        assert [(m.action, m.ns) for m in arr.markers] == [(Marker.DELETEALL, "")]
+    # A person with no bone left to draw: that marker is a DELETE of its id, the others drawn.
+    lonely = make_person(invalid=[j for j in range(len(JOINT_NAMES)) if j != 4])
+    lines, spheres, label = pose_result_to_markers(make_result(people=(lonely,)), Header()).markers
+    assert (lines.action, spheres.action, label.action) == (Marker.DELETE, Marker.ADD, Marker.ADD)
+    assert not lines.points and len(spheres.points) == 1
     with pytest.raises(ValueError, match="bone"):
         pose_result_to_markers(make_result(), Header(), bones=[(0, 17)])

@@ -38,7 +38,7 @@ from learnable_triangulation.conversions import (
 from lt_core.camera import Camera, save_toml_rig
 from lt_core.precision import resolve_precision
 from lt_core.skeleton import BONES, JOINT_NAMES
-from lt_msgs.msg import CameraContribution, Skeleton3D
+from lt_msgs.msg import CameraContribution, People, Skeleton3D
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PKG = REPO_ROOT / "ros2_ws" / "src" / "learnable_triangulation"
@@ -184,6 +184,7 @@ class Harness:
         self.published: list[int] = []  # base stamps (before per-camera offsets) of every tick
         self._lock = threading.Lock()
         self.skeletons: list[Skeleton3D] = []
+        self.people: list[People] = []
         self.poses: list[PoseArray] = []
         self.markers: list[MarkerArray] = []
         self.diagnostics: list[DiagnosticArray] = []
@@ -199,6 +200,7 @@ class Harness:
         }
         out_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(Skeleton3D, f"{NODE}/skeleton", self._keep(self.skeletons), out_qos)
+        node.create_subscription(People, f"{NODE}/people", self._keep(self.people), out_qos)
         node.create_subscription(PoseArray, f"{NODE}/poses", self._keep(self.poses), out_qos)
         node.create_subscription(MarkerArray, f"{NODE}/markers", self._keep(self.markers), out_qos)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._keep(self.diagnostics), out_qos)
@@ -366,18 +368,50 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
         assert len(pa.poses) == 17
         for pose, p in zip(pa.poses, s.positions):
             np.testing.assert_equal([pose.position.x, pose.position.y, pose.position.z], [p.x, p.y, p.z])
+
+    # ~/people: every processed set, the one person of the scene once its track is confirmed
+    # (track_birth_frames sets), with the same joints as ~/skeleton (its primary person).
+    def confirmed_with_skeleton():
+        stamps = {stamp_to_ns(s.header.stamp) for s in h.snapshot(h.skeletons)}
+        return any(m.people and stamp_to_ns(m.header.stamp) in stamps for m in h.snapshot(h.people))
+
+    assert h.wait_for(confirmed_with_skeleton, timeout=STEP_TIMEOUT), f"{h.count(h.people)} People messages"
+    by_stamp = {stamp_to_ns(s.header.stamp): s for s in h.snapshot(h.skeletons)}
+    people = h.snapshot(h.people)
+    assert all(len(m.people) <= 1 and m.header.frame_id == "world" for m in people)
+    confirmed = [m for m in people if m.people and stamp_to_ns(m.header.stamp) in by_stamp]
+    assert confirmed, f"no confirmed person in {len(people)} People messages"
+    for m in confirmed:
+        (person,) = m.people
+        assert person.track_id >= 1 and person.body_id == f"b{person.track_id}"
+        assert person.skeleton.header == m.header and any(person.skeleton.valid)
+        s = by_stamp[stamp_to_ns(m.header.stamp)]
+        assert list(person.skeleton.valid) == list(s.valid)
+        np.testing.assert_equal(
+            [[p.x, p.y, p.z] for p in person.skeleton.positions], [[p.x, p.y, p.z] for p in s.positions]
+        )
+        assert [c.used for c in person.skeleton.cameras] == [c.used for c in s.cameras]
+    people_by_stamp = {stamp_to_ns(m.header.stamp): m for m in people}
     for ma in h.snapshot(h.markers):
-        assert len(ma.markers) == 2
         for m in ma.markers:
             assert m.header.frame_id == "world" and stamp_to_ns(m.header.stamp) in published
-        s = by_stamp.get(stamp_to_ns(ma.markers[0].header.stamp))
-        if s is not None and any(s.valid):
-            spheres = next(m for m in ma.markers if m.type == Marker.SPHERE_LIST)
-            expected = [[p.x, p.y, p.z] for p, ok in zip(s.positions, s.valid) if ok]
-            got = [[p.x, p.y, p.z] for p in spheres.points]
-            np.testing.assert_allclose(got, expected)
-            lines = next(m for m in ma.markers if m.type == Marker.LINE_LIST)
-            assert len(lines.points) == 2 * sum(s.valid[a] and s.valid[b] for a, b in BONES)
+        m = people_by_stamp.get(stamp_to_ns(ma.markers[0].header.stamp))
+        if m is None:
+            continue
+        if not m.people:  # nobody confirmed yet (or nobody seen): everything deleted
+            assert [mk.action for mk in ma.markers] == [Marker.DELETEALL]
+            continue
+        (person,) = m.people
+        s = person.skeleton
+        body = [mk for mk in ma.markers if mk.ns == f"body_{person.track_id}"]
+        spheres = next(mk for mk in body if mk.type == Marker.SPHERE_LIST)
+        assert spheres.action == Marker.ADD and spheres.id == 1
+        expected = [[p.x, p.y, p.z] for p, ok in zip(s.positions, s.valid) if ok]
+        np.testing.assert_allclose([[p.x, p.y, p.z] for p in spheres.points], expected)
+        lines = next(mk for mk in body if mk.type == Marker.LINE_LIST)
+        assert len(lines.points) == 2 * sum(s.valid[a] and s.valid[b] for a, b in BONES)
+        label = next(mk for mk in body if mk.type == Marker.TEXT_VIEW_FACING)
+        assert label.text == str(person.track_id) and label.action == Marker.ADD
 
     # Diagnostics: per camera, pipeline (random weights -> WARN), synchronisation.
     for name in ("cam0", "cam1", "cam2"):
@@ -406,6 +440,10 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
         and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
     )
     assert int(v["sets_dropped"]) >= 0 and int(v["frame_errors"]) == 0
+    # Several people: the one of the scene, its track born, the whole-frame search run.
+    pv = values(h.wait_status("pipeline", lambda st: int(values(st)["tracks_born"]) >= 1))
+    assert int(pv["people"]) <= int(pv["people_max"]) == 1 and int(pv["detector_runs"]) >= 1
+    assert int(pv["id_conflicts"]) >= 0 and int(pv["tracks_ended"]) >= 0
     sync = h.wait_status(
         "synchronization",
         lambda st: st.level == DiagnosticStatus.OK and int(values(st)["sets_received"]) >= 3,
@@ -671,12 +709,20 @@ def test_no_person_gives_invalid_skeleton_and_method_rule(tmp_path, spawn_ros_pr
         assert all(math.isnan(p.x) and math.isnan(p.y) and math.isnan(p.z) for p in s.positions)
         assert all(0.0 <= c <= 1.0 for c in s.confidences)  # agreement is reported, below the threshold
         assert all(c.state == OK for c in s.cameras)
-    # PoseArray: one NaN pose per joint; markers: DELETE (nothing to draw).
+    # PoseArray: one NaN pose per joint; markers: one DELETEALL (nothing to draw); ~/people: an
+    # empty list for every set.
     assert h.wait_for(lambda: h.count(h.poses) >= 1, timeout=STEP_TIMEOUT)
     assert all(math.isnan(p.position.x) for p in h.snapshot(h.poses)[-1].poses)
     assert h.wait_for(
-        lambda: any(all(m.action == Marker.DELETE for m in ma.markers) for ma in h.snapshot(h.markers)),
+        lambda: any([m.action for m in ma.markers] == [Marker.DELETEALL] for ma in h.snapshot(h.markers)),
         timeout=STEP_TIMEOUT,
+    )
+    assert h.wait_for(lambda: h.count(h.people) >= 2, timeout=STEP_TIMEOUT)
+    assert all(list(m.people) == [] and m.header.frame_id == "world" for m in h.snapshot(h.people))
+    # One People message per set published: those of the skeletons above arrive too.
+    wanted = {stamp_to_ns(s.header.stamp) for s in skeletons}
+    assert h.wait_for(
+        lambda: wanted <= {stamp_to_ns(m.header.stamp) for m in h.snapshot(h.people)}, timeout=STEP_TIMEOUT
     )
     pipe = h.wait_status("pipeline", lambda st: int(values(st)["sets_processed"]) >= 2)
     assert "agreement" in values(pipe)["last_invalid_reason"] and int(values(pipe)["valid_outputs"]) == 0

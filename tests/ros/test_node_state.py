@@ -11,9 +11,9 @@ import pytest
 
 from learnable_triangulation import diagnostics as diag
 from learnable_triangulation import node_state as ns
-from learnable_triangulation.one_euro import OneEuroFilter
 from learnable_triangulation.parameters import PARAMETERS
 from learnable_triangulation.set_processor import SetStats
+from lt_core.filters import OneEuroFilter
 from lt_core.models import PRESETS, resolve_preset
 from lt_core.pipeline import ViewStatus
 
@@ -116,12 +116,40 @@ def test_every_problem_is_reported_at_once(tmp_path):
         (dict(image_topic="/{camera}/{stream}"), "only placeholder"),
         (dict(pipeline_config="/nonexistent.yaml"), "pipeline_config"),
         (dict(unknown_thing=1), "unknown setting"),
+        (dict(max_people=0), "max_people must be >= 1 and <= 64"),
+        (dict(max_people=65), "max_people must be >= 1 and <= 64"),
+        (dict(track_birth_frames=0), "track_birth_frames must be >= 1"),
+        (dict(track_birth_frames=1.5), "track_birth_frames must be an integer"),
     ],
 )
 def test_invalid_settings(tmp_path, values, needle):
     with pytest.raises(ns.ConfigError, match=None) as err:
         _settings(tmp_path, **values)
     assert needle in str(err.value)
+
+
+def test_people_parameters_reach_the_pipeline_config_and_override_its_file(tmp_path):
+    settings, preset = _settings(tmp_path, model="tiny_alg", weights="random")
+    assert (settings.max_people, settings.track_birth_frames) == (8, 3)  # the PipelineConfig defaults
+    config = tmp_path / "pipeline.yaml"
+    config.write_text("max_people: 5\ntrack_birth_frames: 2\ndetect_interval: 7\n")
+    settings, preset = _settings(
+        tmp_path,
+        model="tiny_alg",
+        weights="random",
+        pipeline_config=str(config),
+        max_people=2,
+        track_birth_frames=1,
+    )
+    pipeline, overridden = ns.build_pipeline(settings, preset)
+    assert pipeline.config.max_people == 2 and pipeline.config.track_birth_frames == 1
+    assert pipeline.tracker.config.birth_frames == 1
+    assert pipeline.config.detect_interval == 7  # the file's other tracking settings stay
+    assert "max_people: 5 -> 2" in overridden and "track_birth_frames: 2 -> 1" in overridden
+    specs = {p.name: p for p in PARAMETERS}
+    for name, default in (("max_people", 8), ("track_birth_frames", 3)):
+        assert specs[name].default == default and specs[name].read_only  # fixed at start
+        assert specs[name].descriptor().integer_range[0].from_value == 1
 
 
 def test_single_camera_topic_needs_no_placeholder(tmp_path):
@@ -595,6 +623,13 @@ def test_pipeline_and_sync_diagnostics():
     assert (
         values["sets_processed"] == "8" and values["sets_dropped"] == "2" and values["usable_cameras"] == "2"
     )
+    # Several people: the last set's, the most of any, tracks, id conflicts (refused hints), searches.
+    people = _stats(
+        100.0, people=2, people_max=3, tracks_born=4, tracks_ended=1, refused_hints=5, detector_runs=6
+    )
+    values = dict(_diagnostics(stats=people)[0].values)
+    keys = ("people", "people_max", "tracks_born", "tracks_ended", "id_conflicts", "detector_runs")
+    assert [values[k] for k in keys] == ["2", "3", "4", "1", "5", "6"]
     sync_values = dict(sync.values)
     assert sync_values["images_unmatched"] == "2" and sync_values["dropped_too_old"] == "3"
     assert sync_values["sets_received"] == "10" and sync_values["rebuilds"] == "1"

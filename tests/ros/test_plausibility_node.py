@@ -6,8 +6,9 @@ shipped renderer-trained ``live_alg``, two cameras sending an unusable encoding 
 face each other valid, tracking (re)starting from nothing. Without the plausibility rules the core
 triangulates an elbow ~130 m from the rig and calls it valid (checked here first, in this process,
 so the test cannot pass without exercising the case). Through the node that skeleton is rejected
-(counted by reason, warned, not published); once the other cameras are back, skeletons are
-published again. Whatever is published is finite, in range and near the person.
+(counted by reason, warned, not published: the set's ``~/people`` comes without anybody); once the
+other cameras are back, skeletons are published again. Whatever is published is finite, in range
+and near the person.
 
 Timeouts are upper bounds for failure only.
 """
@@ -23,6 +24,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import Image
 
+from learnable_triangulation.conversions import stamp_to_ns
 from lt_core.camera import cameras_from_h36m_labels
 from lt_core.datasets import h36m_format as fmt
 from lt_core.models.weights import DEFAULT_WEIGHTS_DIR
@@ -82,9 +84,10 @@ def test_two_view_far_away_joint_is_never_published_valid(tmp_path, spawn_ros_pr
     unchecked = PosePipeline(
         PipelineConfig(model="live_alg", weights="shipped", precision="fp32", plausibility=False)
     )
-    result = unchecked.process(_two_views(images), cams_mm)
-    distance = np.linalg.norm(result.keypoints_3d, axis=-1)
-    assert np.any(result.valid & (distance > FAR_MM)), np.round(distance[result.valid])
+    person = unchecked.process(_two_views(images), cams_mm).primary
+    assert person is not None
+    distance = np.linalg.norm(person.keypoints_3d, axis=-1)
+    assert np.any(person.valid & (distance > FAR_MM)), np.round(distance[person.valid])
 
     # ROS names (a topic token cannot start with a digit, as the Human3.6M serial numbers do).
     cams = [c.with_unit("m").replace(name=f"cam{i}") for i, c in enumerate(cams_mm)]
@@ -104,7 +107,8 @@ def test_two_view_far_away_joint_is_never_published_valid(tmp_path, spawn_ros_pr
         return lambda st: int(values(st).get("sets_processed", "0")) >= n
 
     # 1. Two views, no tracking yet: the far joint and its company fail the rules; this frame's
-    # skeleton is rejected as a whole (counted, warned, not published) every time.
+    # skeleton is rejected as a whole (counted, warned, not published) every time; ~/people still
+    # goes out for each set, without anybody.
     pipe = h.wait_status("pipeline", processed(6), timeout=START_TIMEOUT)
     v = values(pipe)
     assert sum(int(n) for k, n in v.items() if k.startswith("joints_rejected_")) >= 1, v
@@ -114,6 +118,10 @@ def test_two_view_far_away_joint_is_never_published_valid(tmp_path, spawn_ros_pr
     assert int(v["outputs_published"]) + int(v["skeletons_rejected"]) <= int(v["sets_processed"]), v
     _check_published(h.snapshot(h.skeletons), truth_mm / 1000.0)
     assert "skeleton rejected as implausible" in proc.read_output()
+    assert h.wait_for(lambda: h.count(h.people) >= 1, timeout=START_TIMEOUT)
+    skeleton_stamps = {stamp_to_ns(s.header.stamp) for s in h.snapshot(h.skeletons)}
+    rejected_sets = [m for m in h.snapshot(h.people) if stamp_to_ns(m.header.stamp) not in skeleton_stamps]
+    assert rejected_sets and all(list(m.people) == [] for m in rejected_sets)
 
     # 2. The other two cameras come back: plausible skeletons are published again, near the person.
     for name in names:
@@ -122,6 +130,10 @@ def test_two_view_far_away_joint_is_never_published_valid(tmp_path, spawn_ros_pr
     everyone = {name: OK for name in names}
     h.wait_outputs(3, after=n, pred=lambda s: camera_states(s) == everyone and any(s.valid))
     assert _check_published(h.snapshot(h.skeletons), truth_mm / 1000.0) > 0
+    # ... and, once its track is born, the person on ~/people, as plausible.
+    assert h.wait_for(lambda: any(m.people for m in h.snapshot(h.people)), timeout=START_TIMEOUT)
+    people = [p.skeleton for m in h.snapshot(h.people) for p in m.people]
+    assert _check_published(people, truth_mm / 1000.0) > 0
     assert "Traceback" not in proc.read_output()
     assert_alive(proc)
 

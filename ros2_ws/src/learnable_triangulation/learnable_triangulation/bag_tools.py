@@ -41,6 +41,7 @@ import numpy as np
 
 GT_TOPIC = "/ground_truth/skeleton"
 PRED_TOPIC = "/triangulation_node/skeleton"
+PEOPLE_TOPIC = "/triangulation_node/people"  # lt_msgs/People: every tracked person of a set
 RIG_TOPIC = "/camera_rig"
 WORLD_FRAME = "world"
 NS_PER_S = 1_000_000_000

@@ -24,6 +24,14 @@ Poses
     ``CameraCalibration.pose`` is the pose of the camera's optical frame in the world:
     position = camera centre, orientation = R^T (R = lt_core's world-to-camera rotation).
 
+People
+    A ``PoseResult`` holds every person of a set. ``pose_result_to_people`` gives the
+    ``lt_msgs/People`` of the published ones (``published_people``: valid, of a confirmed track,
+    by track id) and the tracks that ended; ``pose_result_to_skeleton`` and
+    ``pose_result_to_pose_array`` give the primary person (``PoseResult.primary``), or an
+    all-invalid one when nobody valid is seen; ``pose_result_to_markers`` draws the published
+    people, one namespace and colour per track. Every Skeleton3D comes from ``person_to_skeleton``.
+
 Invalid joints
     PoseArray and Skeleton3D keep one entry per joint (the index is the joint), with NaN
     positions for invalid joints. RViz's PoseArray display refuses whole messages that contain
@@ -49,11 +57,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from learnable_triangulation.set_processor import View, size_mismatch
 from lt_core.camera.model import Camera, CameraError
-from lt_core.pipeline import ViewStatus
+from lt_core.pipeline import PersonPose, PoseResult, ViewStatus
 from lt_core.skeleton import BONES
 from lt_core.sync import NS_PER_S, stamp_ns
 from lt_core.units import from_metres, to_metres
-from lt_msgs.msg import CameraCalibration, CameraContribution, CameraRig, Skeleton3D
+from lt_msgs.msg import CameraCalibration, CameraContribution, CameraRig, People, Person, Skeleton3D
 
 __all__ = [
     "ImageConversionError",
@@ -79,9 +87,16 @@ __all__ = [
     "ns_to_stamp",
     "ns_to_duration",
     "keypoints_in_metres",
+    "nobody",
+    "primary_person",
+    "published_people",
+    "body_id",
+    "person_to_skeleton",
     "pose_result_to_pose_array",
     "pose_result_to_skeleton",
+    "pose_result_to_people",
     "pose_result_to_markers",
+    "track_color",
 ]
 
 
@@ -775,26 +790,27 @@ VIEW_STATUS_ROS: dict[ViewStatus, ViewStatusRos] = {
 }
 
 
-def keypoints_in_metres(result) -> tuple[np.ndarray, np.ndarray]:
-    """((J, 3) float64 positions in metres with NaN rows for invalid joints, (J,) bool validity).
+def keypoints_in_metres(person, unit: str) -> tuple[np.ndarray, np.ndarray]:
+    """((J, 3) float64 positions in metres with NaN rows for invalid joints, (J,) bool validity)
+    of a ``PersonPose`` whose positions are in ``unit`` (its ``PoseResult``'s).
 
-    A joint counts as valid only if ``result.valid`` says so and its position is finite.
+    A joint counts as valid only if ``person.valid`` says so and its position is finite.
     """
-    kp = np.asarray(result.keypoints_3d, dtype=np.float64)
+    kp = np.asarray(person.keypoints_3d, dtype=np.float64)
     if kp.ndim != 2 or kp.shape[1] != 3:
-        raise ValueError(f"result.keypoints_3d must have shape (J, 3), got {kp.shape}")
-    valid = np.asarray(result.valid, dtype=bool).reshape(-1)
+        raise ValueError(f"person.keypoints_3d must have shape (J, 3), got {kp.shape}")
+    valid = np.asarray(person.valid, dtype=bool).reshape(-1)
     if valid.shape[0] != kp.shape[0]:
-        raise ValueError(f"result.valid has {valid.shape[0]} entries for {kp.shape[0]} joints")
-    kp = to_metres(kp, result.unit)
+        raise ValueError(f"person.valid has {valid.shape[0]} entries for {kp.shape[0]} joints")
+    kp = to_metres(kp, unit)
     valid = valid & np.isfinite(kp).all(axis=1)
     return np.where(valid[:, None], kp, np.nan), valid
 
 
-def _confidences(result, n: int) -> np.ndarray:
-    c = np.asarray(result.confidences, dtype=np.float64).reshape(-1)
+def _confidences(person, n: int) -> np.ndarray:
+    c = np.asarray(person.confidences, dtype=np.float64).reshape(-1)
     if c.shape[0] != n:
-        raise ValueError(f"result.confidences has {c.shape[0]} entries for {n} joints")
+        raise ValueError(f"person.confidences has {c.shape[0]} entries for {n} joints")
     return np.clip(np.nan_to_num(c, nan=0.0), 0.0, 1.0)
 
 
@@ -802,25 +818,54 @@ def _point(xyz) -> Point:
     return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
 
 
-def pose_result_to_pose_array(result, header: Header) -> PoseArray:
-    """One pose per joint (joint order of ``result.joint_names``), metres, identity orientation;
-    invalid joints keep their slot with NaN position."""
-    kp, _ = keypoints_in_metres(result)
-    msg = PoseArray()
-    msg.header = header
-    msg.poses = [Pose(position=_point(p)) for p in kp]
-    return msg
+def nobody(result: PoseResult) -> PersonPose:
+    """The all-invalid person of a set in which nobody valid is seen (what ``~/skeleton`` and
+    ``~/poses`` carry then): NaN positions, zero confidences; the views that were read
+    (``result.view_used``) count as used, with no reprojection error."""
+    j, n = len(result.joint_names), len(result.view_status)
+    return PersonPose(
+        keypoints_3d=np.full((j, 3), np.nan),
+        confidences=np.zeros(j),
+        valid=np.zeros(j, dtype=bool),
+        keypoints_2d=np.full((n, j, 2), np.nan),
+        view_used=np.asarray(result.view_used, dtype=bool),
+        reprojection_errors=np.full(n, np.nan),
+        boxes=np.full((n, 4), np.nan),
+        box_source="",
+        reason=result.reason,
+    )
 
 
-def pose_result_to_skeleton(
-    result,
+def primary_person(result: PoseResult) -> PersonPose:
+    """The person of the single-skeleton outputs: ``result.primary`` (the valid person tracked
+    longest), or ``nobody(result)`` when nobody valid is seen."""
+    person = result.primary
+    return nobody(result) if person is None else person
+
+
+def published_people(result: PoseResult) -> tuple[PersonPose, ...]:
+    """The people ``~/people`` and the markers carry: valid, of a confirmed track (a tentative one
+    is not born yet: it may be a passing misdetection), ordered by track id."""
+    people = [p for p in result.valid_people if p.track_confirmed and p.track_id > 0]
+    return tuple(sorted(people, key=lambda p: p.track_id))
+
+
+def body_id(track_id: int) -> str:
+    """REP-155's body id of a track: ``b<track_id>``."""
+    return f"b{int(track_id)}"
+
+
+def person_to_skeleton(
+    person: PersonPose,
+    result: PoseResult,
     header: Header,
     camera_names: Sequence[str],
     model_name: str | None = None,
     latency_ns: int = 0,
     states: Mapping[str, int] | None = None,
 ) -> Skeleton3D:
-    """``lt_msgs/Skeleton3D`` of a ``PoseResult``.
+    """``lt_msgs/Skeleton3D`` of one person of ``result`` (the one builder of skeletons: the
+    primary's on ``~/skeleton``, every person's in ``~/people``).
 
     Args:
         camera_names: one name per view of the result, in view order.
@@ -833,21 +878,21 @@ def pose_result_to_skeleton(
     statuses = list(result.view_status)
     if len(names) != len(statuses):
         raise ValueError(f"{len(names)} camera names for a result with {len(statuses)} views")
-    kp, valid = keypoints_in_metres(result)
+    kp, valid = keypoints_in_metres(person, result.unit)
     joint_names = list(result.joint_names)
     if len(joint_names) != kp.shape[0]:
         raise ValueError(f"result has {len(joint_names)} joint names for {kp.shape[0]} joints")
-    used = np.asarray(result.view_used, dtype=bool).reshape(-1)
-    errors = np.asarray(result.reprojection_errors, dtype=np.float64).reshape(-1)
+    used = np.asarray(person.view_used, dtype=bool).reshape(-1)
+    errors = np.asarray(person.reprojection_errors, dtype=np.float64).reshape(-1)
     if used.shape[0] != len(names) or errors.shape[0] != len(names):
         raise ValueError(
-            f"result.view_used / reprojection_errors do not have one entry per view ({len(names)})"
+            f"person.view_used / reprojection_errors do not have one entry per view ({len(names)})"
         )
     msg = Skeleton3D()
     msg.header = header
     msg.joint_names = joint_names
     msg.positions = [_point(p) for p in kp]
-    msg.confidences = [float(c) for c in _confidences(result, kp.shape[0])]
+    msg.confidences = [float(c) for c in _confidences(person, kp.shape[0])]
     msg.valid = [bool(v) for v in valid]
     msg.method = str(result.method)
     msg.model = str(result.model if model_name is None else model_name)
@@ -874,68 +919,185 @@ def pose_result_to_skeleton(
     return msg
 
 
+def pose_result_to_pose_array(result: PoseResult, header: Header) -> PoseArray:
+    """The primary person (``primary_person``): one pose per joint (joint order of
+    ``result.joint_names``), metres, identity orientation; invalid joints keep their slot with
+    NaN position (all of them when nobody valid is seen)."""
+    kp, _ = keypoints_in_metres(primary_person(result), result.unit)
+    msg = PoseArray()
+    msg.header = header
+    msg.poses = [Pose(position=_point(p)) for p in kp]
+    return msg
+
+
+def pose_result_to_skeleton(
+    result: PoseResult,
+    header: Header,
+    camera_names: Sequence[str],
+    model_name: str | None = None,
+    latency_ns: int = 0,
+    states: Mapping[str, int] | None = None,
+) -> Skeleton3D:
+    """``lt_msgs/Skeleton3D`` of a ``PoseResult``'s primary person (``primary_person``: every
+    joint invalid, NaN positions, when nobody valid is seen); arguments as ``person_to_skeleton``."""
+    return person_to_skeleton(
+        primary_person(result), result, header, camera_names, model_name, latency_ns, states
+    )
+
+
+def pose_result_to_people(
+    result: PoseResult,
+    header: Header,
+    camera_names: Sequence[str],
+    model_name: str | None = None,
+    latency_ns: int = 0,
+    states: Mapping[str, int] | None = None,
+) -> People:
+    """``lt_msgs/People`` of a set: every published person (``published_people``: valid,
+    confirmed, by track id) with its track id, REP-155 body id and skeleton (header =
+    ``header``), and the tracks that ended at this set (``result.tracks_ended``). Arguments as
+    ``person_to_skeleton``; an empty list when nobody is seen."""
+    msg = People()
+    msg.header = header
+    msg.people = [
+        Person(
+            track_id=int(p.track_id),
+            body_id=body_id(p.track_id),
+            skeleton=person_to_skeleton(p, result, header, camera_names, model_name, latency_ns, states),
+        )
+        for p in published_people(result)
+    ]
+    msg.ended_track_ids = [int(k) for k in result.tracks_ended]
+    return msg
+
+
 def confidence_color(confidence: float, alpha: float = 1.0) -> ColorRGBA:
     """Red (0) through yellow to green (1)."""
     c = min(max(float(confidence), 0.0), 1.0)
     return ColorRGBA(r=min(1.0, 2.0 * (1.0 - c)), g=min(1.0, 2.0 * c), b=0.0, a=float(alpha))
 
 
+# Track colours by id (bones and label of a body in RViz): Tableau 10 without its red and green,
+# which the joints' confidence colours use.
+TRACK_PALETTE: tuple[tuple[float, float, float], ...] = tuple(
+    (r / 255.0, g / 255.0, b / 255.0)
+    for r, g, b in (
+        (31, 119, 180),  # blue
+        (255, 127, 14),  # orange
+        (148, 103, 189),  # purple
+        (23, 190, 207),  # cyan
+        (227, 119, 194),  # pink
+        (188, 189, 34),  # olive
+        (140, 86, 75),  # brown
+        (127, 127, 127),  # grey
+    )
+)
+# The markers of one body, by id in its namespace.
+MARKER_BONES, MARKER_JOINTS, MARKER_LABEL = 0, 1, 2
+LABEL_ABOVE_M = 0.25  # the id label's height above the body's highest valid joint
+
+
+def track_color(track_id: int, alpha: float = 1.0) -> ColorRGBA:
+    """The fixed colour of a track id (``TRACK_PALETTE``, cycling)."""
+    r, g, b = TRACK_PALETTE[(int(track_id) - 1) % len(TRACK_PALETTE)]
+    return ColorRGBA(r=r, g=g, b=b, a=float(alpha))
+
+
+def body_namespace(track_id: int, prefix: str = "body") -> str:
+    """The marker namespace of a track: ``body_<id>``."""
+    return f"{prefix}_{int(track_id)}"
+
+
 def pose_result_to_markers(
-    result,
+    result: PoseResult,
     header: Header,
     *,
     lifetime_s: float = 0.5,
-    namespace: str = "skeleton",
+    namespace: str = "body",
     bones: Sequence[tuple[int, int]] = BONES,
     line_width: float = 0.02,
     joint_diameter: float = 0.05,
+    text_height: float = 0.15,
 ) -> MarkerArray:
-    """RViz markers of a skeleton, metres: id 0 a LINE_LIST of the bones whose two joints are
-    valid, id 1 a SPHERE_LIST of the valid joints, per-point colours from the joint confidences
-    (a bone's ends take their joints' colours).
+    """RViz markers of every published person (``published_people``), metres, one namespace per
+    track, ``<namespace>_<id>`` (``body_3``): id 0 a LINE_LIST of the bones whose two joints are
+    valid, in the track's colour (``track_color``); id 1 a SPHERE_LIST of the valid joints, coloured
+    by confidence (red 0 to green 1); id 2 a TEXT_VIEW_FACING label with the track id,
+    ``LABEL_ABOVE_M`` above the highest valid joint (the head, world z up as REP-103).
 
-    Stale skeletons disappear by ``lifetime_s`` (no DELETEALL, which would also wipe other
-    publishers' markers in the namespace). A marker with nothing to draw is sent as DELETE of
-    its id, which removes the previous skeleton at once rather than sending an empty list
-    (RViz warns about those).
+    Removal: a track that ended at this set (``result.tracks_ended``) gets a DELETE of its three
+    ids (understood by every viewer, where DELETEALL's per-namespace meaning is rviz2's); when
+    nobody is drawn the array is one DELETEALL, which clears the display of this topic (the
+    node's own ``~/markers``) at once, as a "nobody seen" must. Stale bodies (a track unseen for
+    a moment) disappear by ``lifetime_s``. A marker with nothing to draw is sent as DELETE of its
+    id rather than as an empty list (RViz warns about those).
     """
     if not (isinstance(lifetime_s, numbers.Real) and math.isfinite(lifetime_s) and lifetime_s >= 0):
         raise ValueError(f"lifetime_s must be a finite number >= 0, got {lifetime_s!r}")
-    kp, valid = keypoints_in_metres(result)
-    n = kp.shape[0]
-    conf = _confidences(result, n)
+    n = len(result.joint_names)
     bones = [(int(a), int(b)) for a, b in bones]
     for a, b in bones:
         if not (0 <= a < n and 0 <= b < n):
             raise ValueError(f"bone ({a}, {b}) refers to a joint outside 0..{n - 1}")
-    colors = [confidence_color(c) for c in conf]
-    points = [_point(p) if v else None for p, v in zip(kp, valid)]
     lifetime = ns_to_duration(int(round(lifetime_s * NS_PER_S)))
 
-    def marker(marker_id: int, kind: int, scale: float) -> Marker:
+    def marker(ns: str, marker_id: int, kind: int, action: int = Marker.ADD) -> Marker:
         m = Marker()
         m.header = header
-        m.ns = namespace
+        m.ns = ns
         m.id = marker_id
         m.type = kind
-        m.action = Marker.ADD
+        m.action = action
         m.pose.orientation.w = 1.0
-        m.scale.x = m.scale.y = m.scale.z = float(scale)
         m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)  # per-point colours take precedence
         m.lifetime = lifetime
         m.frame_locked = False
         return m
 
-    lines = marker(0, Marker.LINE_LIST, line_width)
-    for a, b in bones:
-        if valid[a] and valid[b]:
-            lines.points.extend((points[a], points[b]))
-            lines.colors.extend((colors[a], colors[b]))
-    spheres = marker(1, Marker.SPHERE_LIST, joint_diameter)
-    for j in np.flatnonzero(valid):
-        spheres.points.append(points[j])
-        spheres.colors.append(colors[j])
-    for m in (lines, spheres):
-        if not m.points:
-            m.action = Marker.DELETE
-    return MarkerArray(markers=[lines, spheres])
+    people = published_people(result)
+    if not people:
+        return MarkerArray(markers=[marker("", 0, Marker.SPHERE_LIST, Marker.DELETEALL)])
+    markers = []
+    for person in people:
+        ns = body_namespace(person.track_id, namespace)
+        kp, valid = keypoints_in_metres(person, result.unit)
+        if kp.shape[0] != n:
+            raise ValueError(f"result has {n} joint names for {kp.shape[0]} joints")
+        conf = _confidences(person, n)
+        points = [_point(p) if v else None for p, v in zip(kp, valid)]
+        colour = track_color(person.track_id)
+        lines = marker(ns, MARKER_BONES, Marker.LINE_LIST)
+        lines.scale.x = float(line_width)
+        lines.color = colour
+        for a, b in bones:
+            if valid[a] and valid[b]:
+                lines.points.extend((points[a], points[b]))
+        spheres = marker(ns, MARKER_JOINTS, Marker.SPHERE_LIST)
+        spheres.scale.x = spheres.scale.y = spheres.scale.z = float(joint_diameter)
+        for j in np.flatnonzero(valid):
+            spheres.points.append(points[j])
+            spheres.colors.append(confidence_color(conf[j]))
+        label = marker(ns, MARKER_LABEL, Marker.TEXT_VIEW_FACING)
+        label.scale.z = float(text_height)
+        label.color = colour
+        label.text = str(int(person.track_id))
+        top = kp[valid][np.argmax(kp[valid, 2])] if valid.any() else None
+        if top is None:
+            label.action = Marker.DELETE
+        else:
+            label.pose.position = _point(top + np.array([0.0, 0.0, LABEL_ABOVE_M]))
+        for m in (lines, spheres):
+            if not m.points:
+                m.action = Marker.DELETE
+        markers += [lines, spheres, label]
+    for track_id in result.tracks_ended:
+        ns = body_namespace(track_id, namespace)
+        markers += [
+            marker(ns, k, kind, Marker.DELETE)
+            for k, kind in (
+                (MARKER_BONES, Marker.LINE_LIST),
+                (MARKER_JOINTS, Marker.SPHERE_LIST),
+                (MARKER_LABEL, Marker.TEXT_VIEW_FACING),
+            )
+        ]
+    return MarkerArray(markers=markers)

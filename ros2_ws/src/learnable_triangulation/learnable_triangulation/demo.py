@@ -6,7 +6,9 @@
    images, camera_info, the rig on ``/camera_rig`` and the ground truth skeleton.
 2. Starts, as separate processes on a ROS domain of its own (localhost discovery, the project's
    Fast DDS profile): ``triangulation_node`` with the shipped default weights, a recorder of the
-   node's skeletons, the ground truth and ``/diagnostics`` (``lt-bag record``), and the player
+   node's skeletons (``~/skeleton``, the primary person, which the report and pictures use, and
+   ``~/people``, every person with its track id), the ground truth and ``/diagnostics``
+   (``lt-bag record``), and the player
    (``lt-bag play --restamp``: stamps on the live clock, so latency is measured as on a robot).
 3. Stops everything (SIGINT, then SIGTERM / SIGKILL), reads the recorded bag and reports MPJPE
    against the ground truth, output rate, latency (image stamp to published skeleton), sets
@@ -48,6 +50,7 @@ from . import bag_tools
 
 PACKAGE = "learnable_triangulation"
 SKELETON_TOPIC = bag_tools.PRED_TOPIC
+PEOPLE_TOPIC = bag_tools.PEOPLE_TOPIC
 DIAGNOSTICS_TOPIC = "/diagnostics"
 DEFAULT_DOMAIN_ID = 73  # not 0: the demo must not talk to a robot's cameras on the default domain
 DEFAULT_TRANSPORT = (
@@ -485,6 +488,7 @@ def run_session(
                 "120",
                 "--topics",
                 SKELETON_TOPIC,
+                PEOPLE_TOPIC,
                 bag_tools.GT_TOPIC,
                 DIAGNOSTICS_TOPIC,
             ],

@@ -204,7 +204,16 @@ def _pipeline_entry(
         ("last_invalid_reason", stats.last_reason),
         ("usable_cameras", _fmt(usable)),  # neither missing, stale nor badly calibrated
         ("min_views", _fmt(min_views)),
-        ("skeletons_rejected", _fmt(stats.skeletons_rejected)),
+        # Several people (lt_core.pipeline.tracking): valid people of the last set and the most of
+        # any, tracks confirmed and ended, people read through a track's crops but too far from it
+        # (id switches the tracker refused), sets in which the whole-frame search ran.
+        ("people", _fmt(stats.people)),
+        ("people_max", _fmt(stats.people_max)),
+        ("tracks_born", _fmt(stats.tracks_born)),
+        ("tracks_ended", _fmt(stats.tracks_ended)),
+        ("id_conflicts", _fmt(stats.refused_hints)),
+        ("detector_runs", _fmt(stats.detector_runs)),
+        ("skeletons_rejected", _fmt(stats.skeletons_rejected)),  # people with no plausible joint
         *((f"joints_rejected_{reason}", _fmt(n)) for reason, n in stats.joints_rejected.items()),
     )
     rejected_recently = (

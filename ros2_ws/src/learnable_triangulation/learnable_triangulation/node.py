@@ -1,4 +1,4 @@
-"""``triangulation_node``: N synchronised camera streams -> one 3D human skeleton.
+"""``triangulation_node``: N synchronised camera streams -> the 3D skeleton of every person seen.
 
 Subscribes (sensor-data QoS: best effort, keep last 5)
     ``image_topic`` per camera (``sensor_msgs/Image``; with ``image_transport:=compressed``
@@ -7,9 +7,31 @@ Subscribes (sensor-data QoS: best effort, keep last 5)
     transient local: a latched calibration) if set.
 
 Publishes (reliable, keep last 10), stamped with the input stamp, in ``world_frame``, metres
-    ``~/poses`` (geometry_msgs/PoseArray, one pose per joint, NaN for invalid joints),
-    ``~/skeleton`` (lt_msgs/Skeleton3D), ``~/markers`` (visualization_msgs/MarkerArray, if
-    ``publish_markers``), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz).
+    ``~/people`` (lt_msgs/People: every person of the set with its track id, REP-155 body id
+    ``b<id>`` and Skeleton3D, ordered by track id, and the track ids that ended; one message per
+    processed set, an empty list when nobody is seen);
+    ``~/skeleton`` (lt_msgs/Skeleton3D) and ``~/poses`` (geometry_msgs/PoseArray, one pose per
+    joint, NaN for invalid joints): the PRIMARY person only (``PoseResult.primary``: the valid
+    person tracked longest, i.e. of the lowest track id, confirmed tracks first), for consumers
+    of one skeleton;
+    ``~/markers`` (visualization_msgs/MarkerArray, if ``publish_markers``): the people of
+    ``~/people``, namespace ``body_<id>`` and a colour per track, the id above the head;
+    ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz).
+
+Several people (``max_people``, ``track_birth_frames``)
+    The pipeline finds up to ``max_people`` people per set and tracks them
+    (``lt_core.pipeline.tracking``): a person gets a track id (>= 1, never reused) that stays
+    while it is seen, survives short occlusions and is re-identified nearby. A new person is
+    tentative until seen in ``track_birth_frames`` consecutive sets: ``~/people`` and the markers
+    carry confirmed tracks only (``~/skeleton`` takes a tentative person while nobody is
+    confirmed). A track ends when its person stays unseen for the pipeline config's
+    ``track_lost_timeout_s``, or at a tracking reset (time going back): its id is then in
+    ``ended_track_ids`` and its markers are deleted. The other tracking settings
+    (``detect_interval``, ``association_threshold``, ``track_threshold``,
+    ``track_reid_radius_m``, ``track_max_speed_m_s``) come from ``pipeline_config``. The
+    temporal filter smooths each track on its own. The pipeline diagnostics report people (last
+    set), people_max, tracks_born, tracks_ended, id_conflicts (refused track hints: would-be id
+    switches) and detector_runs.
 
 How it works
     This module is the ROS adapter: parameters (``parameters``), subscriptions, publishers, the
@@ -26,8 +48,9 @@ How it works
     decoding thread turns it into one view per camera (``conversions.decode_views``) while its
     worker thread runs the model on the previous one, taking it just in time for the worker
     (``node_state.DecodeSchedule``); the worker hands all N views to
-    ``set_processor.SetProcessor`` (pipeline, colour order, reset when time goes back, One-Euro
-    filter, counters), and the node publishes the N-view result. With ``model_process`` (the
+    ``set_processor.SetProcessor`` (pipeline with the set's stamp, colour order, reset when time
+    goes back, the per-track One-Euro filter's settings, counters), and the node publishes the
+    N-view result of every person (``conversions`` builds the messages). With ``model_process`` (the
     default) the model side runs in a child process with its own GIL (``model_process``: the
     executor's Python no longer slows the model down); a set crosses only when the child asks for
     one. So the executor never blocks on the model, decoding overlaps it, and memory stays bounded
@@ -38,25 +61,29 @@ How it works
     missing, stale, bad_calibration, bad_image, no_person), shown as ``VIEW_STATUS_ROS`` says.
 
 No person visible / too few views
-    The skeleton is still published, with every joint ``valid = false`` and NaN positions (the
-    PoseArray with NaN positions, the markers as DELETE), so consumers can tell "nobody seen"
-    from "node dead". The reason is in the diagnostics (``last_invalid_reason``).
+    ``~/people`` is published with an empty list, the skeleton with every joint ``valid = false``
+    and NaN positions (the PoseArray with NaN positions, the markers as one DELETEALL), so
+    consumers can tell "nobody seen" from "node dead". The reason is in the diagnostics
+    (``last_invalid_reason``).
 
 Implausible joints (``lt_core.pipeline.plausibility``)
     A joint outside the capture volume (the rig's camera box plus ``capture_margin_m``, or the
     pipeline config's ``capture_volume_m``), not in front of and agreeing with min(2, views) of
     its views, or with an inhuman bone is published invalid; the reasons are counted in the
-    pipeline diagnostics (``joints_rejected_<reason>``). A skeleton left with none of the joints
-    the model triangulated is not published at all (``skeletons_rejected``, a throttled warning,
-    the pipeline status WARN for 5 s).
+    pipeline diagnostics (``joints_rejected_<reason>``). A person left with none of the joints
+    the model triangulated is rejected (``skeletons_rejected`` counts each, the pipeline status
+    WARN for 5 s) and not in ``~/people``. When every person of a set is rejected and nobody is
+    valid, the set gives ``~/people`` (without them, with its ended tracks) and diagnostics only:
+    no skeleton, poses or markers (an all-invalid skeleton would read as "nobody seen"), and a
+    throttled warning.
 
 Settings
     ``method`` picks a preset of ``model``'s family (``lt_core.models.resolve_preset``).
     ``pipeline_config`` (a PipelineConfig YAML) gives the advanced settings; ``model``/``method``,
-    ``weights``, ``device``, ``precision`` (default auto: bf16 only where it is native) and
-    ``min_views`` override its values. Invalid parameters, a missing rig file, missing or
-    mismatched weights: the node logs one error listing every problem and exits with status 2
-    before it subscribes to anything.
+    ``weights``, ``device``, ``precision`` (default auto: bf16 only where it is native),
+    ``min_views``, ``max_people`` and ``track_birth_frames`` override its values. Invalid
+    parameters, a missing rig file, missing or mismatched weights: the node logs one error listing
+    every problem and exits with status 2 before it subscribes to anything.
 """
 
 from __future__ import annotations
@@ -84,6 +111,7 @@ from learnable_triangulation.calibration import THROTTLE_S, CalibrationTracker, 
 from learnable_triangulation.conversions import (
     ns_to_stamp,
     pose_result_to_markers,
+    pose_result_to_people,
     pose_result_to_pose_array,
     pose_result_to_skeleton,
     stamp_to_ns,
@@ -94,7 +122,7 @@ from learnable_triangulation.parameters import PARAMETERS, declare_parameters, t
 from learnable_triangulation.set_processor import FilterSettings, SetOutcome, SetStats
 from learnable_triangulation.set_runner import Job, LocalModel, tune_interpreter
 from learnable_triangulation.time_sync import message_filters_module
-from lt_msgs.msg import CameraRig, Skeleton3D
+from lt_msgs.msg import CameraRig, People, Skeleton3D
 
 __all__ = ["PARAMETERS", "TriangulationNode", "main"]
 
@@ -167,6 +195,7 @@ class TriangulationNode(Node):
         out_qos = QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST
         )
+        self._pub_people = self.create_publisher(People, "~/people", out_qos)
         self._pub_poses = self.create_publisher(PoseArray, "~/poses", out_qos)
         self._pub_skeleton = self.create_publisher(Skeleton3D, "~/skeleton", out_qos)
         self._pub_markers = (
@@ -281,29 +310,42 @@ class TriangulationNode(Node):
             for name, warning in self._monitor.report_set(names, had_image, outcome, now):
                 self._camera_logs[name].warning(warning, throttle_duration_sec=THROTTLE_S)
             if outcome.skeleton_rejected:
-                # Implausible as a whole (far outside the rig, no view agreeing, inhuman bones): a
-                # robot must not act on it, and an all-invalid skeleton would read as "nobody seen".
+                # Everyone implausible as a whole (far outside the rig, no view agreeing, inhuman
+                # bones): a robot must not act on them, and an all-invalid skeleton would read as
+                # "nobody seen". The set's People (nobody in it, its ended tracks) still goes out.
+                people = len(outcome.result.people)
                 self.get_logger().warning(
-                    f"skeleton rejected as implausible: {outcome.result.reason}",
+                    f"skeleton rejected as implausible ({people} person(s), none plausible): "
+                    f"{outcome.result.reason}",
                     throttle_duration_sec=THROTTLE_S,
                 )
+                self._publish(outcome.result, stamp_ns, people_only=True)
                 return
             self._publish(outcome.result, stamp_ns)
         except Exception as exc:  # never let one set stop the model side's thread
             self._on_failure(stamp_ns, exc)
 
-    def _publish(self, result, stamp_ns: int) -> None:
+    def _publish(self, result, stamp_ns: int, people_only: bool = False) -> None:
+        """The set's outputs; ``people_only``: ``~/people`` alone (every person rejected)."""
         header = Header(stamp=ns_to_stamp(stamp_ns), frame_id=self.settings.world_frame)
         latency_ns = self.get_clock().now().nanoseconds - stamp_ns
-        skeleton = pose_result_to_skeleton(result, header, self.settings.cameras, self._preset, latency_ns)
+        cameras = self.settings.cameras
+        people = pose_result_to_people(result, header, cameras, self._preset, latency_ns)
+        if people_only:
+            if not self._stop.is_set():
+                self._pub_people.publish(people)
+            return
+        skeleton = pose_result_to_skeleton(result, header, cameras, self._preset, latency_ns)
         poses = pose_result_to_pose_array(result, header)
         markers = pose_result_to_markers(result, header) if self._pub_markers is not None else None
         if self._stop.is_set():
             return
+        self._pub_people.publish(people)
         self._pub_skeleton.publish(skeleton)
         self._pub_poses.publish(poses)
         if markers is not None:
             self._pub_markers.publish(markers)
+        # Counted with the skeleton (outputs_published: what a recorder of ~/skeleton should have).
         self._stats.record_output(latency_ns * 1e-9, time.monotonic(), stamp_ns)
 
     # == diagnostics and shutdown ====================================================================

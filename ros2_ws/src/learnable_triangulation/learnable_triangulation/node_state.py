@@ -129,6 +129,8 @@ class NodeSettings:
     model_process: bool = True
     method: str = ""
     min_views: int = 2
+    max_people: int = 8
+    track_birth_frames: int = 3
     sync_slop: float = 0.02
     sync_queue_size: int = 10
     max_rate: float = 0.0
@@ -156,6 +158,8 @@ _FRAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_./-]*$")
 
 
 WEIGHTS_RANDOM = "random"  # the weights value that asks for a (seeded) random initialisation
+MAX_PEOPLE = 64  # max_people's upper bound (a set's people share one batched 3D call)
+MAX_TRACK_BIRTH_FRAMES = 1000
 
 
 def validate_settings(
@@ -265,6 +269,8 @@ def validate_settings(
             )
 
     number("min_views", 1, integer=True)
+    number("max_people", 1, MAX_PEOPLE, integer=True)
+    number("track_birth_frames", 1, MAX_TRACK_BIRTH_FRAMES, integer=True)
     number("num_threads", 0, integer=True)  # 0: torch's default
     number("decode_threads", 1, integer=True)
     if type(settings.sync_slop) in (int, float) and settings.sync_slop == 0:
@@ -306,7 +312,8 @@ def build_pipeline(settings: NodeSettings, preset: str):
 
     ``pipeline_config`` (a PipelineConfig YAML) gives the advanced settings; ``model`` (the
     resolved ``preset``), ``weights``, ``device``, ``precision`` (as given: "auto" is resolved by
-    the pipeline), ``min_views`` and ``num_threads`` always override its values.
+    the pipeline), ``min_views``, ``max_people``, ``track_birth_frames`` and ``num_threads`` always
+    override its values.
 
     Raises:
         ConfigError: unreadable config, unknown device, weights missing or not of the preset.
@@ -329,6 +336,8 @@ def build_pipeline(settings: NodeSettings, preset: str):
         device=settings.device,
         precision=settings.precision,
         min_views=settings.min_views,
+        max_people=settings.max_people,
+        track_birth_frames=settings.track_birth_frames,
         max_threads=settings.num_threads or base.max_threads,
     )
     overridden = []

@@ -18,7 +18,7 @@ from rclpy.exceptions import (
 )
 from rclpy.parameter import Parameter
 
-from learnable_triangulation.node_state import NodeSettings
+from learnable_triangulation.node_state import MAX_PEOPLE, MAX_TRACK_BIRTH_FRAMES, NodeSettings
 
 _ONE_NS = 1e-9  # seconds: the smallest positive slop of integer-nanosecond stamps
 
@@ -159,6 +159,20 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         integer_range=_int_range(1, 64),
     ),
     ParameterSpec(
+        "max_people",
+        8,
+        "At most this many people per set (each published on ~/people with its track id); 1 = the "
+        "single best-supported person. Fixed at start (the pipeline's tracking).",
+        integer_range=_int_range(1, MAX_PEOPLE),
+    ),
+    ParameterSpec(
+        "track_birth_frames",
+        3,
+        "Consecutive sets a new person must be seen in before its track is confirmed and it is "
+        "published on ~/people (1 = at once); fewer: faster, more spurious people.",
+        integer_range=_int_range(1, MAX_TRACK_BIRTH_FRAMES),
+    ),
+    ParameterSpec(
         "sync_slop",
         0.02,
         "A synchronised set's stamp spread (s) is strictly below it (> 0: message_filters matches "
@@ -190,7 +204,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec(
         "temporal_filter",
         False,
-        "One-Euro filter on the joint positions (restarts when tracking is lost).",
+        "One-Euro filter on the joint positions, each person's track on its own (a new track starts afresh).",
         read_only=False,
     ),
     ParameterSpec(
@@ -212,7 +226,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "",
         "Optional lt_core PipelineConfig YAML for advanced settings "
         "(box margin, tracking, confidence thresholds, threads); the node's model/weights/device/"
-        "precision/min_views parameters override its values.",
+        "precision/min_views/max_people/track_birth_frames parameters override its values.",
     ),
 )
 

@@ -1,4 +1,4 @@
-"""One synchronised set of N camera views -> one N-view 3D pose: the node's work, free of ROS.
+"""One synchronised set of N camera views -> every person's 3D pose: the node's work, free of ROS.
 
 The node decodes a set's messages into ``View``s (one per configured camera, in the ``cameras``
 order) and hands them to ``SetProcessor.process``, which
@@ -6,19 +6,29 @@ order) and hands them to ``SetProcessor.process``, which
 - negotiates one channel order for the set (``lt_core``'s pipeline takes one and swaps channels
   on the small crops; only a set that mixes rgb and bgr cameras converts whole images, the bgr
   ones; mono images have no order);
-- restarts tracking (and the temporal filter) when time goes back: a stamp at or before the last
-  processed one, or a reset requested from another thread (a camera's stamps jumped back);
+- restarts tracking (every track ends, and with it its temporal filter) when time goes back: a
+  stamp at or before the last processed one, or a reset requested from another thread (a
+  camera's stamps jumped back);
 - runs ``PosePipeline.process`` over all N views (``None`` image or camera where a view is not
-  usable), so the result always has N views: a view without image keeps the status its ``View``
-  gives (missing, stale, bad_image, bad_calibration), the others get the pipeline's (ok,
-  no_person, or bad_calibration for an image whose size differs from its camera);
-- smooths the joints with the optional One-Euro filter, in the pipeline's unit;
-- counts what it did in ``SetStats``, the one place of the node's counters, among them the joints
-  the pipeline's plausibility rules made invalid (by reason) and the skeletons they rejected
-  whole (no plausible joint left of those the model triangulated).
+  usable) with the set's stamp (the tracks' clock), so the result always has N views: a view
+  without image keeps the status its ``View`` gives (missing, stale, bad_image,
+  bad_calibration), the others get the pipeline's (ok, no_person, or bad_calibration for an
+  image whose size differs from its camera);
+- hands the optional One-Euro filter's settings to the pipeline, where every track smooths its
+  own joints (``PosePipeline.set_filter``; settings changed from another thread take effect at
+  the next set, in the worker);
+- counts what it did in ``SetStats``, the one place of the node's counters: per set (valid
+  outputs, people seen, tracks born and ended, whole-frame searches, refused track hints) and per
+  person (the joints the pipeline's plausibility rules made invalid, by reason, and the skeletons
+  they rejected whole: no plausible joint left of those the model triangulated).
+
+The result has every person of the set (``PoseResult.people``); what the node publishes of it is
+``conversions``' business. ``SetOutcome.skeleton_rejected`` marks a set whose people were ALL
+rejected by the plausibility rules (nobody valid): the node then publishes nothing but its People
+message (without them) and diagnostics.
 
 Units: cameras and results in the pipeline's model unit (millimetres for every preset); the
-filter's ``beta`` is given in 1/m (the node's parameter) and converted once when the filter is built.
+filter's ``beta`` is given in 1/m (the node's parameter) and converted by the pipeline's tracker.
 """
 
 from __future__ import annotations
@@ -33,10 +43,9 @@ import cv2
 import numpy as np
 
 from learnable_triangulation.node_state import LatencyStats, RateMeter
-from learnable_triangulation.one_euro import OneEuroFilter
 from lt_core.camera import Camera
-from lt_core.pipeline import REJECTION_REASONS, PosePipeline, PoseResult, ViewStatus
-from lt_core.units import unit_scale
+from lt_core.filters import OneEuroFilter
+from lt_core.pipeline import REJECTION_REASONS, PersonPose, PosePipeline, PoseResult, ViewStatus
 
 COLOR_ORDERS = ("rgb", "bgr", "mono")
 
@@ -85,9 +94,12 @@ class View:
 class SetOutcome:
     """What became of one set."""
 
-    result: PoseResult  # all N views, in the pipeline's unit
+    result: PoseResult  # all N views and every person, in the pipeline's unit
     problems: tuple[str, ...]  # (N,) what was wrong with a view's image in this set, "" if nothing was
-    # The plausibility rules left none of the joints the model triangulated: not to be published.
+    # Every person of the set was rejected by the plausibility rules (none of the joints the model
+    # triangulated was left) and nobody is valid: the node publishes the set's People message
+    # (without them) and diagnostics, no skeleton, poses or markers (an all-invalid skeleton
+    # would read as "nobody seen").
     skeleton_rejected: bool = False
 
 
@@ -98,6 +110,10 @@ class FilterSettings:
     temporal_filter: bool = False  # on or off
     filter_min_cutoff: float = 1.0  # Hz
     filter_beta: float = 0.0  # 1/m: the cutoff rises by beta Hz per m/s of joint speed
+
+    def pipeline_arguments(self) -> tuple[float | None, float]:
+        """``PosePipeline.set_filter``'s arguments: (min_cutoff Hz or None for off, beta 1/m)."""
+        return (self.filter_min_cutoff if self.temporal_filter else None), self.filter_beta
 
 
 @dataclass
@@ -122,13 +138,19 @@ class SetStats:
     # Processing (worker thread).
     sets_processed: int = 0
     views_reduced: int = 0  # views whose image was decoded reduced (View.reduction > 1)
-    valid_outputs: int = 0
+    valid_outputs: int = 0  # sets with at least one valid person
     tracking_resets: int = 0  # restarts because time went back
+    people: int = 0  # valid people in the last set
+    people_max: int = 0  # the most valid people of any set
+    tracks_born: int = 0  # tracks confirmed (PipelineConfig.track_birth_frames)
+    tracks_ended: int = 0  # confirmed tracks that ended (lost for track_lost_timeout_s, or a reset)
+    refused_hints: int = 0  # people read through a track's crops but too far from it: id switches avoided
+    detector_runs: int = 0  # sets in which the whole-frame person search ran
     frame_errors: int = 0
     last_error: str = ""
     last_reason: str = ""  # why the last result was invalid ("" if it was valid)
     # Joints made invalid by the plausibility rules, by reason (lt_core.pipeline.REJECTION_REASONS),
-    # and skeletons left with no plausible joint: what a robot must not have acted on.
+    # and people's skeletons left with no plausible joint: what a robot must not have acted on.
     joints_rejected: dict = field(default_factory=lambda: dict.fromkeys(REJECTION_REASONS, 0))
     skeletons_rejected: int = 0
     last_rejection: str = ""
@@ -179,6 +201,12 @@ PROCESSING_COUNTERS = (
     "views_reduced",
     "valid_outputs",
     "tracking_resets",
+    "people",
+    "people_max",
+    "tracks_born",
+    "tracks_ended",
+    "refused_hints",
+    "detector_runs",
     "last_reason",
     "skeletons_rejected",
     "last_rejection",
@@ -187,14 +215,26 @@ PROCESSING_COUNTERS = (
 
 
 def _in_full_size_pixels(result: PoseResult, views: Sequence[View]) -> PoseResult:
-    """``result``'s 2D joints and reprojection errors of reduced views (``View.reduction``) in
-    the pixels of their cameras' full-size images (what the cameras' users measure in)."""
+    """``result``'s 2D figures of reduced views (``View.reduction``): every person's 2D joints,
+    crop boxes and reprojection errors, in the pixels of their cameras' full-size images (what
+    the cameras' users measure in)."""
     factors = np.array([v.reduction for v in views], dtype=np.float64)
     if (factors == 1.0).all():
         return result
-    keypoints_2d = (np.asarray(result.keypoints_2d) + 0.5) * factors[:, None, None] - 0.5
-    errors = np.asarray(result.reprojection_errors) * factors
-    return dataclasses.replace(result, keypoints_2d=keypoints_2d, reprojection_errors=errors)
+    return dataclasses.replace(result, people=tuple(_person_in_full_size(p, factors) for p in result.people))
+
+
+def _person_in_full_size(person: PersonPose, factors: np.ndarray) -> PersonPose:
+    # Reduced pixel k covers full-size pixels [k f, (k + 1) f): x_full = (x + 0.5) f - 0.5.
+    keypoints_2d = (np.asarray(person.keypoints_2d) + 0.5) * factors[:, None, None] - 0.5
+    boxes = (np.asarray(person.boxes) + 0.5) * factors[:, None] - 0.5
+    errors = np.asarray(person.reprojection_errors) * factors
+    return dataclasses.replace(person, keypoints_2d=keypoints_2d, boxes=boxes, reprojection_errors=errors)
+
+
+def plausibility_rejected(person: PersonPose) -> bool:
+    """The plausibility rules removed joints of ``person`` and none is left valid."""
+    return not person.is_valid and any(person.rejected.values())
 
 
 class SetProcessor:
@@ -212,20 +252,30 @@ class SetProcessor:
         self.unit = pipeline.model_config.unit
         self._reset_requested = threading.Event()
         self._last_stamp_ns: int | None = None
+        self._filter_lock = threading.Lock()
         self.set_filter(filter_settings or FilterSettings())
+        self._apply_filter()  # before the first set: the pipeline validates it as well
 
     # -- settings and events from other threads -----------------------------------------------------
     @property
     def filter_settings(self) -> FilterSettings:
-        return self._temporal[0]
+        return self._filter_settings
 
     def set_filter(self, settings: FilterSettings) -> None:
-        """New filter settings; the filter starts afresh with the next set."""
-        # One-Euro's beta multiplies a speed: in 1/m for m/s, so per pipeline unit it is beta
-        # times metres per unit (1/1000 for millimetres).
-        beta = settings.filter_beta * unit_scale(self.unit, "m")
-        # One assignment: the worker sees the old settings and filter or the new ones, never a mix.
-        self._temporal = (settings, OneEuroFilter(settings.filter_min_cutoff, beta))
+        """New filter settings; every track's filter starts afresh with the next set. Invalid
+        values raise here, in the caller's thread."""
+        OneEuroFilter(settings.filter_min_cutoff, settings.filter_beta)  # validates
+        # The pipeline's tracks are the worker's: the settings reach them at its next set.
+        with self._filter_lock:
+            self._filter_settings = settings
+            self._filter_changed = True
+
+    def _apply_filter(self) -> None:
+        with self._filter_lock:
+            changed, settings = self._filter_changed, self._filter_settings
+            self._filter_changed = False
+        if changed:
+            self.pipeline.set_filter(*settings.pipeline_arguments())
 
     def input_reductions(self, cameras: Sequence[Camera | None]) -> list[int]:
         """Per camera, the factor its next image may be decoded smaller by
@@ -233,20 +283,21 @@ class SetProcessor:
         return self.pipeline.input_reduction(cameras)
 
     def request_reset(self) -> None:
-        """Restart tracking and filtering at the next set (time jumped back on a camera)."""
+        """End every track (and its filter) at the next set (time jumped back on a camera)."""
         self._reset_requested.set()
 
     # -- the worker's side ------------------------------------------------------------------------
     def process(self, stamp_ns: int, views: Sequence[View]) -> SetOutcome:
-        """The pose of one set: ``views`` one per camera, ``stamp_ns`` the set's stamp (ns)."""
+        """Every person of one set: ``views`` one per camera, ``stamp_ns`` the set's stamp (ns)."""
         self._check_units(views)
         self._reset_if_time_went_back(stamp_ns)
+        self._apply_filter()
         images, color_order = self._negotiate_colour(views)
-        was_tracking = self.pipeline.tracking
-        result = self.pipeline.process(images, [v.camera for v in views], color_order=color_order)
+        result = self.pipeline.process(
+            images, [v.camera for v in views], color_order=color_order, stamp_s=stamp_ns * 1e-9
+        )
         statuses, problems = self._view_statuses(views, result.view_status)
-        result = _in_full_size_pixels(dataclasses.replace(result, view_status=statuses), views)
-        result = self._smooth(result, stamp_ns, was_tracking)
+        result = _in_full_size_pixels(dataclasses.replace(result, view_status=tuple(statuses)), views)
         self._last_stamp_ns = stamp_ns
         rejected = self._count(result)
         self.stats.views_reduced += sum(v.reduction > 1 for v in views)
@@ -262,10 +313,10 @@ class SetProcessor:
     def _reset_if_time_went_back(self, stamp_ns: int) -> None:
         went_back = self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns
         if self._reset_requested.is_set() or went_back:
-            # A bag loop or clock reset: the previous pose says nothing about this frame.
+            # A bag loop or clock reset: the previous poses say nothing about this frame. The
+            # tracks ended are reported in this set's result (PoseResult.tracks_ended).
             self._reset_requested.clear()
             self.pipeline.reset()
-            self._temporal[1].reset()
             self.stats.tracking_resets += 1
 
     @staticmethod
@@ -304,30 +355,31 @@ class SetProcessor:
             problems.append(problem)
         return statuses, tuple(problems)
 
-    def _smooth(self, result: PoseResult, stamp_ns: int, was_tracking: bool) -> PoseResult:
-        settings, one_euro = self._temporal
-        if not settings.temporal_filter:
-            return result
-        if not result.is_valid or (was_tracking and not self.pipeline.tracking):
-            one_euro.reset()  # tracking lost: the next pose must not be pulled towards the old one
-            return result
-        filtered = one_euro(stamp_ns * 1e-9, result.keypoints_3d, result.valid)
-        return dataclasses.replace(result, keypoints_3d=filtered)
-
     def _count(self, result: PoseResult) -> bool:
-        """Counts ``result``; True if the plausibility rules rejected the whole skeleton."""
-        self.stats.sets_processed += 1
-        rejected = {reason: n for reason, n in result.rejected.items() if n}
-        for reason, n in rejected.items():
-            self.stats.joints_rejected[reason] = self.stats.joints_rejected.get(reason, 0) + n
-        skeleton_rejected = bool(rejected) and not result.is_valid
-        if skeleton_rejected:
-            self.stats.skeletons_rejected += 1
-            self.stats.last_rejection = result.reason
-            self.stats.last_rejection_time = time.monotonic()
-        if result.is_valid:
-            self.stats.valid_outputs += 1
-            self.stats.last_reason = ""
+        """Counts ``result``; True if the plausibility rules rejected every person of the set
+        (``SetOutcome.skeleton_rejected``)."""
+        stats = self.stats
+        stats.sets_processed += 1
+        rejected_people = 0
+        for person in result.people:
+            for reason, n in person.rejected.items():
+                if n:
+                    stats.joints_rejected[reason] = stats.joints_rejected.get(reason, 0) + n
+            if plausibility_rejected(person):
+                rejected_people += 1
+                stats.last_rejection = person.reason
+                stats.last_rejection_time = time.monotonic()
+        stats.skeletons_rejected += rejected_people
+        valid = len(result.valid_people)
+        stats.people = valid
+        stats.people_max = max(stats.people_max, valid)
+        stats.tracks_born += len(result.tracks_born)
+        stats.tracks_ended += len(result.tracks_ended)
+        stats.refused_hints += result.refused_hints
+        stats.detector_runs += bool(result.detector_ran)
+        if valid:
+            stats.valid_outputs += 1
+            stats.last_reason = ""
         else:
-            self.stats.last_reason = result.reason or "no valid joint"
-        return skeleton_rejected
+            stats.last_reason = result.reason or "no valid joint"
+        return bool(result.people) and not valid and rejected_people == len(result.people)
