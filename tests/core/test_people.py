@@ -308,3 +308,12 @@ def test_two_people_at_one_place_in_a_view_are_not_merged():
         assert ids == {1: 1, 2: 2}, (t, ids)
         second = next(p for p in result.valid_people if p.track_id == 2)
         assert not second.view_used[0] and second.num_views_used == 3
+
+
+def test_the_people_benchmark_times_one_and_two_people_on_real_frames():
+    from lt_core.benchmarks.people import bench_people, markdown_table
+
+    rows = bench_people(counts=(1, 2), repeats=1)
+    assert [r["people"] for r in rows] == [1, 2] and [r["crops"] for r in rows] == [4, 8]
+    assert all(r["total_ms"] > 0 for r in rows) and np.isfinite(rows[1]["marginal_share"])
+    assert "| 2 | 8 |" in markdown_table(rows)

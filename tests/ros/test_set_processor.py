@@ -129,9 +129,9 @@ def test_too_few_views_and_stats(cameras):
     assert stats.people == stats.people_max == 1 and stats.detector_runs == 1  # nobody tracked yet
     one = [View(images[0], cams[0]), View.unusable(ViewStatus.MISSING)]
     outcome = processor.process(2 * S, one)
-    # The usable view carried nobody (none was read with a single view): no_person.
+    # Too few usable views: nobody was searched for, and the usable view itself was fine.
     assert not outcome.result.is_valid
-    assert outcome.result.view_status == (ViewStatus.NO_PERSON, ViewStatus.MISSING)
+    assert outcome.result.view_status == (ViewStatus.OK, ViewStatus.MISSING)
     assert outcome.result.people == () and not outcome.skeleton_rejected
     assert stats.sets_processed == 2 and stats.valid_outputs == 1
     assert stats.people == 0 and stats.people_max == 1  # the last set's, and the most of any

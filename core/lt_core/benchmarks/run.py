@@ -11,7 +11,7 @@ import platform
 
 import torch
 
-from . import geometry, models, pipeline, sync
+from . import geometry, models, people, pipeline, sync
 
 
 def main(argv=None) -> None:
@@ -30,6 +30,8 @@ def main(argv=None) -> None:
     models.main(["--threads", str(args.threads), "--repeats", repeats] + ([] if args.quick else ["--paper"]))
     print("\n## Whole pipeline, 4 cameras at 1000x1000\n")
     pipeline.main(["--threads", str(args.threads), "--repeats", repeats])
+    print("\n## Several people: a tracked set of the real footage with P people, 1 thread\n")
+    people.main(["--repeats", repeats])
     print("\n## Stream synchronisation\n")
     print(sync.markdown_table(sync.benchmark_sync()))
 

@@ -459,10 +459,13 @@ class PosePipeline:
         timings["tracking"] = _ms(t0)
 
         order = sorted(tracked_people, key=lambda p: (not p.is_valid, p.track_id == 0, p.track_id))
+        # A usable view that carried nobody is no_person, unless nobody was searched for at all
+        # (too few usable views: the reason says so, and the view itself was fine).
+        searched = len(usable) >= self.config.min_views
         view_status = [
-            ViewStatus.OK
-            if status[i] == ViewStatus.OK and any(p.view_used[i] for p in order)
-            else (ViewStatus.NO_PERSON if status[i] == ViewStatus.OK else status[i])
+            ViewStatus.NO_PERSON
+            if status[i] == ViewStatus.OK and searched and not any(p.view_used[i] for p in order)
+            else status[i]
             for i in range(n)
         ]
         if not reason and not any(p.is_valid for p in order):
