@@ -529,3 +529,17 @@ def test_processor_module_imports_no_ros():
         f"sys.exit(int(any(m.split('.')[0] in {ros!r} for m in sys.modules)))"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_a_model_process_started_again_never_reuses_track_ids(cameras):
+    """The counters cross to a restarted model process (SetStats.processing_counters); its
+    tracker hands out ids after the highest one its predecessor gave."""
+    first = SetProcessor(make_pipeline(min_views=2, min_joint_confidence=0.0), SetStats())
+    outcome = first.process(1 * S, ok_views(cameras))
+    assert [p.track_id for p in outcome.result.valid_people] == [1]
+    restarted_stats = SetStats()
+    restarted_stats.set_processing_counters(first.stats.processing_counters())
+    again = SetProcessor(make_pipeline(min_views=2, min_joint_confidence=0.0), restarted_stats)
+    outcome = again.process(2 * S, ok_views(cameras))
+    assert [p.track_id for p in outcome.result.valid_people] == [2]
+    assert restarted_stats.last_track_id == 2

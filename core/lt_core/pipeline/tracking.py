@@ -134,6 +134,11 @@ class PersonTracker:
         """Tracks updated by the previous call (those whose crops are worth reading now)."""
         return [tr for tr in self.tracks if tr.last_time == self._last_time]
 
+    def reserve_ids_through(self, last_id: int) -> None:
+        """New tracks get ids above ``last_id`` (a tracker taking over from another one, e.g. in a
+        model process started again, never reuses the old one's ids)."""
+        self._next_id = max(self._next_id, int(last_id) + 1)
+
     def predicted(self, track_id: int, t: float) -> np.ndarray | None:
         """(J, 3) track ``track_id``'s skeleton moved to time ``t``; None if it has no track."""
         track = self._tracks.get(track_id)

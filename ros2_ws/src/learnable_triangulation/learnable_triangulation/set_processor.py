@@ -144,6 +144,7 @@ class SetStats:
     people_max: int = 0  # the most valid people of any set
     tracks_born: int = 0  # tracks confirmed (PipelineConfig.track_birth_frames)
     tracks_ended: int = 0  # confirmed tracks that ended (lost for track_lost_timeout_s, or a reset)
+    last_track_id: int = 0  # the highest track id handed out: a restarted model process goes on after it
     refused_hints: int = 0  # people read through a track's crops but too far from it: id switches avoided
     detector_runs: int = 0  # sets in which the whole-frame person search ran
     frame_errors: int = 0
@@ -207,6 +208,7 @@ PROCESSING_COUNTERS = (
     "tracks_ended",
     "refused_hints",
     "detector_runs",
+    "last_track_id",
     "last_reason",
     "skeletons_rejected",
     "last_rejection",
@@ -253,6 +255,8 @@ class SetProcessor:
         self._reset_requested = threading.Event()
         self._last_stamp_ns: int | None = None
         self._filter_lock = threading.Lock()
+        # Track ids are never reused, also by a model process started again after a crash.
+        pipeline.tracker.reserve_ids_through(self.stats.last_track_id)
         self.set_filter(filter_settings or FilterSettings())
         self._apply_filter()  # before the first set: the pipeline validates it as well
 
@@ -377,6 +381,7 @@ class SetProcessor:
         stats.tracks_ended += len(result.tracks_ended)
         stats.refused_hints += result.refused_hints
         stats.detector_runs += bool(result.detector_ran)
+        stats.last_track_id = max([stats.last_track_id, *(p.track_id for p in result.people)])
         if valid:
             stats.valid_outputs += 1
             stats.last_reason = ""
