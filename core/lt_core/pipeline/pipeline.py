@@ -570,11 +570,12 @@ class PosePipeline:
         spare = np.flatnonzero((owners == -1) & (owner == -1) & ~duplicate)
         room = self.config.max_people - len(kept)
         if len(spare) and room > 0:
-            per_view = [spare[readings.views[spare] == i] for i in range(n)]
+            seen = [i for i in range(n) if cameras[i] is not None]  # views without one read nothing
+            per_view = [spare[readings.views[spare] == i] for i in seen]
             found = associate_people(
                 [readings.pinhole[idx] for idx in per_view],
                 [conf[idx] for idx in per_view],
-                [c if c is not None else _PLACEHOLDER_CAMERA for c in cameras],
+                [cameras[i] for i in seen],
                 max_people=room,
                 min_confidence=self._finder.min_confidence,
                 threshold=self.config.association_threshold,
@@ -584,7 +585,10 @@ class PosePipeline:
             for selection in found:
                 if any(same_person(selection.points_3d, p.prior) for p in kept if p.prior is not None):
                     continue  # a tracked person found again by the search: not a second person
-                chosen = np.array([idx[k] if k >= 0 else -1 for idx, k in zip(per_view, selection.indices)])
+                chosen = np.full(n, -1)
+                for i, idx, k in zip(seen, per_view, selection.indices):
+                    if k >= 0:
+                        chosen[i] = idx[k]
                 person_rois = np.full((n, 4), np.nan)
                 person_rois[chosen >= 0] = readings.rois[chosen[chosen >= 0]]
                 kept.append(_Person(person_rois, "coarse", readings=chosen))
@@ -731,16 +735,12 @@ class PosePipeline:
             t0 = time.perf_counter()
             images = self._normalize(patches.reshape(B * V, *patches.shape[2:]), color_order)
             images = images.reshape(B, V, *images.shape[1:])
-            extra = {}
-            if getattr(self.model, "uses_prior", False):
-                extra["prior"] = _tensor_or_none(prior, self.device)
             with torch.inference_mode(), autocast(self.precision, self.device):
                 out = self.model(
                     images,
                     torch.as_tensor(proj, dtype=torch.float32, device=self.device),
                     pelvis=_tensor_or_none(pelvis_prior, self.device),
                     view_mask=torch.as_tensor(mask, device=self.device),
-                    **extra,
                 )
         timings["model"] = _ms(t0)
         t0 = time.perf_counter()
@@ -860,15 +860,6 @@ class PosePipeline:
             reason=reason,
             rejected=rejected,
         )
-
-
-class _NoCamera:
-    """Stands in for a view without a usable camera in the association (it has no candidates)."""
-
-    projection_matrix = np.zeros((3, 4))
-
-
-_PLACEHOLDER_CAMERA = _NoCamera()
 
 
 def _tensor_or_none(x: np.ndarray, device) -> torch.Tensor | None:
