@@ -1,5 +1,6 @@
-"""`make demo` through its real path: rendered held-out clip -> bag -> node, recorder and player
-as separate processes with real DDS -> recorded bag -> MPJPE, rate, latency, pictures."""
+"""`make demo` (the real footage) and `make demo-renders` (the rendered held-out clip) through their
+real path: bag -> node, recorder and player as separate processes with real DDS -> recorded bag ->
+the subject's MPJPE, people and track ids, rate, latency, pictures of every person."""
 
 import json
 import os
@@ -57,12 +58,32 @@ def test_demo_with_the_shipped_weights(tmp_path, ros_test_env):
     assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 300.0, summary
     assert (run_dir / "demo.png").stat().st_size > 10_000 and (run_dir / "demo.gif").stat().st_size > 10_000
     assert "MPJPE" in result.stdout and (run_dir / "report.md").is_file()
+    _assert_sane_people(summary, (run_dir / "report.md").read_text())
     assert not _leftover_processes(str(run_dir)), "the demo left processes running"
 
 
+def _assert_sane_people(summary: dict, report_md: str) -> None:
+    """The people figures of a run whose clip shows one subject the node finds: someone in the sets,
+    ids from 1, the subject matched to a person of ~/people, and the report says so."""
+    people = summary["people"]
+    assert people["sets"] >= 1 and people["sets_with_people"] >= 1 and people["max"] >= 1, people
+    assert 0.0 < people["mean"] <= people["max"] <= 8, people  # max_people of the node's config
+    assert people["track_ids"] and min(people["track_ids"]) >= 1, people
+    assert people["distinct_tracks"] == len(people["track_ids"]) == people["tracks_born"] >= 1, people
+    assert people["node_tracks_born"] >= people["tracks_born"], people
+    assert set(people["ended_track_ids"]) <= set(people["track_ids"]), people
+    # The subject's error is the error of persons of ~/people, by track id, one per scored set.
+    ids = summary["subject_track_ids"]
+    assert ids and all(int(t) in people["track_ids"] for t in ids), summary
+    assert sum(ids.values()) == summary["matched_with_truth"] <= people["sets_with_people"], summary
+    for row in ("people per set", "track ids seen", "tracks born / ended", "person closest to it"):
+        assert row in report_md, report_md
+
+
 def test_demo_on_real_footage_scores_the_default_pipeline_against_the_reference(tmp_path, ros_test_env):
-    """--footage: the vendored real videos -> bag (with the reference 3D as ground truth) -> the
-    node's default real-image pipeline -> recorded skeletons, error, pictures on the real frames."""
+    """--footage (`make demo`): the vendored real videos -> bag (with the reference 3D as ground
+    truth) -> the node's default real-image pipeline -> recorded people, the subject's error,
+    every person drawn with its id on the real frames."""
     out = tmp_path / "demo"
     result = _run_demo(out, ros_test_env, "--footage", "balancing", "--precision", "fp32")
     assert result.returncode == 0, result.stdout + result.stderr
@@ -71,6 +92,8 @@ def test_demo_on_real_footage_scores_the_default_pipeline_against_the_reference(
     assert summary["settings"]["model"] == "blazepose_vol_softmax" and summary["lost_outputs"] == 0, summary
     assert "real footage" in summary["settings"]["clip"] and summary["settings"]["rate"] == 0.1
     assert summary["matched_with_truth"] >= 1 and summary["mpjpe_mm"] < 120.0, summary
+    assert summary["mpjpe_mm"] > 0.0 and summary["primary_mpjpe_mm"] < 120.0, summary
+    _assert_sane_people(summary, (run_dir / "report.md").read_text())
     # While tracking, the JPEGs of these 1088x1920 views (a person ~1000 px tall) decode reduced.
     assert summary["views_decoded_reduced"] >= 1, summary
     assert "RANDOMLY INITIALISED" not in (run_dir / "node.log").read_text()  # BlazePose: built in
@@ -173,3 +196,92 @@ def test_demo_resolves_auto_precision_as_the_node_does(monkeypatch):
     assert demo.node_precision("auto", "live_alg") == "fp32"
     with pytest.raises(ValueError, match="unknown model preset"):
         demo.node_precision("auto", "no_such_preset")
+
+
+def _fake_people_recording(num_sets: int = 6):
+    """A recording of two people per set: a bystander with the lower track id (1, 2 m beside the
+    subject) and the subject (id 2, 10 mm off its ground truth), in metres like the bag."""
+    import numpy as np
+
+    from learnable_triangulation import bag_tools
+    from learnable_triangulation.demo import RecordedPeople
+
+    rng = np.random.default_rng(0)
+    body = rng.uniform(-0.4, 0.4, size=(17, 3)) + [0.0, 0.0, 0.9]
+    ok = np.ones(17, bool)
+
+    def sk(stamp, pos):
+        return bag_tools.RecordedSkeleton(stamp, stamp + 10**8, pos, ok.copy(), 0.1)
+
+    truth, sets, frames = {}, [], []
+    for k in range(num_sets):
+        stamp = (k + 1) * 40_000_000
+        gt = body + [0.01 * k, 0.0, 0.0]
+        truth[stamp] = sk(stamp, gt)
+        frames.append(gt * 1000.0)
+        bystander = sk(stamp, gt + [2.0, 0.0, 0.0])
+        subject = sk(stamp, gt + [0.0, 0.01, 0.0])
+        sets.append(RecordedPeople(stamp, stamp + 10**8, ((1, bystander), (2, subject)), ()))
+    sets[-1] = RecordedPeople(sets[-1].stamp_ns, sets[-1].received_ns, sets[-1].people[1:], (1,))
+    primary = [s.people[0][1] for s in sets]  # the bystander: ~/skeleton is not the subject here
+    return {"skeletons": primary, "people": sets, "truth": truth, "pipeline": {}}, np.array(frames)
+
+
+def test_the_subject_is_the_person_closest_to_the_reference_not_the_primary():
+    import numpy as np
+
+    from learnable_triangulation.demo import Session, summarize
+
+    recording, _ = _fake_people_recording()
+    summary = summarize(recording, Session(Path("."), Path(".")))
+    assert np.isclose(summary["mpjpe_mm"], 10.0) and summary["matched_with_truth"] == 6, summary
+    assert summary["subject_track_ids"] == {"2": 6} and summary["primary_mpjpe_mm"] > 1500.0, summary
+    people = summary["people"]
+    assert people["track_ids"] == [1, 2] and people["max"] == 2 and np.isclose(people["mean"], 11 / 6)
+    assert people["tracks_born"] == 2 and people["tracks_ended"] == 1 and people["ended_track_ids"] == [1]
+    assert people["sets_with_people"] == 6
+
+
+def test_every_person_is_drawn_in_its_track_colour(tmp_path):
+    import numpy as np
+
+    from learnable_triangulation.demo import DemoClip, draw
+    from lt_core.camera import Camera
+    from lt_core.tools.visualize import overlay_people, track_color
+
+    recording, frames_mm = _fake_people_recording()
+    K = [[400.0, 0.0, 320.0], [0.0, 400.0, 240.0], [0.0, 0.0, 1.0]]
+    R = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # looking along +y, z up
+    cams = [
+        Camera(
+            name=f"c{k}", K=K, R=R, t=-R @ np.array([1000.0 + 300 * k, -6000.0, 900.0]), width=640, height=480
+        )
+        for k in range(4)
+    ]
+    blank = np.full((480, 640, 3), 60, np.uint8)
+    people = [(t, s.positions_m * 1000.0, s.valid) for t, s in recording["people"][0].people]
+    tiled = overlay_people(
+        [blank] * 4, cams, people, frames_mm[0], tile_width=320, labels=["a", "b", "c", "d"]
+    )
+    assert tiled.shape == (480, 640, 3)
+    for track_id in (1, 2):
+        assert (tiled == track_color(track_id)).all(axis=2).sum() > 50, track_id  # bones and its label
+    clip = DemoClip(
+        Path("."), ["a", "b", "c", "d"], cams, frames_mm, lambda idx: {r: [blank] * 4 for r in idx}, "t"
+    )
+    paths = draw(recording, clip, tmp_path)
+    assert [p.name for p in paths] == ["demo.png", "demo.gif"] and all(
+        p.stat().st_size > 5_000 for p in paths
+    )
+
+
+def test_make_demo_plays_the_real_footage_and_demo_renders_the_rendered_clip():
+    def commands(target):
+        out = subprocess.run(
+            ["make", "-n", target], cwd=REPO_ROOT, capture_output=True, text=True, check=True
+        )
+        return [line for line in out.stdout.splitlines() if "learnable_triangulation.demo" in line]
+
+    assert len(commands("demo")) == 1 and "--footage balancing" in commands("demo")[0]
+    assert commands("demo-real") == commands("demo")
+    assert len(commands("demo-renders")) == 1 and "--footage" not in commands("demo-renders")[0]

@@ -1,27 +1,30 @@
-"""``lt-demo`` (``make demo``): the whole ROS path on built-in data, in a few minutes.
+"""``lt-demo`` (``make demo``, ``make demo-renders``): the whole ROS path on built-in data, in minutes.
 
-1. Renders a short multi-camera clip of the held-out CMU motion (01_03, never trained on) in
-   the real Human3.6M rig (four 1000x1000 cameras with their lens distortion), 25 Hz
-   (``lt_core.synth``), and writes it as a rosbag2 MCAP bag (``lt-bag from-synthetic``): raw
-   images, camera_info, the rig on ``/camera_rig`` and the ground truth skeleton.
+1. Plays the data as a rosbag2 MCAP bag: ``make demo`` (``--footage balancing``) REAL footage, the
+   vendored Pose2Sim trial's four 1088x1920 videos (``lt-bag from-video``, two of them
+   encoder-cropped to 1080 wide and padded back) with its reference 3D of the subject
+   (``lt_core.tools.reference3d``) on the ground-truth topic; ``make demo-renders`` (no
+   ``--footage``, the CLI's default) a short clip of the held-out CMU motion (01_03, never trained
+   on) rendered in the real Human3.6M rig (four 1000x1000 cameras with their lens distortion),
+   25 Hz (``lt_core.synth``, ``lt-bag from-synthetic``): images, camera_info, the rig on
+   ``/camera_rig`` and the ground truth skeleton.
 2. Starts, as separate processes on a ROS domain of its own (localhost discovery, the project's
-   Fast DDS profile): ``triangulation_node`` with the shipped default weights, a recorder of the
-   node's skeletons (``~/skeleton``, the primary person, which the report and pictures use, and
-   ``~/people``, every person with its track id), the ground truth and ``/diagnostics``
-   (``lt-bag record``), and the player
-   (``lt-bag play --restamp``: stamps on the live clock, so latency is measured as on a robot).
-3. Stops everything (SIGINT, then SIGTERM / SIGKILL), reads the recorded bag and reports MPJPE
-   against the ground truth, output rate, latency (image stamp to published skeleton), sets
-   received / processed / dropped, and the outputs lost (processed sets without a skeleton).
-4. Writes pictures: the skeleton reprojected on the four camera images beside a 3D view (PNG)
-   and an animated GIF of the clip; ``report.md`` and ``summary.json``.
-
-``--footage balancing`` (``make demo-real``) plays REAL footage instead: the vendored Pose2Sim
-trial's four 1088x1920 videos (``lt-bag from-video``, two of them encoder-cropped to 1080 wide and
-padded back) with its reference 3D (``lt_core.tools.reference3d``) on the ground-truth topic, the
-node on its default real-image pipeline (``blazepose_vol_softmax``), played at 0.1x by default so that
-the 2-core pipeline sees a good part of the frames (a live camera would simply drop the others);
-the pictures show the skeleton on the real frames.
+   Fast DDS profile): ``triangulation_node`` (the footage: its default real-image pipeline,
+   ``blazepose_vol_softmax``, played at 0.1x by default so that the 2-core pipeline sees a good
+   part of the frames, a live camera would simply drop the others; the renders: the
+   renderer-trained ``live_alg`` with its shipped weights), a recorder of the node's outputs
+   (``~/people``, every person with its track id, which the pictures and the people figures use;
+   ``~/skeleton``, the primary person, which gives rate and latency), the ground truth and
+   ``/diagnostics`` (``lt-bag record``), and the player (``lt-bag play --restamp``: stamps on the
+   live clock, so latency is measured as on a robot).
+3. Stops everything (SIGINT, then SIGTERM / SIGKILL), reads the recorded bag and reports the
+   error of the subject (per set, the person of ``~/people`` closest to the ground truth /
+   reference, and which track ids that was; the primary person's error beside it), people per
+   set, track ids, births and ends, output rate, latency (image stamp to published skeleton),
+   sets received / processed / dropped, and the outputs lost (processed sets without a skeleton).
+4. Writes pictures: every person reprojected on the four camera images in its track's colour with
+   its id above its head, over the ground truth / reference, beside a 3D view (PNG), and an
+   animated GIF of the clip; ``report.md`` and ``summary.json``.
 
 ``--duration S`` loops the bag for S seconds (the performance benchmark of the README: 4 cameras
 at 1000x1000 and 25 Hz) and also samples the node's resident memory to show it stays flat.
@@ -544,21 +547,127 @@ def run_session(
 # --- results --------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class RecordedPeople:
+    """One lt_msgs/People read back from a bag: every person of a set with its track id."""
+
+    stamp_ns: int  # header stamp: the input images' stamp
+    received_ns: int  # when the recorder received it
+    people: tuple[tuple[int, bag_tools.RecordedSkeleton], ...]  # (track_id, skeleton), by track id
+    ended_track_ids: tuple[int, ...]
+
+
+def _recorded_skeleton(msg, received_ns: int) -> bag_tools.RecordedSkeleton:
+    """A deserialized Skeleton3D as ``bag_tools.read_skeletons`` reads it."""
+    pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
+    valid = np.asarray(msg.valid, dtype=bool)
+    if valid.size != len(pos):  # a producer that leaves valid empty means all valid
+        valid = np.ones(len(pos), dtype=bool)
+    return bag_tools.RecordedSkeleton(
+        stamp_ns=msg.header.stamp.sec * bag_tools.NS_PER_S + msg.header.stamp.nanosec,
+        received_ns=int(received_ns),
+        positions_m=pos,
+        valid=valid & np.isfinite(pos).all(axis=1),
+        latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9,
+    )
+
+
+def read_people(reader, ts, topic: str = PEOPLE_TOPIC) -> list[RecordedPeople]:
+    """Every lt_msgs/People of ``topic`` in an open rosbags ``Reader``, in bag order ([] without
+    the topic)."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    out = []
+    for c, t, raw in reader.messages(connections=connections) if connections else ():
+        msg = ts.deserialize_cdr(raw, c.msgtype)
+        people = tuple(
+            sorted(
+                ((int(p.track_id), _recorded_skeleton(p.skeleton, t)) for p in msg.people), key=lambda x: x[0]
+            )
+        )
+        out.append(
+            RecordedPeople(
+                stamp_ns=msg.header.stamp.sec * bag_tools.NS_PER_S + msg.header.stamp.nanosec,
+                received_ns=int(t),
+                people=people,
+                ended_track_ids=tuple(int(i) for i in msg.ended_track_ids),
+            )
+        )
+    return out
+
+
 def read_recording(path: Path) -> dict:
-    """The recorded skeletons, the ground truth (by stamp) and the node's last pipeline counters."""
+    """The recorded skeletons (``~/skeleton``, the primary person), people (``~/people``), the
+    ground truth (by stamp) and the node's last pipeline counters."""
     from rosbags.rosbag2 import Reader
 
     ts = bag_tools.make_typestore()
     pipeline = {}
     with Reader(path) as reader:
         skeletons = bag_tools.read_skeletons(reader, ts, SKELETON_TOPIC)
+        people = read_people(reader, ts, PEOPLE_TOPIC)
         truth = {s.stamp_ns: s for s in bag_tools.read_skeletons(reader, ts, bag_tools.GT_TOPIC)}
         diagnostics = [c for c in reader.connections if c.topic == DIAGNOSTICS_TOPIC]
-        for conn, _t, raw in reader.messages(connections=diagnostics):
+        for conn, _t, raw in reader.messages(connections=diagnostics) if diagnostics else ():
             for status in ts.deserialize_cdr(raw, conn.msgtype).status:
                 if status.name.endswith((": pipeline", ": synchronization")):  # the latest counters win
                     pipeline.update({kv.key: kv.value for kv in status.values})
-    return {"skeletons": skeletons, "truth": truth, "pipeline": pipeline}
+    return {"skeletons": skeletons, "people": people, "truth": truth, "pipeline": pipeline}
+
+
+def closest_person(people: RecordedPeople, truth) -> tuple[int, bag_tools.RecordedSkeleton] | None:
+    """The (track_id, skeleton) of ``people`` closest to ``truth`` (a RecordedSkeleton of the same
+    stamp): the smallest mean distance over the joints valid in both; None when nobody shares a
+    valid joint with it. No distance gate: a reference person the node missed scores whoever it
+    found instead, so a miss shows in the error rather than hiding."""
+    best = None
+    for track_id, s in people.people:
+        if len(s.positions_m) != len(truth.positions_m):
+            continue
+        ok = s.valid & truth.valid
+        if not ok.any():
+            continue
+        d = float(np.linalg.norm(s.positions_m[ok] - truth.positions_m[ok], axis=1).mean())
+        if best is None or d < best[0]:
+            best = (d, track_id, s)
+    return None if best is None else (best[1], best[2])
+
+
+def people_figures(people: list[RecordedPeople], truth: dict, pipeline: dict) -> dict:
+    """People per set, track ids, births and ends (from ``~/people``, and the node's counters), the
+    subject's error (the person closest to the reference of each set) and its track ids."""
+    counts = np.array([len(p.people) for p in people], dtype=np.float64)
+    ids = sorted({t for p in people for t, _ in p.people})
+    ended = sorted({t for p in people for t in p.ended_track_ids})
+    subject, subject_ids = [], {}
+    for p in people:
+        g = truth.get(p.stamp_ns)
+        match = closest_person(p, g) if g is not None else None
+        if match is not None:
+            subject.append(match[1])
+            subject_ids[match[0]] = subject_ids.get(match[0], 0) + 1
+    errors, _, scored = bag_tools.joint_errors_mm(subject, truth.values())
+    return {
+        "people": {
+            "sets": len(people),
+            "sets_with_people": int((counts > 0).sum()),
+            "mean": float(counts.mean()) if len(counts) else float("nan"),
+            "max": int(counts.max()) if len(counts) else 0,
+            "track_ids": ids,
+            "distinct_tracks": len(ids),
+            "tracks_born": len(ids),  # an id is born once and never reused
+            "tracks_ended": len(ended),
+            "ended_track_ids": ended,
+            "node_tracks_born": _number(pipeline.get("tracks_born")),
+            "node_tracks_ended": _number(pipeline.get("tracks_ended")),
+            "node_people_max": _number(pipeline.get("people_max")),
+            "node_id_conflicts": _number(pipeline.get("id_conflicts")),
+        },
+        "subject": {
+            "mpjpe_mm": float(np.mean(errors)) if errors.size else float("nan"),
+            "sets_scored": scored,
+            "track_ids": {str(t): n for t, n in sorted(subject_ids.items())},  # sets matched, per id
+        },
+    }
 
 
 def _number(value: str) -> float:
@@ -590,7 +699,8 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
     pipe = recording["pipeline"]
     first_image = min(recording["truth"]) if recording["truth"] else 0
     sk = [s for s in everything if s.stamp_ns - first_image >= warmup_s * 1e9]
-    errors, _, frames_valid = bag_tools.joint_errors_mm(everything, recording["truth"].values())
+    primary_errors, _, primary_valid = bag_tools.joint_errors_mm(everything, recording["truth"].values())
+    people = people_figures(recording.get("people", []), recording["truth"], pipe)
     received = np.array([s.received_ns for s in sk], dtype=np.float64) * 1e-9
     latency = np.array([s.latency_s for s in sk]) * 1000.0
     span = float(received[-1] - received[0]) if len(received) > 1 else float("nan")
@@ -600,8 +710,14 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "skeletons": len(everything),
         "steady_state_after_s": warmup_s,
         "first_output_latency_ms": everything[0].latency_s * 1000.0 if everything else float("nan"),
-        "matched_with_truth": frames_valid,
-        "mpjpe_mm": float(np.mean(errors)) if errors.size else float("nan"),
+        # The subject: per set, the person of ~/people closest to the ground truth / reference.
+        "matched_with_truth": people["subject"]["sets_scored"],
+        "mpjpe_mm": people["subject"]["mpjpe_mm"],
+        "subject_track_ids": people["subject"]["track_ids"],
+        # ~/skeleton (the node's primary person), for comparison.
+        "primary_matched_with_truth": primary_valid,
+        "primary_mpjpe_mm": float(np.mean(primary_errors)) if primary_errors.size else float("nan"),
+        "people": people["people"],
         "output_rate_hz": (len(sk) - 1) / span if span and span > 0 else float("nan"),
         "latency_ms": {
             "mean": float(np.mean(latency)) if len(latency) else float("nan"),
@@ -641,60 +757,72 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
 
 
 def draw(recording: dict, clip: DemoClip, run_dir: Path, gif_frames: int = 40) -> list[Path]:
-    """PNG (a middle frame: views + 3D) and GIF (the clip), from the recording and the images."""
-    from lt_core.tools.visualize import overlay_views, save_figure, save_gif
+    """PNG (views + 3D) and GIF (the clip) of every recorded person of ``~/people``, each in its
+    track's colour with its id above its head, over the ground truth / reference (white). The PNG
+    shows the set with the most people, the nearest to the middle of the clip among those."""
+    from lt_core.tools.visualize import overlay_people, save_gif, save_people_figure
     from lt_core.units import from_metres
 
     truth_rows = clip.truth_mm
-    shown = [s for s in recording["skeletons"] if s.stamp_ns in recording["truth"] and s.valid.any()]
-    if not shown:
+    truth = recording["truth"]
+    sets = [p for p in recording.get("people", []) if p.stamp_ns in truth]
+    if not any(p.people for p in sets):
         return []
 
     def mm(skeleton):  # the clip's unit
         return from_metres(skeleton.positions_m, "mm")
 
-    def frame_of(s):  # the clip's frame whose ground truth is the recorded one (stamps are restamped)
-        gt = mm(recording["truth"][s.stamp_ns])
+    def frame_of(stamp_ns):  # the clip's frame whose ground truth is the recorded one (restamped)
+        gt = mm(truth[stamp_ns])
         return int(np.argmin(np.nansum((truth_rows - gt[None]) ** 2, axis=(1, 2))))
 
-    step = max(1, len(shown) // gif_frames)
-    middle = shown[len(shown) // 2]
-    animated = shown[::step][:gif_frames]
-    frames = clip.images(sorted({frame_of(s) for s in [middle, *animated]}))
+    def persons(p):
+        return [(t, mm(s), s.valid) for t, s in p.people]
 
-    def views(s, width):
-        r = frame_of(s)
-        tiled = overlay_views(
-            frames[r],
-            clip.calibration,
-            mm(s),
-            truth_rows[r],
-            valid=s.valid,
-            tile_width=width,
-            labels=clip.cameras,
+    step = max(1, len(sets) // gif_frames)
+    middle = len(sets) // 2
+    shown = max(
+        (k for k, p in enumerate(sets) if p.people), key=lambda k: (len(sets[k].people), -abs(k - middle))
+    )
+    chosen = sets[shown]
+    animated = sets[::step][:gif_frames]
+    frames = clip.images(sorted({frame_of(p.stamp_ns) for p in [chosen, *animated]}))
+
+    def views(p, width):
+        r = frame_of(p.stamp_ns)
+        tiled = overlay_people(
+            frames[r], clip.calibration, persons(p), truth_rows[r], tile_width=width, labels=clip.cameras
         )
         return tiled, r
 
-    tiled, r = views(middle, 480)
-    both = middle.valid & np.isfinite(truth_rows[r]).all(axis=1)
-    err = np.linalg.norm(mm(middle) - truth_rows[r], axis=1)[both].mean()
+    tiled, r = views(chosen, 480)
+    truth_name = "truth" if "held-out" in clip.title else "reference"
+    match = closest_person(chosen, truth[chosen.stamp_ns])
+    subject = ""
+    if match is not None:
+        s = match[1]
+        both = s.valid & np.isfinite(truth_rows[r]).all(axis=1)
+        err = np.linalg.norm(mm(s) - truth_rows[r], axis=1)[both].mean()
+        subject = f"; closest to the {truth_name}: id {match[0]}, {err:.0f} mm"
+    ids = ", ".join(str(t) for t, _ in chosen.people)
+    count = len(chosen.people)
+    title = (
+        f"triangulation_node on {clip.title}, frame {r}\n{count} {'person' if count == 1 else 'people'} "
+        f"(id {ids}; a colour per id), {truth_name} white/grey{subject}"
+    )
     paths = [
-        save_figure(
-            run_dir / "demo.png",
-            tiled,
-            mm(middle),
-            truth_rows[r],
-            valid=middle.valid,
-            title=f"triangulation_node on {clip.title} (frame {r}): estimate orange, "
-            f"{'truth' if 'held-out' in clip.title else 'reference'} white/grey, {err:.0f} mm",
+        save_people_figure(
+            run_dir / "demo.png", tiled, persons(chosen), truth_rows[r], title=title, truth_name=truth_name
         ),
-        save_gif([views(s, 240)[0] for s in animated], run_dir / "demo.gif", fps=8),
+        save_gif([views(p, 240)[0] for p in animated], run_dir / "demo.gif", fps=8),
     ]
     return paths
 
 
 def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -> str:
     lat = summary["latency_ms"]
+    people = summary["people"]
+    subject_ids = ", ".join(f"{t} ({n})" for t, n in summary["subject_track_ids"].items()) or "-"
     lines = [
         f"# lt-demo: triangulation_node on {settings.get('clip', 'the held-out motion')}",
         "",
@@ -702,8 +830,16 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
         "",
         "| metric | value |",
         "|---|---|",
-        f"| MPJPE vs ground truth / reference (valid joints) | {summary['mpjpe_mm']:.1f} mm "
-        f"over {summary['matched_with_truth']} skeletons |",
+        f"| MPJPE vs ground truth / reference (valid joints), per set the person closest to it | "
+        f"{summary['mpjpe_mm']:.1f} mm over {summary['matched_with_truth']} sets |",
+        f"| ... that person's track ids (sets) | {subject_ids} |",
+        f"| ... MPJPE of `~/skeleton` (the primary person) | {summary['primary_mpjpe_mm']:.1f} mm "
+        f"over {summary['primary_matched_with_truth']} skeletons |",
+        f"| people per set: mean / max (sets with anyone) | {people['mean']:.2f} / {people['max']} "
+        f"({people['sets_with_people']} of {people['sets']} sets) |",
+        f"| track ids seen | {', '.join(map(str, people['track_ids'])) or '-'} |",
+        f"| tracks born / ended (recorded `~/people`; the node's counters) | {people['tracks_born']} / "
+        f"{people['tracks_ended']} ({people['node_tracks_born']:.0f} / {people['node_tracks_ended']:.0f}) |",
         f"| output rate (after the first {summary['steady_state_after_s']:g} s) | "
         f"{summary['output_rate_hz']:.1f} Hz |",
         f"| latency, image stamp to publication (after the first {summary['steady_state_after_s']:g} s): "
