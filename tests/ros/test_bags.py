@@ -383,6 +383,10 @@ def test_record_and_eval(bag, tmp_path, ros_node, spawn_ros_process, wait_for):
     assert proc.returncode == 0, proc.read_output()
     r = bag_tools.evaluate_bag(out)
     assert r["matched"] == 3 and r["predictions"] == 4 and r["ground_truth"] == 3
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out) as reader:  # a topic the bag lacks reads as nothing, not as every message
+        assert bag_tools.read_skeletons(reader, ts, "/no/such/topic") == []
     assert r["mpjpe_mm"] == pytest.approx(10.0, abs=1e-3)
     res = subprocess.run(
         [

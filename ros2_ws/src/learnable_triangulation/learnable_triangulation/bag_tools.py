@@ -738,9 +738,13 @@ class RecordedSkeleton:
 
 
 def read_skeletons(reader, ts, topic: str) -> list[RecordedSkeleton]:
-    """Every Skeleton3D of ``topic`` in an open rosbags ``Reader``, in bag order."""
+    """Every Skeleton3D of ``topic`` in an open rosbags ``Reader``, in bag order (none when the bag
+    has no such topic)."""
     out = []
-    for c, t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
+    connections = [c for c in reader.connections if c.topic == topic]
+    if not connections:  # rosbags reads an empty connection list as "every message"
+        return out
+    for c, t, raw in reader.messages(connections=connections):
         msg = ts.deserialize_cdr(raw, c.msgtype)
         pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
         valid = np.asarray(msg.valid, dtype=bool)
