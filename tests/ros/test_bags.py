@@ -448,3 +448,47 @@ def test_play_loop_with_start_offset(bag, ros_node, spawn_ros_process, wait_for)
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=15)
     assert proc.returncode == 0, proc.read_output()
+
+
+def test_several_person_renders_carry_every_person_and_eval_scores_them(tmp_path):
+    """lt-bag from-synthetic writes /ground_truth/people for a several-person render; the
+    multi-person metrics of recorded people against it: exact, offset and swapped ids."""
+    from lt_core.synth import load_people
+
+    root = tmp_path / "two"
+    generate_dataset(root, frames=3, num_rigs=1, image_size=(160, 160), num_people=2, progress=False)
+    out = tmp_path / "bag"
+    assert bag_tools.main(["from-synthetic", "--root", str(root), "--out", str(out), "--no-progress"]) == 0
+    types, msgs = _read(out)
+    assert types[bag_tools.GT_PEOPLE_TOPIC] == "lt_msgs/msg/People"
+    people = load_people(root)
+    rows = np.flatnonzero(people.subject_idx == 0)
+    assert len(msgs[bag_tools.GT_PEOPLE_TOPIC]) == len(rows)
+    first = msgs[bag_tools.GT_PEOPLE_TOPIC][0][1]
+    assert [p.track_id for p in first.people] == [1, 2]
+    r0 = rows[np.argmin(people.frame_idx[rows])]
+    pos = np.array([[q.x, q.y, q.z] for q in first.people[1].skeleton.positions])
+    np.testing.assert_allclose(pos, people.joints_mm[r0, 1] / 1000.0, atol=1e-6)
+
+    with Reader(out) as reader:
+        truth = bag_tools.read_people(reader, bag_tools.make_typestore(), bag_tools.GT_PEOPLE_TOPIC)
+    assert len(truth) == len(rows) and all(len(t.people) == 2 for t in truth)
+    exact = bag_tools.people_metrics(truth, truth)
+    assert exact["mpjpe"] == pytest.approx(0.0) and exact["ap@25"] == 1.0 and exact["id_switches"] == 0
+
+    def moved(t, dx_m, swap):
+        people = [
+            (
+                3 - i if swap else i,
+                bag_tools.RecordedSkeleton(
+                    s.stamp_ns, s.received_ns, s.positions_m + [dx_m, 0, 0], s.valid, 0.0
+                ),
+            )
+            for i, s in t.people
+        ]
+        return bag_tools.RecordedPeople(t.stamp_ns, t.received_ns, tuple(people), ())
+
+    predicted = [moved(t, 0.02, swap=k == len(truth) - 1) for k, t in enumerate(truth)]  # ids swap last
+    m = bag_tools.people_metrics(predicted[1:], truth)  # the first set unanswered: nobody found
+    assert m["mpjpe"] == pytest.approx(20.0, abs=1e-3) and m["ap@25"] < 1.0 and m["ap@50"] > 0.0
+    assert m["id_switches"] == 2 and m["sets_answered"] == len(truth) - 1 and m["fn"] == 2

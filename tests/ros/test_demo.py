@@ -204,7 +204,7 @@ def _fake_people_recording(num_sets: int = 6):
     import numpy as np
 
     from learnable_triangulation import bag_tools
-    from learnable_triangulation.demo import RecordedPeople
+    from learnable_triangulation.bag_tools import RecordedPeople
 
     rng = np.random.default_rng(0)
     body = rng.uniform(-0.4, 0.4, size=(17, 3)) + [0.0, 0.0, 0.9]

@@ -42,6 +42,7 @@ import numpy as np
 GT_TOPIC = "/ground_truth/skeleton"
 PRED_TOPIC = "/triangulation_node/skeleton"
 PEOPLE_TOPIC = "/triangulation_node/people"  # lt_msgs/People: every tracked person of a set
+GT_PEOPLE_TOPIC = "/ground_truth/people"  # lt_msgs/People: every person of a several-person render
 RIG_TOPIC = "/camera_rig"
 WORLD_FRAME = "world"
 NS_PER_S = 1_000_000_000
@@ -164,6 +165,21 @@ def ground_truth_message(points_m: np.ndarray, ns: int, method: str = "ground_tr
     return sk
 
 
+def ground_truth_people_message(points_m: np.ndarray, ids, ns: int):
+    """(P, J, 3) world joints in metres of the people present (NaN: unknown) and their (P,)
+    identities -> the ``lt_msgs/People`` of ``/ground_truth/people`` at stamp ``ns``."""
+    from std_msgs.msg import Header
+
+    from lt_msgs.msg import People, Person
+
+    msg = People()
+    msg.header = Header(stamp=_stamp(ns), frame_id=WORLD_FRAME)
+    for points, person_id in zip(points_m, ids):
+        skeleton = ground_truth_message(points, ns)
+        msg.people.append(Person(track_id=int(person_id), body_id=f"b{int(person_id)}", skeleton=skeleton))
+    return msg
+
+
 def _stamp(ns: int):
     """Integer nanoseconds -> ``builtin_interfaces/Time``."""
     from builtin_interfaces.msg import Time
@@ -283,6 +299,8 @@ def write_h36m_bag(
         )
         rig_conn = conn(RIG_TOPIC, "lt_msgs/msg/CameraRig")
         gt_conn = conn(GT_TOPIC, "lt_msgs/msg/Skeleton3D")
+        people_gt = _people_ground_truth(root, s_idx)  # several-person renders: every person
+        people_conn = conn(GT_PEOPLE_TOPIC, "lt_msgs/msg/People") if people_gt else None
         stamp = _stamp
 
         first_ns = int(round(int(rows[0]["frame_idx"]) / rate * NS_PER_S))
@@ -315,11 +333,34 @@ def write_h36m_bag(
                 writer.write(info_conns[cam], ns, serialize_message(info))
             kp_m = np.asarray(row["keypoints"], dtype=np.float64) / 1000.0
             writer.write(gt_conn, ns, serialize_message(ground_truth_message(kp_m, ns)))
+            if people_conn is not None:
+                points_mm, ids = people_gt.get(frame_idx, (np.zeros((0, len(kp_m), 3)), ()))
+                msg = ground_truth_people_message(points_mm / 1000.0, ids, ns)
+                writer.write(people_conn, ns, serialize_message(msg))
     return {
         "path": str(out),
         "frames": int(len(rows)),
         "cameras": [ros_camera_name(c) for c in camera_names],
         "missing_images": skipped,
+    }
+
+
+def _people_ground_truth(root: Path, subject_idx: int) -> dict | None:
+    """frame_idx -> ((P, J, 3) mm joints, (P,) ids) of the people present in a several-person
+    ``lt-synth`` dataset's sequence ``subject_idx``; None for a one-person dataset."""
+    from lt_core.synth import PEOPLE_FILENAME, load_people
+
+    if not (root / PEOPLE_FILENAME).is_file():
+        return None
+    people = load_people(root)
+    rows = np.flatnonzero(people.subject_idx == subject_idx)
+    ids = np.asarray(people.person_ids)
+    return {
+        int(people.frame_idx[r]): (
+            people.joints_mm[r][people.present[r]].astype(np.float64),
+            ids[people.present[r]],
+        )
+        for r in rows
     }
 
 
@@ -740,23 +781,58 @@ class RecordedSkeleton:
 def read_skeletons(reader, ts, topic: str) -> list[RecordedSkeleton]:
     """Every Skeleton3D of ``topic`` in an open rosbags ``Reader``, in bag order (none when the bag
     has no such topic)."""
-    out = []
     connections = [c for c in reader.connections if c.topic == topic]
     if not connections:  # rosbags reads an empty connection list as "every message"
-        return out
-    for c, t, raw in reader.messages(connections=connections):
+        return []
+    return [
+        _recorded_skeleton(ts.deserialize_cdr(raw, c.msgtype), t)
+        for c, t, raw in reader.messages(connections=connections)
+    ]
+
+
+@dataclass(frozen=True)
+class RecordedPeople:
+    """One lt_msgs/People read back from a bag: every person of a set with its track id."""
+
+    stamp_ns: int  # header stamp: the input images' stamp
+    received_ns: int  # when the recorder received it
+    people: tuple[tuple[int, RecordedSkeleton], ...]  # (track_id, skeleton), by track id
+    ended_track_ids: tuple[int, ...]
+
+
+def _recorded_skeleton(msg, received_ns: int) -> RecordedSkeleton:
+    """A deserialized Skeleton3D as ``read_skeletons`` reads it."""
+    pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
+    valid = np.asarray(msg.valid, dtype=bool)
+    if valid.size != len(pos):  # a producer that leaves valid empty means all valid
+        valid = np.ones(len(pos), dtype=bool)
+    return RecordedSkeleton(
+        stamp_ns=msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec,
+        received_ns=int(received_ns),
+        positions_m=pos,
+        valid=valid & np.isfinite(pos).all(axis=1),
+        latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9,
+    )
+
+
+def read_people(reader, ts, topic: str = PEOPLE_TOPIC) -> list[RecordedPeople]:
+    """Every lt_msgs/People of ``topic`` in an open rosbags ``Reader``, in bag order ([] without
+    the topic)."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    out = []
+    for c, t, raw in reader.messages(connections=connections) if connections else ():
         msg = ts.deserialize_cdr(raw, c.msgtype)
-        pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
-        valid = np.asarray(msg.valid, dtype=bool)
-        if valid.size != len(pos):  # a producer that leaves valid empty means all valid
-            valid = np.ones(len(pos), dtype=bool)
+        people = tuple(
+            sorted(
+                ((int(p.track_id), _recorded_skeleton(p.skeleton, t)) for p in msg.people), key=lambda x: x[0]
+            )
+        )
         out.append(
-            RecordedSkeleton(
+            RecordedPeople(
                 stamp_ns=msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec,
                 received_ns=int(t),
-                positions_m=pos,
-                valid=valid & np.isfinite(pos).all(axis=1),
-                latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9,
+                people=people,
+                ended_track_ids=tuple(int(i) for i in msg.ended_track_ids),
             )
         )
     return out
@@ -788,8 +864,19 @@ def joint_errors_mm(predictions, truth) -> tuple[np.ndarray, int, int]:
     return (np.concatenate(errors) if errors else np.zeros(0)), matched, scored
 
 
-def evaluate_bag(bag, *, gt_topic: str = GT_TOPIC, topic: str = PRED_TOPIC) -> dict:
-    """MPJPE in mm of ``topic``'s skeletons against ``gt_topic``'s, matched by header stamp."""
+def evaluate_bag(
+    bag,
+    *,
+    gt_topic: str = GT_TOPIC,
+    topic: str = PRED_TOPIC,
+    people_topic: str = PEOPLE_TOPIC,
+    gt_people_topic: str = GT_PEOPLE_TOPIC,
+) -> dict:
+    """MPJPE in mm of ``topic``'s skeletons against ``gt_topic``'s, matched by header stamp; with
+    both ``people_topic`` (the node's ``~/people``) and ``gt_people_topic`` (a several-person
+    render's) in the bag, also the multi-person metrics (``lt_core.metrics.evaluate_people``:
+    matched per-person MPJPE, PCP, AP, recall, MOTA, IDF1, id switches) under ``"people"``, over
+    the ground-truth sets, a set the node did not answer counting as nobody found."""
     from rosbags.rosbag2 import Reader
 
     bag = Path(bag)
@@ -802,15 +889,48 @@ def evaluate_bag(bag, *, gt_topic: str = GT_TOPIC, topic: str = PRED_TOPIC) -> d
             if t not in topics:
                 raise BagToolError(f"bag {bag} has no topic {t}; it has: {', '.join(topics)}")
         gt, pred = read_skeletons(reader, ts, gt_topic), read_skeletons(reader, ts, topic)
+        people = read_people(reader, ts, people_topic)
+        gt_people = read_people(reader, ts, gt_people_topic)
     errors, matched, _ = joint_errors_mm(pred, gt)
     mpjpe = float(np.mean(errors)) if errors.size else float("nan")
-    return {
+    out = {
         "mpjpe_mm": mpjpe,
         "matched": matched,
         "predictions": len(pred),
         "ground_truth": len(gt),
         "joints": int(errors.size),
     }
+    if people and gt_people:
+        out["people"] = people_metrics(people, gt_people)
+    return out
+
+
+def people_metrics(people: list[RecordedPeople], truth: list[RecordedPeople]) -> dict:
+    """``lt_core.metrics.evaluate_people`` of recorded ``~/people`` against recorded ground-truth
+    people, set by set (matched by header stamp; mm)."""
+    from lt_core.metrics import evaluate_people
+
+    by_stamp = {p.stamp_ns: p for p in people}
+    num_joints = next((len(s.positions_m) for t in truth for _, s in t.people), 17)
+
+    def arrays(recorded: RecordedPeople | None):
+        if recorded is None:
+            return np.zeros((0, num_joints, 3)), np.zeros(0, dtype=int)
+        points = [np.where(s.valid[:, None], s.positions_m * 1000.0, np.nan) for _, s in recorded.people]
+        ids = np.array([i for i, _ in recorded.people], dtype=int)
+        return (np.stack(points) if points else np.zeros((0, num_joints, 3))), ids
+
+    pred, pred_ids, gt, gt_ids = [], [], [], []
+    for t in truth:
+        points, ids = arrays(t)
+        gt.append(points)
+        gt_ids.append(ids)
+        points, ids = arrays(by_stamp.get(t.stamp_ns))
+        pred.append(points)
+        pred_ids.append(ids)
+    result = evaluate_people(pred, gt, pred_ids=pred_ids, gt_ids=gt_ids)
+    result["sets_answered"] = sum(t.stamp_ns in by_stamp for t in truth)
+    return result
 
 
 # --- CLI --------------------------------------------------------------------------------------
@@ -886,10 +1006,15 @@ def _parser() -> argparse.ArgumentParser:
         default=10.0,
         help="seconds to wait for a publisher of every topic (default 10)",
     )
-    p = sub.add_parser("eval", help="MPJPE of recorded skeletons vs ground truth")
+    p = sub.add_parser(
+        "eval",
+        help="MPJPE of recorded skeletons vs ground truth; the multi-person metrics with people topics",
+    )
     p.add_argument("--bag", required=True)
     p.add_argument("--gt-topic", default=GT_TOPIC)
     p.add_argument("--topic", default=PRED_TOPIC)
+    p.add_argument("--people-topic", default=PEOPLE_TOPIC)
+    p.add_argument("--gt-people-topic", default=GT_PEOPLE_TOPIC)
     return ap
 
 
@@ -956,11 +1081,26 @@ def main(argv=None) -> int:
             )
             print("recorded " + ", ".join(f"{t}: {n}" for t, n in counts.items()))
         elif args.command == "eval":
-            r = evaluate_bag(args.bag, gt_topic=args.gt_topic, topic=args.topic)
+            r = evaluate_bag(
+                args.bag,
+                gt_topic=args.gt_topic,
+                topic=args.topic,
+                people_topic=args.people_topic,
+                gt_people_topic=args.gt_people_topic,
+            )
             print(
                 f"MPJPE {r['mpjpe_mm']:.2f} mm over {r['matched']} matched skeletons "
                 f"({r['predictions']} predictions, {r['ground_truth']} ground truth, {r['joints']} joints)"
             )
+            if "people" in r:
+                m = r["people"]
+                print(
+                    f"people: per-person MPJPE {m['mpjpe']:.1f} mm over {m['matched_pairs']} matched, "
+                    f"PCP {m['pcp']:.3f}, AP@25/50/100/150 "
+                    + "/".join(f"{m[f'ap@{k}']:.2f}" for k in (25, 50, 100, 150))
+                    + f", recall@500 {m['recall@500']:.3f}, MOTA {m['mota']:.3f}, IDF1 {m['idf1']:.3f}, "
+                    f"id switches {m['id_switches']} ({m['sets_answered']} of {m['num_frames']} sets)"
+                )
     except BagToolError as exc:
         print(f"lt-bag: error: {exc}", file=sys.stderr)
         return 2

@@ -547,54 +547,6 @@ def run_session(
 # --- results --------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class RecordedPeople:
-    """One lt_msgs/People read back from a bag: every person of a set with its track id."""
-
-    stamp_ns: int  # header stamp: the input images' stamp
-    received_ns: int  # when the recorder received it
-    people: tuple[tuple[int, bag_tools.RecordedSkeleton], ...]  # (track_id, skeleton), by track id
-    ended_track_ids: tuple[int, ...]
-
-
-def _recorded_skeleton(msg, received_ns: int) -> bag_tools.RecordedSkeleton:
-    """A deserialized Skeleton3D as ``bag_tools.read_skeletons`` reads it."""
-    pos = np.array([[p.x, p.y, p.z] for p in msg.positions], dtype=np.float64).reshape(-1, 3)
-    valid = np.asarray(msg.valid, dtype=bool)
-    if valid.size != len(pos):  # a producer that leaves valid empty means all valid
-        valid = np.ones(len(pos), dtype=bool)
-    return bag_tools.RecordedSkeleton(
-        stamp_ns=msg.header.stamp.sec * bag_tools.NS_PER_S + msg.header.stamp.nanosec,
-        received_ns=int(received_ns),
-        positions_m=pos,
-        valid=valid & np.isfinite(pos).all(axis=1),
-        latency_s=msg.latency.sec + msg.latency.nanosec * 1e-9,
-    )
-
-
-def read_people(reader, ts, topic: str = PEOPLE_TOPIC) -> list[RecordedPeople]:
-    """Every lt_msgs/People of ``topic`` in an open rosbags ``Reader``, in bag order ([] without
-    the topic)."""
-    connections = [c for c in reader.connections if c.topic == topic]
-    out = []
-    for c, t, raw in reader.messages(connections=connections) if connections else ():
-        msg = ts.deserialize_cdr(raw, c.msgtype)
-        people = tuple(
-            sorted(
-                ((int(p.track_id), _recorded_skeleton(p.skeleton, t)) for p in msg.people), key=lambda x: x[0]
-            )
-        )
-        out.append(
-            RecordedPeople(
-                stamp_ns=msg.header.stamp.sec * bag_tools.NS_PER_S + msg.header.stamp.nanosec,
-                received_ns=int(t),
-                people=people,
-                ended_track_ids=tuple(int(i) for i in msg.ended_track_ids),
-            )
-        )
-    return out
-
-
 def read_recording(path: Path) -> dict:
     """The recorded skeletons (``~/skeleton``, the primary person), people (``~/people``), the
     ground truth (by stamp) and the node's last pipeline counters."""
@@ -604,7 +556,7 @@ def read_recording(path: Path) -> dict:
     pipeline = {}
     with Reader(path) as reader:
         skeletons = bag_tools.read_skeletons(reader, ts, SKELETON_TOPIC)
-        people = read_people(reader, ts, PEOPLE_TOPIC)
+        people = bag_tools.read_people(reader, ts, PEOPLE_TOPIC)
         truth = {s.stamp_ns: s for s in bag_tools.read_skeletons(reader, ts, bag_tools.GT_TOPIC)}
         diagnostics = [c for c in reader.connections if c.topic == DIAGNOSTICS_TOPIC]
         for conn, _t, raw in reader.messages(connections=diagnostics) if diagnostics else ():
@@ -614,7 +566,7 @@ def read_recording(path: Path) -> dict:
     return {"skeletons": skeletons, "people": people, "truth": truth, "pipeline": pipeline}
 
 
-def closest_person(people: RecordedPeople, truth) -> tuple[int, bag_tools.RecordedSkeleton] | None:
+def closest_person(people: bag_tools.RecordedPeople, truth) -> tuple[int, bag_tools.RecordedSkeleton] | None:
     """The (track_id, skeleton) of ``people`` closest to ``truth`` (a RecordedSkeleton of the same
     stamp): the smallest mean distance over the joints valid in both; None when nobody shares a
     valid joint with it. No distance gate: a reference person the node missed scores whoever it
@@ -632,7 +584,7 @@ def closest_person(people: RecordedPeople, truth) -> tuple[int, bag_tools.Record
     return None if best is None else (best[1], best[2])
 
 
-def people_figures(people: list[RecordedPeople], truth: dict, pipeline: dict) -> dict:
+def people_figures(people: list[bag_tools.RecordedPeople], truth: dict, pipeline: dict) -> dict:
     """People per set, track ids, births and ends (from ``~/people``, and the node's counters), the
     subject's error (the person closest to the reference of each set) and its track ids."""
     counts = np.array([len(p.people) for p in people], dtype=np.float64)
