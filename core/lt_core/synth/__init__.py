@@ -7,9 +7,11 @@ camera models (lens distortion included; its parts: ``primitives``, ``shading``,
 occluders and camera effects, ``people`` places several people in one scene, and ``generate``
 writes the datasets a ``SynthConfig`` describes in the Human3.6M-as-prepared format (CLI:
 ``lt-synth``), with the per-person ground truth of multi-person scenes in ``people_file``
-(``load_people``).
+(``load_people``), and ``alone`` renders each person of such a scene alone (``render_alone``,
+``lt-synth --alone-of``).
 """
 
+from .alone import render_alone
 from .body import Appearance, BodyShape, body_items, random_appearance, random_body_shape
 from .config import SynthConfig
 from .generate import GenerateSummary, check_motions, generate_dataset
@@ -48,4 +50,5 @@ __all__ = [
     "random_body_shape",
     "random_lens",
     "random_rig",
+    "render_alone",
 ]

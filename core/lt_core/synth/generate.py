@@ -43,6 +43,13 @@ Written files (``out_dir``):
 
   Their labels file holds person 1 (its keypoints and its own box), so single-person readers
   see one person among others.
+- ``alone=k`` (``lt_core.synth.alone``, ``lt-synth --alone-of``) renders the same dataset with
+  every person but person ``k`` removed: the same draws, so the same rigs, backdrops, floor,
+  light, occluders, camera effects and noise, and person ``k``'s body, clothing, placement and
+  motion; its labels file holds person ``k``, its people file has the P columns with only
+  person ``k`` present (the others absent), its manifest the key ``"alone": k``. Sequences
+  without a person ``k`` (``num_people`` a range) are left out (their subjects stay in the
+  labels' names, with no rows).
 
 What is rendered is a ``SynthConfig`` (``config``); the random ranges of the scenes are the
 constants of ``scene`` (light, floor, occluders, camera effects), ``body`` (proportions,
@@ -343,6 +350,20 @@ def _sequence_people(config: SynthConfig, k: int, clip, stride_frames, count: in
     ]
 
 
+def _alone_index(config: SynthConfig, alone) -> int:
+    """The index of person ``alone`` (an id, 1-based) of a multi-person config; 0 for None."""
+    if alone is None:
+        return 0
+    most = config.people_range[1]
+    ok = isinstance(alone, (int, np.integer)) and not isinstance(alone, bool) and 1 <= alone <= most
+    if not (config.multi_person and ok):
+        raise ValueError(
+            f"alone must be a person id 1..{most} of a multi-person dataset (num_people="
+            f"{config.num_people!r}), got {alone!r}"
+        )
+    return int(alone) - 1
+
+
 def _pose_rng(seed: int, k: int, p: int, motion_frame: int) -> np.random.Generator:
     """The stream of a person's pose changes in a frame (person 1's is the single-person one)."""
     key = [seed, 3, k, int(motion_frame)]
@@ -397,6 +418,15 @@ def _record_people(rows: dict, row: int, people, f: int, poses: np.ndarray, came
     rows["visible_views"][row, :num] = visible_views(poses, cameras) & np.asarray(active)[None]
 
 
+def _keep_only(rows: dict, row: int, person: int) -> None:
+    """Make every person of row ``row`` of the people arrays but ``person`` (an index) absent."""
+    empty = _empty_people(1, 1, 1)
+    for name, values in rows.items():
+        keep = values[row, person].copy()
+        values[row] = empty[name].reshape(-1)[0]
+        values[row, person] = keep
+
+
 def _person_json(p: int, person: _Person) -> dict:
     return {
         "id": p + 1,
@@ -448,6 +478,7 @@ def generate_dataset(
     *,
     overwrite: bool = False,
     progress: bool = True,
+    alone: int | None = None,
     **settings,
 ) -> GenerateSummary:
     """Render the dataset ``config`` describes to ``out_dir`` (see the module notes).
@@ -457,11 +488,14 @@ def generate_dataset(
         config: what to render (default: ``SynthConfig()``).
         overwrite: write into a non-empty folder, replacing an earlier ``lt-synth`` dataset there.
         progress: show a tqdm bar.
+        alone: a person id (1..the most people per scene) of a multi-person config: the same
+            dataset with everyone else removed (see the module notes); None: everyone.
         **settings: ``SynthConfig`` fields replacing the config's, for callers that build none
             (``generate_dataset(root, frames=3, image_size=(160, 160))``).
 
     Raises:
-        ValueError: an invalid setting (named), or a window longer than the motion.
+        ValueError: an invalid setting (named), or a window longer than the motion; ``alone``
+            not a person of the config (or no sequence has that person).
         FileExistsError: ``out_dir`` is not empty and not ``overwrite``.
     """
     t_start = time.perf_counter()
@@ -469,6 +503,10 @@ def generate_dataset(
     config.validate()
     name, split, seed = config.motion_name, motion_split(config.motion_name), int(config.seed)
     num_rigs = int(config.num_rigs)
+    labelled = _alone_index(config, alone)  # the person of the labels file (an index)
+    scenes = [k for k in range(num_rigs) if _people_count(config, k) > labelled]
+    if not scenes:
+        raise ValueError(f"alone={alone}: no sequence of this dataset has a person {alone}")
     _, hi_cams = config.camera_range
     clip = _motion(name, float(config.rate_hz))
     stride_frames, count = _stride_frames(clip, config)
@@ -484,7 +522,7 @@ def generate_dataset(
     manifest_subjects: dict = {}
     images = 0
     render_seconds = 0.0
-    bar = tqdm(total=num_rigs * count, disable=not progress, unit="frame", desc=f"lt-synth {name}")
+    bar = tqdm(total=len(scenes) * count, disable=not progress, unit="frame", desc=f"lt-synth {name}")
     rig_image_size = _rig_image_size(config)
     lenses = None
     if not h36m and config.lens_pool is not None:
@@ -511,6 +549,8 @@ def generate_dataset(
         }
         if multi:
             manifest_subjects[subject]["people"] = [_person_json(p, one) for p, one in enumerate(people)]
+        if k not in scenes:
+            continue  # alone: this scene has no such person
 
         for f, frame_idx in enumerate(frame_ids):
             t0 = time.perf_counter()
@@ -524,6 +564,9 @@ def generate_dataset(
                 ]
             )
             items, groups = _scene_bodies(poses, people)
+            if alone is not None:  # the same scene without the others (occluders still see them)
+                items = [item for item, g in zip(items, groups) if g == labelled]
+                groups = [labelled] * len(items)
             if frng.random() < config.occluder_prob:
                 items += random_occluders(frng, poses, used_cams, count=random_occluder_count(frng))
             groups += [-1] * (len(items) - len(groups))
@@ -541,10 +584,10 @@ def generate_dataset(
                     gain=fx.gain,
                     noise=noises[cam.name],
                 )
-                boxes[v] = view.group_boxes[0] if multi else view.box
+                boxes[v] = view.group_boxes[labelled] if multi else view.box
                 if multi:
                     seen = people_rows["pixel_person"]
-                    people_rows["boxes_tlbr"][row, : len(people), v] = view.group_boxes
+                    people_rows["boxes_tlbr"][row, : len(view.group_boxes), v] = view.group_boxes
                     seen[row, : len(people), v] = _pixel_people(view, cam, poses, groups)
                 path = fmt.image_path(out, subject, name, cam.name, int(frame_idx))
                 _write_jpeg(path, rgb, config.jpeg_quality)
@@ -557,11 +600,16 @@ def generate_dataset(
                 images += 1
             if multi:
                 _record_people(people_rows, row, people, f, poses, rig.cameras, active)
-            table[row] = (k, 0, int(frame_idx), poses[0].astype(np.float32), boxes)
+                if alone is not None:
+                    _keep_only(people_rows, row, labelled)
+            table[row] = (k, 0, int(frame_idx), poses[labelled].astype(np.float32), boxes)
             row += 1
             render_seconds += time.perf_counter() - t0
             bar.update(1)
     bar.close()
+    table = table[:row]  # alone: sequences without the person were left out
+    if multi:
+        people_rows = {name: values[:row] for name, values in people_rows.items()}
 
     labels = fmt.build_labels(subjects, camera_names, [name], cameras_by_subject, table)
     labels_path = fmt.save_labels(labels, out / fmt.LABELS_FILENAME, overwrite=True)
@@ -577,13 +625,15 @@ def generate_dataset(
         )
         people_path = save_people(out / PEOPLE_FILENAME, people_labels)
     manifest = _manifest(config, count, camera_names, manifest_subjects)
+    if alone is not None:
+        manifest["alone"] = int(alone)
     (out / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
     return GenerateSummary(
         out_dir=out,
         labels_path=labels_path,
         motion=name,
         split=split,
-        num_sequences=num_rigs,
+        num_sequences=len(scenes),
         num_frames=row,
         camera_names=tuple(camera_names),
         images_written=images,

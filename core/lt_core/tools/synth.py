@@ -5,9 +5,12 @@ Example::
     lt-synth --out data/synth-train --motion 01_01 --frames 200 --num-rigs 4
     lt-synth --out data/synth-test --motion 01_03 --frames 200 --seed 1
     lt-synth --out data/synth-people --motion 01_03 --frames 100 --num-people 2 4 --paths crossing
+    lt-synth --alone-of data/synth-people --out data/synth-people-alone
 
 The training capture (01_01) and the held-out test capture (01_03) go to separate folders; see
-``lt_core.synth.generate`` for the layout and the decisions.
+``lt_core.synth.generate`` for the layout and the decisions. ``--alone-of DIR`` renders each person
+of the multi-person dataset DIR alone, the others removed (``lt_core.synth.alone``), into
+``<out>/person<id>/`` (the scene's settings come from DIR's manifest: no other setting is taken).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import argparse
 import sys
 
 from ..datasets.mocap import MOTIONS
+from ..synth.alone import render_alone
 from ..synth.config import MAX_PEOPLE, PATHS, RIGS, SynthConfig
 from ..synth.generate import generate_dataset
 
@@ -27,9 +31,24 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (must be empty unless --overwrite)")
     p.add_argument(
         "--motion",
-        required=True,
         choices=sorted(MOTIONS.values()),
-        help=f"CMU capture: {MOTIONS['train']} (training) or {MOTIONS['test']} (held-out test)",
+        help=f"CMU capture: {MOTIONS['train']} (training) or {MOTIONS['test']} (held-out test); "
+        "required unless --alone-of",
+    )
+    p.add_argument(
+        "--alone-of",
+        metavar="DIR",
+        default=None,
+        help="render each person of the multi-person dataset DIR alone (same scene, the others removed) "
+        "into OUT/person<id>/; its settings are DIR's",
+    )
+    p.add_argument(
+        "--people",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="ID",
+        help="with --alone-of: the person ids to render (default: all)",
     )
     p.add_argument(
         "--frames", type=int, default=_DEFAULTS.frames, help="frames per sequence (default: the whole motion)"
@@ -160,8 +179,36 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
     )
 
 
+def _main_alone(args) -> int:
+    try:
+        summaries = render_alone(
+            args.alone_of, args.out, args.people, overwrite=args.overwrite, progress=not args.no_progress
+        )
+    except (FileExistsError, FileNotFoundError, ValueError) as exc:
+        print(f"lt-synth: error: {exc}", file=sys.stderr)
+        return 2
+    for person, s in summaries.items():
+        print(
+            f"lt-synth: person {person} of {args.alone_of} alone: {s.num_frames} frames "
+            f"({s.num_sequences} sequences), {s.images_written} images in {s.out_dir} "
+            f"({s.seconds_total:.1f} s)"
+        )
+    return 0
+
+
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.alone_of is not None:
+        own = {"out", "alone_of", "people", "overwrite", "no_progress"}
+        given = sorted(k for k, v in vars(args).items() if k not in own and v != parser.get_default(k))
+        if given:
+            parser.error(f"--alone-of takes its scene from DIR's manifest; drop {given}")
+        return _main_alone(args)
+    if args.motion is None:
+        parser.error("the following arguments are required: --motion (or --alone-of)")
+    if args.people is not None:
+        parser.error("--people goes with --alone-of")
     try:
         summary = generate_dataset(
             args.out, config_from_args(args), overwrite=args.overwrite, progress=not args.no_progress
