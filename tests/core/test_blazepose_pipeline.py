@@ -296,3 +296,29 @@ def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis
         errors,
         coarse_errors,
     )
+
+
+def test_a_person_painted_out_is_no_longer_detected_as_someone_new(trial, pipeline):
+    """The search rounds' premise on real frames: BlazePose's detector finds the subject in every
+    view; with the subject's 2D joints painted out of its input, whatever it still reports lies
+    where the subject was (what the pipeline takes as the person already known), never elsewhere.
+    (The trial's bystander in cam01 / cam02 is not found either way: she wears a face mask, and
+    the detector keys on faces.)"""
+    from lt_core.camera import pad_to_camera
+    from lt_core.pipeline.blazepose import paint_out
+    from lt_core.pipeline.pipeline import TRACKED_OVERLAP
+
+    cameras, frames = trial
+    pipeline.reset()
+    result = pipeline.process(frames[0], cameras, color_order="bgr")
+    person = result.people[0]
+    rgb = [pad_to_camera(np.ascontiguousarray(im[..., ::-1]), c, 16) for im, c in zip(frames[0], cameras)]
+    found = pipeline._finder.detect(rgb, cameras, "rgb")
+    assert [len(f) for f in found] == [1, 1, 1, 1]
+    hidden = pipeline._finder.detect(rgb, cameras, "rgb", hide=[[kp] for kp in person.keypoints_2d])
+    for before, after in zip(found, hidden):
+        assert all(np.linalg.norm(roi[:2] - before[0, :2]) < TRACKED_OVERLAP * before[0, 2] for roi in after)
+    painted = paint_out(rgb[0], person.keypoints_2d[:1])
+    changed = np.abs(painted.astype(int) - rgb[0].astype(int)).sum(-1) > 0
+    assert painted.shape == rgb[0].shape and 0.01 < changed.mean() < 0.3  # the person, not the frame
+    assert result.detector_ran and result.timings_ms["detector"] > 0

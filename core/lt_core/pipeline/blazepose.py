@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 import torch
 
@@ -32,9 +33,10 @@ from ..pose2d import (
     image_to_input,
     letterbox_roi,
     postprocess_detections,
+    roi_affine,
     ssd_anchors,
 )
-from ..skeleton import JOINT_NAMES
+from ..skeleton import BONES, JOINT_NAMES
 from .preprocess import crop_rotated_view, upright_angle
 
 THORAX = JOINT_NAMES.index("thorax")
@@ -43,7 +45,7 @@ ROI_SCALE = 1.25  # MediaPipe's rect transformation scale for the pose ROI (pose
 # the ankles: about a tenth of the radius.
 BODY_EXTENT = 1.1
 
-__all__ = ["PersonDetector", "crop_patch", "patch_to_pinhole", "roi_box", "rois_from_3d"]
+__all__ = ["PersonDetector", "paint_out", "crop_patch", "patch_to_pinhole", "roi_box", "rois_from_3d"]
 
 
 def rois_from_3d(points: np.ndarray, pelvis_index: int, cameras: Sequence[Camera | None]) -> np.ndarray:
@@ -108,20 +110,38 @@ class PersonDetector:
         self.min_confidence = min_confidence
 
     def detect(
-        self, images: Sequence[np.ndarray | None], cameras: Sequence[Camera | None], color_order: str
+        self,
+        images: Sequence[np.ndarray | None],
+        cameras: Sequence[Camera | None],
+        color_order: str,
+        hide: Sequence[Sequence[np.ndarray]] | None = None,
     ) -> list[np.ndarray]:
-        """Per view, (P_v, 4) ROIs of every person found (pinhole plane; empty for None views).
+        """Per view, (P_v, 4) ROIs of every person found (pinhole plane; empty for views whose image
+        or camera is None).
 
-        ``images`` (H, W, 3) uint8 in ``color_order`` ("rgb" or "bgr"; the detector wants RGB)."""
+        ``images`` (H, W, 3) uint8 in ``color_order`` ("rgb" or "bgr"; the detector wants RGB).
+        ``hide``: per view, the (J, 2) joints (raw image pixels, NaN where unknown) of people
+        already found, removed from the detector's input (:func:`paint_out`) so that it looks
+        for the others: BlazePose's detector mostly reports one person per image however many
+        there are (measured on the renders, see the README)."""
         rgb = images
-        views = [i for i, image in enumerate(rgb) if image is not None]
+        views = [
+            i
+            for i, (image, camera) in enumerate(zip(rgb, cameras))
+            if image is not None and camera is not None
+        ]
         rois = [np.zeros((0, 4)) for _ in rgb]
         if not views:
             return rois
         inputs, paddings = [], []
         for i in views:
             letterbox, padding = letterbox_roi(rgb[i].shape[:2])
-            inputs.append(crop_rois(rgb[i], letterbox[None], DETECTOR_INPUT_SIZE, border="zero")[0])
+            frame = crop_rois(rgb[i], letterbox[None], DETECTOR_INPUT_SIZE, border="zero")[0]
+            if hide is not None and len(hide[i]):
+                to_input = roi_affine(letterbox.double()[None], DETECTOR_INPUT_SIZE)[0][0].numpy()
+                people = np.stack(hide[i]) @ to_input[:, :2].T + to_input[:, 2]
+                frame = paint_out(frame, people)
+            inputs.append(frame)
             paddings.append(padding)
         letterboxed = np.stack(inputs)
         if color_order == "bgr":
@@ -145,3 +165,36 @@ class PersonDetector:
             mp_rois = detection_to_roi(torch.as_tensor(pinhole)).numpy()  # (P, 5) cx cy w h rotation
             rois[i] = np.stack([mp_rois[:, 0], mp_rois[:, 1], mp_rois[:, 2], mp_rois[:, 4]], axis=1)
         return rois
+
+
+# paint_out: a limb is covered this wide, the head this wide around its joints, as fractions of the
+# person's size in the image (a body is about a fifth as wide as tall; the detector keys on the
+# face, which must disappear whole).
+LIMB_WIDTH = 0.16
+HEAD_RADIUS = 0.11
+HEAD_JOINTS = tuple(JOINT_NAMES.index(n) for n in ("head_top", "nose"))
+
+
+def paint_out(image: np.ndarray, people: np.ndarray) -> np.ndarray:
+    """A copy of ``image`` (H, W, 3) uint8 with the (P, J, 2) people (pixels of that image, NaN
+    where unknown) removed: their bones and heads covered and filled from the surroundings
+    (``cv2.inpaint``), so a detector no longer sees them. Filled, not blacked out: BlazePose's
+    detector reports a black human-shaped silhouette as a person (checked on the real footage).
+    People with fewer than two known joints are left as they are."""
+    mask = np.zeros(image.shape[:2], dtype=np.uint8)
+    for joints in np.asarray(people, dtype=np.float64):
+        known = np.isfinite(joints).all(axis=1)
+        if known.sum() < 2:
+            continue
+        size = float(np.ptp(joints[known], axis=0).max())  # the longer side: lying people too
+        width = max(2, int(round(LIMB_WIDTH * size)))
+        pixels = np.round(np.where(known[:, None], joints, 0.0)).astype(int)
+        for a, b in BONES:
+            if known[a] and known[b]:
+                cv2.line(mask, tuple(pixels[a]), tuple(pixels[b]), 255, width)
+        for j in HEAD_JOINTS:
+            if known[j]:
+                cv2.circle(mask, tuple(pixels[j]), max(2, int(HEAD_RADIUS * size)), 255, -1)
+    if not mask.any():
+        return image.copy()
+    return cv2.inpaint(np.ascontiguousarray(image), mask, 3, cv2.INPAINT_TELEA)

@@ -231,6 +231,29 @@ class _Readings:
     heatmaps: torch.Tensor | None = None  # (R, J, h, w)
     pinhole: np.ndarray | None = None  # (R, J, 2) the joints in their camera's pinhole pixels
 
+    def extended(self, other: _Readings) -> _Readings:
+        """These readings, then ``other``'s (indices of these stay valid)."""
+        return _Readings(
+            views=np.concatenate([self.views, other.views]),
+            rois=np.concatenate([self.rois, other.rois]),
+            patch_cameras=self.patch_cameras + other.patch_cameras,
+            keypoints_2d=torch.cat([self.keypoints_2d, other.keypoints_2d]),
+            confidences=torch.cat([self.confidences, other.confidences]),
+            heatmaps=torch.cat([self.heatmaps, other.heatmaps]),
+            pinhole=np.concatenate([self.pinhole, other.pinhole]),
+        )
+
+
+def _raw_pixels(camera: Camera, points_3d: np.ndarray | None, pinhole: np.ndarray | None = None):
+    """(J, 2) raw (distorted) image pixels of world joints, or of pinhole pixels; NaN kept."""
+    if pinhole is None:
+        known = np.isfinite(points_3d).all(axis=1)
+        out = np.full((len(points_3d), 2), np.nan)
+        if known.any():
+            out[known] = camera.project(points_3d[known])
+        return out
+    return camera.distort_points(pinhole) if camera.distortion_model != "none" else pinhole
+
 
 class PosePipeline:
     """Stateful (tracking) multi-view, multi-person 3D pose estimation over a fixed camera set.
@@ -522,23 +545,50 @@ class PosePipeline:
                 rois.append(person.rois[i])
                 views.append(i)
                 owners.append(k)
-        if detect:
-            t0 = time.perf_counter()
-            candidates = self._finder.detect(rgb, cameras, color_order)
-            timings["detector"] = _ms(t0)
-            for i, found in enumerate(candidates):
-                mine = np.array([r for r, v in zip(rois, views) if v == i]).reshape(-1, 4)
-                for roi in found:
-                    near = np.linalg.norm(mine[:, :2] - roi[:2], axis=1) < TRACKED_OVERLAP * mine[:, 2]
-                    if not near.any():
-                        rois.append(roi)
-                        views.append(i)
-                        owners.append(-1)
-        if not rois:
+        # The search, in rounds: the detector looks at every view with the people known so far
+        # painted out (the tracked ones where they are predicted, then each round's finds where
+        # they were read), until a round finds nobody new. BlazePose's detector mostly reports one
+        # person per image, so one pass would miss the others. A tracked person costs no round.
+        hide = [[] for _ in range(n)]
+        for person in people:
+            if person.prior is not None:
+                for i in np.flatnonzero(np.isfinite(person.rois).all(axis=1)):
+                    hide[i].append(_raw_pixels(cameras[i], person.prior))
+        readings, start = None, 0
+        searching = [cameras[i] if detect else None for i in range(n)]
+        timings["detector"] = timings["landmarks"] = 0.0
+        for _ in range(self.config.max_people if detect else 1):
+            new: set[int] = set()  # the views where this round found somebody new
+            if any(c is not None for c in searching):
+                t0 = time.perf_counter()
+                candidates = self._finder.detect(rgb, searching, color_order, hide=hide)
+                timings["detector"] += _ms(t0)
+                for i, found in enumerate(candidates):
+                    mine = np.array([r for r, v in zip(rois, views) if v == i]).reshape(-1, 4)
+                    for roi in found:
+                        near = np.linalg.norm(mine[:, :2] - roi[:2], axis=1) < TRACKED_OVERLAP * mine[:, 2]
+                        if not near.any():
+                            rois.append(roi)
+                            views.append(i)
+                            owners.append(-1)
+                            new.add(i)
+            if len(rois) > start:
+                t0 = time.perf_counter()
+                batch = self._read_2d(
+                    rgb, cameras, np.array(rois[start:]), np.array(views[start:]), color_order
+                )
+                readings = batch if readings is None else readings.extended(batch)
+                timings["landmarks"] += _ms(t0)
+                for r in range(start, len(rois)):
+                    hide[views[r]].append(_raw_pixels(cameras[views[r]], None, readings.pinhole[r]))
+                start = len(rois)
+            searching = [cameras[i] if i in new else None for i in range(n)]
+            if not new:
+                break
+        if not detect:
+            del timings["detector"]
+        if readings is None:
             return [], None
-        t0 = time.perf_counter()
-        readings = self._read_2d(rgb, cameras, np.array(rois), np.array(views), color_order)
-        timings["landmarks"] = _ms(t0)
 
         t0 = time.perf_counter()
         owners = np.array(owners)
