@@ -76,12 +76,20 @@ def linear_sum_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows[order].astype(np.int64), cols[order].astype(np.int64)
 
 
-def gated_assignment(cost: np.ndarray, gate: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def gated_assignment(
+    cost: np.ndarray, gate: float = np.inf, unmatched_cost: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-cost matching that only makes pairs costing less than ``gate`` (and finite).
 
-    The forbidden pairs are given a cost above any sum of allowed ones, so the matching of the
-    allowed pairs is still optimal (fewest forbidden pairs first, then least cost), and they are
-    removed from the answer.
+    Two rules for what counts as best:
+
+    - ``unmatched_cost`` None: as many allowed pairs as possible, then the least total cost (the
+      forbidden pairs get a cost above any sum of allowed ones). What the metrics want: every
+      prediction within the gate of a ground-truth person is a hit.
+    - ``unmatched_cost`` c: each row may also stay unmatched at cost c, so a pair is made only where
+      it beats leaving its row and column apart (c <= gate makes c the effective gate). What
+      association wants: two rows must not take each other's columns at a higher total cost
+      just to both be matched.
 
     Returns:
         (rows, cols) of the pairs made, rows ascending.
@@ -89,11 +97,23 @@ def gated_assignment(cost: np.ndarray, gate: float = np.inf) -> tuple[np.ndarray
     cost = np.asarray(cost, dtype=np.float64)
     if cost.ndim != 2:
         raise ValueError(f"cost must be a 2D matrix, got shape {cost.shape}")
+    if unmatched_cost is not None and not (np.isfinite(unmatched_cost) and unmatched_cost >= 0):
+        raise ValueError(f"unmatched_cost must be a finite number >= 0, got {unmatched_cost!r}")
     allowed = np.isfinite(cost) & (cost < gate)
     if not allowed.any():
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     finite = np.where(allowed, cost, 0.0)
-    big = 1.0 + 2.0 * np.abs(finite).sum() * max(cost.shape)
-    rows, cols = linear_sum_assignment(np.where(allowed, cost, big))
+    n, m = cost.shape
+    if unmatched_cost is None:
+        big = 1.0 + 2.0 * np.abs(finite).sum() * max(cost.shape)
+        rows, cols = linear_sum_assignment(np.where(allowed, cost, big))
+    else:
+        # One "unmatched" column per row, at unmatched_cost for its own row only.
+        big = 1.0 + 2.0 * (np.abs(finite).sum() + unmatched_cost * n) * (n + m)
+        dummy = np.full((n, n), big)
+        np.fill_diagonal(dummy, unmatched_cost)
+        rows, cols = linear_sum_assignment(np.concatenate([np.where(allowed, cost, big), dummy], axis=1))
+        real = cols < m
+        rows, cols = rows[real], cols[real]
     keep = allowed[rows, cols]
     return rows[keep], cols[keep]

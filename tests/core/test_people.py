@@ -46,6 +46,12 @@ def test_gated_assignment_never_makes_a_forbidden_pair():
     rows, cols = gated_assignment(cost, gate=5.0)
     assert list(zip(rows, cols)) == [(1, 0)]  # (0, 0) and (1, 0) compete; (1, 1) is over the gate
     assert gated_assignment(np.full((2, 2), np.inf))[0].size == 0
+    # Association's rule: track 0 has its reading (cost 0); track 1's own reading is over the gate.
+    # Swapping gives both a reading (0.2 + 0.17) but is wrong: leaving track 1 without one (cost
+    # 0.25, the gate) is cheaper.
+    swap = np.array([[0.0, 0.2], [0.17, np.inf]])
+    assert list(zip(*gated_assignment(swap, gate=0.25))) == [(0, 1), (1, 0)]  # as many pairs as can be
+    assert list(zip(*gated_assignment(swap, gate=0.25, unmatched_cost=0.25))) == [(0, 0)]
     with pytest.raises(ValueError, match="finite"):
         linear_sum_assignment(cost)
 
@@ -116,14 +122,21 @@ class Scene:
         self.detector_calls += 1
         return out
 
-    def _read_2d(self, rgb, cameras, rois, views, color_order):
-        """Each crop reads the visible person whose pelvis projects nearest its centre."""
+    def _read_2d(self, rgb, cameras, rois, views, color_order, others=None):
+        """Each crop reads the visible person whose pelvis projects nearest its centre, among
+        those not painted out of it (``others``: the other tracked people)."""
         import torch
 
         pinhole, crop_kp, patch_cameras, conf = [], [], [], []
-        for roi, v in zip(rois, views):
+        for k, (roi, v) in enumerate(zip(rois, views)):
             seen = list(self.visible(v).values())
+            if others is not None and others[k] is not None:
+                painted = [x[PELVIS] for x in others[k][0]]
+                seen = [p for p in seen if all(np.linalg.norm(p[PELVIS] - q) > 100.0 for q in painted)]
             centres = [cameras[v].project(p[PELVIS][None], distort=False)[0] for p in seen]
+            inside = [np.abs(c - roi[:2]).max() < 0.5 * roi[2] for c in centres]  # in the crop
+            seen = [p for p, i in zip(seen, inside) if i]
+            centres = [c for c, i in zip(centres, inside) if i]
             # Nobody in the crop: BlazePose's joints are anywhere, with no confidence.
             person = seen[int(np.argmin([np.linalg.norm(c - roi[:2]) for c in centres]))] if seen else _BODY
             _, patch_camera = crop_patch(rgb[v], cameras[v], roi)

@@ -419,7 +419,7 @@ def match_readings_to_tracks(
             continue
         P = np.asarray(cameras[v].projection_matrix, dtype=np.float64)
         cost = _match(tracks_3d, uv[kept], sizes[kept], P, min_joints)  # (T, len(kept))
-        rows, cols = gated_assignment(cost, threshold)
+        rows, cols = gated_assignment(cost, threshold, unmatched_cost=threshold)
         owner[np.asarray(kept)[cols]] = rows
     return owner, duplicate
 

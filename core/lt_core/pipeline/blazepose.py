@@ -175,26 +175,35 @@ HEAD_RADIUS = 0.11
 HEAD_JOINTS = tuple(JOINT_NAMES.index(n) for n in ("head_top", "nose"))
 
 
-def paint_out(image: np.ndarray, people: np.ndarray) -> np.ndarray:
-    """A copy of ``image`` (H, W, 3) uint8 with the (P, J, 2) people (pixels of that image, NaN
-    where unknown) removed: their bones and heads covered and filled from the surroundings
-    (``cv2.inpaint``), so a detector no longer sees them. Filled, not blacked out: BlazePose's
-    detector reports a black human-shaped silhouette as a person (checked on the real footage).
-    People with fewer than two known joints are left as they are."""
-    mask = np.zeros(image.shape[:2], dtype=np.uint8)
-    for joints in np.asarray(people, dtype=np.float64):
+def _body_mask(shape: tuple[int, int], people: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 mask (255) of the (P, J, 2) people's bones and heads (see ``paint_out``)."""
+    mask = np.zeros(shape, dtype=np.uint8)
+    for joints in np.asarray(people, dtype=np.float64).reshape(-1, *np.shape(people)[-2:]):
         known = np.isfinite(joints).all(axis=1)
         if known.sum() < 2:
             continue
         size = float(np.ptp(joints[known], axis=0).max())  # the longer side: lying people too
         width = max(2, int(round(LIMB_WIDTH * size)))
-        pixels = np.round(np.where(known[:, None], joints, 0.0)).astype(int)
+        pixels = np.round(np.clip(np.where(known[:, None], joints, 0.0), -1e5, 1e5)).astype(int)
         for a, b in BONES:
             if known[a] and known[b]:
                 cv2.line(mask, tuple(pixels[a]), tuple(pixels[b]), 255, width)
         for j in HEAD_JOINTS:
             if known[j]:
                 cv2.circle(mask, tuple(pixels[j]), max(2, int(HEAD_RADIUS * size)), 255, -1)
+    return mask
+
+
+def paint_out(image: np.ndarray, people: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+    """A copy of ``image`` (H, W, 3) uint8 with the (P, J, 2) people (pixels of that image, NaN
+    where unknown) removed: their bones and heads covered and filled from the surroundings
+    (``cv2.inpaint``), so a detector or the 2D stage no longer sees them. Filled, not blacked out:
+    BlazePose's detector reports a black human-shaped silhouette as a person (checked on the real
+    footage). ``keep``: (K, J, 2) people whose own bodies stay untouched where they overlap.
+    People with fewer than two known joints are left as they are."""
+    mask = _body_mask(image.shape[:2], people)
+    if keep is not None:
+        mask[_body_mask(image.shape[:2], keep) > 0] = 0
     if not mask.any():
         return image.copy()
     return cv2.inpaint(np.ascontiguousarray(image), mask, 3, cv2.INPAINT_TELEA)

@@ -57,6 +57,7 @@ from .blazepose import (
     LANDMARK_INPUT_SIZE,
     PersonDetector,
     crop_patch,
+    paint_out,
     patch_to_pinhole,
     roi_box,
     rois_from_3d,
@@ -242,6 +243,23 @@ class _Readings:
             heatmaps=torch.cat([self.heatmaps, other.heatmaps]),
             pinhole=np.concatenate([self.pinhole, other.pinhole]),
         )
+
+
+def _project_known(camera: Camera, points_3d: np.ndarray) -> np.ndarray:
+    """(J, 2) pixels of the finite (J, 3) world joints in front of ``camera``, NaN elsewhere."""
+    out = np.full((len(points_3d), 2), np.nan)
+    known = np.isfinite(points_3d).all(axis=1)
+    if known.any():
+        known[known] = camera.depth(points_3d[known]) > 0
+    if known.any():
+        out[known] = camera.project(points_3d[known])
+    return out
+
+
+def _inside(points: np.ndarray, size: int) -> bool:
+    """Whether any of the (..., 2) points falls inside a ``size`` x ``size`` crop."""
+    with np.errstate(invalid="ignore"):
+        return bool(((points >= 0) & (points < size)).all(axis=-1).any())
 
 
 def _raw_pixels(camera: Camera, points_3d: np.ndarray | None, pinhole: np.ndarray | None = None):
@@ -574,8 +592,9 @@ class PosePipeline:
                             new.add(i)
             if len(rois) > start:
                 t0 = time.perf_counter()
+                others = [_others_of(people, owners[r]) for r in range(start, len(rois))]
                 batch = self._read_2d(
-                    rgb, cameras, np.array(rois[start:]), np.array(views[start:]), color_order
+                    rgb, cameras, np.array(rois[start:]), np.array(views[start:]), color_order, others
                 )
                 readings = batch if readings is None else readings.extended(batch)
                 timings["landmarks"] += _ms(t0)
@@ -704,12 +723,25 @@ class PosePipeline:
         with torch.inference_mode(), autocast(self.precision, self.device):
             return self.model.detect_2d(images)
 
-    def _read_2d(self, rgb, cameras, rois: np.ndarray, views: np.ndarray, color_order: str) -> _Readings:
-        """One 2D call over the crops ``rois`` (R, 4) of ``views`` (R,)."""
+    def _read_2d(
+        self, rgb, cameras, rois: np.ndarray, views: np.ndarray, color_order: str, others=None
+    ) -> _Readings:
+        """One 2D call over the crops ``rois`` (R, 4) of ``views`` (R,).
+
+        ``others``: per crop None, or ``(skeletons (P, J, 3), own (J, 3) or None)``: the world
+        joints of the other tracked people, painted out of that crop (except where they overlap
+        the crop's own person), so that a crop around one of two people close in the image reads
+        that one (:func:`.blazepose.paint_out`)."""
         size = self.model_config.image_size[0]
         patches, patch_cameras = [], []
-        for roi, i in zip(rois, views):
+        for k, (roi, i) in enumerate(zip(rois, views)):
             patch, patch_camera = crop_patch(rgb[i], cameras[i], roi, size)
+            hide = None if others is None else others[k]
+            if hide is not None and len(hide[0]):
+                others_px = np.stack([_project_known(patch_camera, x) for x in hide[0]])
+                own = None if hide[1] is None else _project_known(patch_camera, hide[1])[None]
+                if _inside(others_px, size):
+                    patch = paint_out(patch, others_px, keep=own)
             patches.append(patch)
             patch_cameras.append(patch_camera)
         pose = self._read_2d_raw(self._normalize(np.stack(patches), color_order))
@@ -910,6 +942,15 @@ class PosePipeline:
             reason=reason,
             rejected=rejected,
         )
+
+
+def _others_of(people: list[_Person], owner: int):
+    """For a crop of person ``owner`` (-1: a detector's candidate), the tracked people to paint out
+    of it (``PosePipeline._read_2d``'s ``others``): every other tracked person, and its own
+    skeleton to keep; None when there are none."""
+    own = people[owner].prior if owner >= 0 else None
+    skeletons = [p.prior for k, p in enumerate(people) if k != owner and p.prior is not None]
+    return (np.stack(skeletons), own) if skeletons else None
 
 
 def _tensor_or_none(x: np.ndarray, device) -> torch.Tensor | None:

@@ -203,8 +203,11 @@ class PersonTracker:
             predicted = np.stack([tr.pelvis + tr.velocity * tr.elapsed(t) for tr in candidates])
             cost = np.linalg.norm(np.stack([pelvises[k] for k in rest])[:, None] - predicted[None], axis=-1)
             gates = np.array([gate(tr) for tr in candidates])
-            cost = np.where(cost < gates[None], cost, np.inf)
-            for r, c in zip(*gated_assignment(cost)):
+            # Relative to each track's gate, so that leaving a person unmatched (a new track) costs
+            # the same as a match at the gate: nobody is re-identified as another's track just so
+            # that everyone is matched.
+            cost = np.where(cost < gates[None], cost / gates[None], np.inf)
+            for r, c in zip(*gated_assignment(cost, 1.0, unmatched_cost=1.0)):
                 ids[rest[r]] = candidates[c].track_id
                 del open_tracks[candidates[c].track_id]
         # 3. New tentative tracks.
