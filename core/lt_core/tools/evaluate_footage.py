@@ -14,6 +14,13 @@ are far from the reference reprojected (another person chosen, or a mirrored vie
 per frame (tracked frames and detector frames apart), and the limb error again over the frames
 after :data:`TUNING_FRAMES` (the frames before were looked at while designing the volumetric
 net's fine stage; the later ones were not). Writes ``<out>.json`` and ``<out>.md``.
+
+``--trial balancing_two``: the same lab with a second participant composited into all four views
+(``lt_core.datasets.composite``, made first when it is not there), and the reference of BOTH
+people. Per frame the reported people are matched one to one to the reference people (mean joint
+error below ``SUBJECT_GATE_MM``, the optimal assignment); per reference person: the limb error,
+the frames it is reported in, its track ids and id switches, its views off it; and the frames with
+a reported person matched to nobody (a ghost, or a skeleton mixing both people).
 """
 
 from __future__ import annotations
@@ -26,7 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lt_core.assignment import gated_assignment
 from lt_core.camera import load_rig
+from lt_core.datasets import composite
 from lt_core.datasets.pose2sim import TRIALS, demo_trial
 from lt_core.datasets.video import VideoReader
 from lt_core.metrics import LIMB_JOINTS, evaluate_against_reference
@@ -86,25 +95,61 @@ def run_method(config: PipelineConfig, videos: list[Path], cameras, num_frames: 
     return {"people": people, "times_ms": times_ms, "statuses": statuses}
 
 
+def match_reference_people(run: dict, references: np.ndarray, num_views: int) -> dict:
+    """Per frame, the reported people matched one to one to the reference people: the pairs of
+    least total mean joint error (over the joints both have), each below ``SUBJECT_GATE_MM``
+    (``lt_core.assignment.gated_assignment``). A reported person matched to nobody is someone
+    else (a bystander, a ghost, a skeleton mixing two people, or a second skeleton of one).
+
+    Args:
+        run: ``run_method``'s output.
+        references: (F, R, J, 3) the reference people (NaN where missing), the run's unit.
+
+    Returns ``{"people": [per reference person {"points" (F, J, 3), "points_2d" (F, V, J, 2),
+    "track_ids" (0: not matched), "sources"}], "unmatched": per frame the reported people matched
+    to nobody}``.
+    """
+    F, R, J = references.shape[:3]
+    people = [
+        {
+            "points": np.full((F, J, 3), np.nan),
+            "points_2d": np.full((F, num_views, J, 2), np.nan),
+            "track_ids": [0] * F,
+            "sources": [""] * F,
+        }
+        for _ in range(R)
+    ]
+    unmatched = [0] * F
+    for f, reported in enumerate(run["people"][:F]):
+        cost = np.full((R, len(reported)), np.inf)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a person with no joint in common
+            for r in range(R):
+                for p, person in enumerate(reported):
+                    cost[r, p] = np.nanmean(np.linalg.norm(person[0] - references[f, r], axis=-1))
+        rows, cols = gated_assignment(np.nan_to_num(cost, nan=np.inf), SUBJECT_GATE_MM)
+        unmatched[f] = len(reported) - len(rows)
+        for r, p in zip(rows, cols):
+            out = people[r]
+            out["points"][f], out["points_2d"][f], out["track_ids"][f], out["sources"][f] = reported[p]
+    return {"people": people, "unmatched": unmatched}
+
+
 def subject_of(run: dict, reference: np.ndarray, num_views: int) -> dict:
     """Per frame, the person closest to the reference (mean error over the joints both have,
     below ``SUBJECT_GATE_MM``) is the subject; every other person is someone else (a bystander,
     or a second skeleton of the subject). (F, J, 3) subject joints, (F, V, J, 2) its 2D, its track
-    ids (0: no subject) and crop sources, and the count of the others."""
-    F, J = reference.shape[:2]
-    points = np.full((F, J, 3), np.nan)
-    points_2d = np.full((F, num_views, J, 2), np.nan)
-    ids, sources, others = [0] * F, [""] * F, [0] * F
-    for f, people in enumerate(run["people"]):
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a person with no joint in common
-            errors = np.array([np.nanmean(np.linalg.norm(p[0] - reference[f], axis=-1)) for p in people])
-        close = np.flatnonzero(np.nan_to_num(errors, nan=np.inf) < SUBJECT_GATE_MM)
-        others[f] = len(people) - min(len(close), 1)
-        if len(close):
-            best = close[np.argmin(errors[close])]
-            points[f], points_2d[f], ids[f], sources[f] = people[best]
-    return {"points": points, "points_2d": points_2d, "track_ids": ids, "sources": sources, "others": others}
+    ids (0: no subject) and crop sources, and the count of the others. (``match_reference_people``
+    with one reference person.)"""
+    matched = match_reference_people(run, reference[:, None], num_views)
+    return {**matched["people"][0], "others": matched["unmatched"]}
+
+
+def id_switches(track_ids) -> int:
+    """Changes of track id between successive frames a person is matched in (0: not matched;
+    frames without a match in between do not reset it, as in CLEAR MOT)."""
+    seen = [i for i in track_ids if i]
+    return sum(a != b for a, b in zip(seen, seen[1:]))
 
 
 def off_subject_views(points_2d: np.ndarray, reference: np.ndarray, cameras) -> np.ndarray:
@@ -160,6 +205,90 @@ def held_out_errors(points: np.ndarray, reference: np.ndarray) -> dict:
     }
 
 
+def summarize_people(name: str, run: dict, references: np.ndarray, cameras) -> dict:
+    """``summarize`` for several reference people (F, R, J, 3): per person its limb error, frames
+    reported, track ids and id switches, views off it; and the reported people matched to nobody."""
+    matched = match_reference_people(run, references, len(cameras))
+    times = np.asarray(run["times_ms"])
+    people = []
+    for r, person in enumerate(matched["people"]):
+        errors = evaluate_against_reference(person["points"], references[:, r], LIMB_JOINTS)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # frames the person is not reported in
+            off = off_subject_views(person["points_2d"], references[:, r], cameras)
+        people.append(
+            {
+                "person": r + 1,
+                "limb_median_mm": errors["median"],
+                "limb_mean_mm": errors["mean"],
+                "limb_failures": errors["failures"],
+                "limb_count": errors["count"],
+                "per_joint_median_mm": {k: v["median"] for k, v in errors["per_joint"].items()},
+                "frames_reported": int(np.isfinite(person["points"]).all(-1).any(-1).sum()),
+                "track_ids": sorted({i for i in person["track_ids"] if i}),
+                "id_switches": id_switches(person["track_ids"]),
+                "views_off_person": int(off.sum()),
+                "views_used": int(np.isfinite(person["points_2d"]).all(-1).any(-1).sum()),
+                "track_id_per_frame": [int(i) for i in person["track_ids"]],
+            }
+        )
+    ids = [set(p["track_ids"]) for p in people]
+    unmatched = np.asarray(matched["unmatched"])
+    # Tracked frames: every reported person's crops came from its track (no whole-frame search).
+    tracked = np.array([bool(p) and all(q[3] == "tracking" for q in p) for p in run["people"]])
+    return {
+        "method": name,
+        "people": people,
+        "frames": len(times),
+        "frames_with_unmatched": int(np.count_nonzero(unmatched)),
+        "unmatched_people": int(unmatched.sum()),
+        "max_unmatched": int(unmatched.max(initial=0)),
+        "reported_per_frame": [len(p) for p in run["people"]],
+        # A track id matched to two reference people (at different frames): an identity swap.
+        "shared_track_ids": sorted(set.intersection(*ids)) if len(ids) > 1 else [],
+        "ms_per_frame_median": float(np.median(times)),
+        "ms_tracked_median": float(np.median(times[tracked])) if tracked.any() else float("nan"),
+        "ms_detector_frames_median": float(np.median(times[~tracked])) if (~tracked).any() else float("nan"),
+        "detector_frames": int((~tracked).sum()),
+    }
+
+
+def markdown_people(trial: str, rows: list[dict], reference_note: str) -> str:
+    """The report of ``summarize_people`` rows: one line per method and reference person."""
+    lines = [
+        f"# Real footage, two people: {trial} (the Pose2Sim balancing trial's lab, a second participant "
+        "composited in), 4 cameras 1088x1920",
+        "",
+        reference_note,
+        "",
+        "| method | person | limb joints median / mean | failed joints | frames reported | track ids | "
+        "id switches | views off the person |",
+        "|---|---:|---:|---:|---:|---|---:|---:|",
+    ]
+    for r in rows:
+        for p in r["people"]:
+            lines.append(
+                f"| {r['method']} | {p['person']} | {p['limb_median_mm']:.1f} / {p['limb_mean_mm']:.1f} mm | "
+                f"{p['limb_failures']} of {p['limb_count'] + p['limb_failures']} | "
+                f"{p['frames_reported']} / {r['frames']} | {', '.join(map(str, p['track_ids'])) or '-'} | "
+                f"{p['id_switches']} | {p['views_off_person']} of {p['views_used']} |"
+            )
+    lines += [
+        "",
+        "| method | frames with a person matched to nobody (ghost or mixed skeleton) | such people | "
+        "track ids shared by both people | ms per frame: tracked / detector frames |",
+        "|---|---:|---:|---|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['method']} | {r['frames_with_unmatched']} / {r['frames']} "
+            f"(most at once {r['max_unmatched']}) | "
+            f"{r['unmatched_people']} | {', '.join(map(str, r['shared_track_ids'])) or '-'} | "
+            f"{r['ms_tracked_median']:.0f} / {r['ms_detector_frames_median']:.0f} ({r['detector_frames']}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def markdown(trial: str, rows: list[dict], reference_note: str) -> str:
     held_out = "held_out_frames" in rows[0]
     lines = [
@@ -206,15 +335,41 @@ def markdown(trial: str, rows: list[dict], reference_note: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _two_person_trial(args) -> tuple:
+    """The composited two-person trial: its DemoTrial, reference people (F, 2, J, 3) mm, the note."""
+    info = composite.composite_demo_trial(args.composite_dir)  # made first when not current
+    data = composite.load_composite_reference(info.root)
+    manifest = json.loads((info.root / composite.MANIFEST).read_text(encoding="utf-8"))
+    T = ", ".join(f"{x:g}" for x in manifest["translation_m"])
+    note = (
+        f"Footage: `lt_core.datasets.composite` ({info.root}): the balancing trial's four views with a "
+        f"second participant composited in, the same subject {manifest['time_offset']} frames away "
+        f"(reflected at the trial's end) moved by T = ({T}) m. Reference: person 1 the trial's "
+        f"(`lt_core.tools.reference3d`), person 2 the source frame's + T. Each reference person is "
+        f"matched to the reported person of least mean joint error (one to one per frame, below "
+        f"{SUBJECT_GATE_MM:.0f} mm); a view is off a person when its 2D joints are over "
+        f"{OFF_SUBJECT:.0%} of the person's image height from the reference reprojected."
+    )
+    return info, data["points"] * 1000.0, note
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m lt_core.tools.evaluate_footage", description=__doc__.split("\n")[0]
     )
-    ap.add_argument("--trial", choices=TRIALS, default="balancing")
+    ap.add_argument("--trial", choices=(*TRIALS, composite.NAME), default="balancing")
     ap.add_argument("--frames", type=int, default=None, help="first N frames (default: all)")
     ap.add_argument("--out", type=Path, required=True, help="output path without extension")
     ap.add_argument("--methods", nargs="*", help="only the methods whose names start with these")
+    ap.add_argument(
+        "--composite-dir",
+        type=Path,
+        default=None,
+        help=f"the {composite.NAME} trial's folder (default {composite.DEFAULT_DIR}; made when not current)",
+    )
     args = ap.parse_args(argv)
+    if args.trial == composite.NAME:
+        return _main_two_people(args)
     from lt_core.tools.reference3d import reference_for_trial
 
     info = demo_trial(args.trial)
@@ -252,6 +407,36 @@ def main(argv=None) -> int:
     args.out.with_suffix(".json").write_text(json.dumps({"trial": args.trial, "methods": rows}, indent=2))
     args.out.with_suffix(".md").write_text(markdown(args.trial, rows, note))
     print(markdown(args.trial, rows, note))
+    return 0
+
+
+def _main_two_people(args) -> int:
+    info, ref_points, note = _two_person_trial(args)
+    names = list(info.camera_names)
+    by_name = {c.name: c.with_unit("mm") for c in load_rig(info.calibration_toml, unit="m")}
+    cameras = [by_name[n] for n in names]
+    num_frames = min(args.frames or len(ref_points), len(ref_points))
+    ref_points = ref_points[:num_frames]
+    note += f" {num_frames} frames."
+    rows = []
+    for name, config in default_methods().items():
+        if args.methods and not any(name.startswith(m) for m in args.methods):
+            continue
+        print(f"[evaluate_footage] {name} ...", flush=True)
+        run = run_method(config, [info.videos[n] for n in names], cameras, num_frames)
+        rows.append(summarize_people(name, run, ref_points, cameras))
+        for p in rows[-1]["people"]:
+            print(
+                f"  person {p['person']}: limb median {p['limb_median_mm']:.1f} mean "
+                f"{p['limb_mean_mm']:.1f} mm, frames {p['frames_reported']}, ids {p['track_ids']}, "
+                f"switches {p['id_switches']}",
+                flush=True,
+            )
+        print(f"  frames with a person matched to nobody: {rows[-1]['frames_with_unmatched']}", flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps({"trial": args.trial, "methods": rows}, indent=2))
+    args.out.with_suffix(".md").write_text(markdown_people(args.trial, rows, note))
+    print(markdown_people(args.trial, rows, note))
     return 0
 
 
