@@ -30,6 +30,8 @@ setup(
             "triangulation_node = learnable_triangulation.node:main",
             "lt-bag = learnable_triangulation.bag_tools:main",
             "lt-demo = learnable_triangulation.demo:main",
+            # The core CLI, reachable as `ros2 run learnable_triangulation lt-calibrate`.
+            "lt-calibrate = lt_core.tools.calibrate:main",
         ],
     },
 )

@@ -1,0 +1,158 @@
+"""The result of an extrinsic calibration, whatever its method: the rig and how well it fits.
+
+``RigCalibration`` is what ``lt-calibrate extrinsics`` writes (the TOML rig, the ROS YAML per
+camera, ``report.json``, the picture): the cameras in the world frame, a ``CameraReport`` per
+camera (reprojection RMS in px and mrad, how much data it rests on, its verdict) and what the
+world frame is. The board method fills ``board_poses``; a method without a board (people seen by
+every camera, a later step) leaves them empty and gives ``points_world`` (the triangulated
+points it used) instead, and the rest is shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from lt_core.calibration.boards import Board
+from lt_core.calibration.checks import Verdict, worst
+from lt_core.camera import Camera
+
+
+def stable_rotation(R) -> np.ndarray:
+    """``R`` orthonormalised and moved (by round-off only) towards a fixed point of Rodrigues there
+    and back, the way a TOML rig stores it: most rotations then read back bit for bit, the others
+    within 1e-14 (the round trip has 2-cycles, not always a fixed point)."""
+    u, _, vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
+    R = u @ vt
+    for _ in range(10):
+        again = cv2.Rodrigues(cv2.Rodrigues(R)[0])[0]
+        if np.array_equal(again, R):
+            break
+        R = again
+    return R
+
+
+def rotation_angle_deg(R_a, R_b) -> float:
+    """The angle (degrees) of the rotation taking ``R_a`` to ``R_b``."""
+    c = (np.trace(np.asarray(R_a).T @ np.asarray(R_b)) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+@dataclasses.dataclass
+class CameraReport:
+    """How well one camera of the rig fits its observations.
+
+    Attributes:
+        name: the camera.
+        rms_px, rms_mrad: RMS reprojection error over all the points it saw.
+        frames: frames (board poses, or people's frames) it contributed.
+        points: 2D points those frames held.
+        dropped: frames dropped as outliers for this camera.
+        verdict: see ``lt_core.calibration.checks``.
+    """
+
+    name: str
+    rms_px: float
+    rms_mrad: float
+    frames: int
+    points: int
+    dropped: list[str] = dataclasses.field(default_factory=list)
+    verdict: Verdict = dataclasses.field(default_factory=Verdict)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "rms_px": self.rms_px,
+            "rms_mrad": self.rms_mrad,
+            "frames": self.frames,
+            "points": self.points,
+            "dropped": list(self.dropped),
+            "verdict": self.verdict.to_dict(),
+        }
+
+
+@dataclasses.dataclass
+class BoardPose:
+    """The board in one frame: board -> world, ``X_world = R @ X_board + t``."""
+
+    label: str
+    frame: int
+    R: np.ndarray
+    t: np.ndarray
+    cameras: int  # how many cameras saw it
+
+
+@dataclasses.dataclass
+class RigCalibration:
+    """An extrinsic calibration (see the module docstring).
+
+    Attributes:
+        method: "board" (later "person").
+        cameras: the calibrated cameras, world-to-camera poses, in ``unit``.
+        reports: one per camera, same order.
+        world: what the world frame is, in words.
+        board: the board used (None without one).
+        board_poses: the board in every frame used (world frame).
+        origin: the label of the frame whose board defines the world (None without one).
+        points_world: (N, 3) world points a board-free method used, or None.
+        intrinsics_source: where the intrinsics came from (a file, or "estimated jointly").
+        rms_px: RMS over every camera's points.
+        dropped: frames dropped for every camera (e.g. the board's pose could not be resolved).
+        verdict: the worst camera verdict, and the rig-wide checks.
+    """
+
+    method: str
+    cameras: list[Camera]
+    reports: list[CameraReport]
+    world: str
+    board: Board | None = None
+    board_poses: list[BoardPose] = dataclasses.field(default_factory=list)
+    origin: str | None = None
+    points_world: np.ndarray | None = None
+    intrinsics_source: str = ""
+    rms_px: float = float("nan")
+    verdict: Verdict = dataclasses.field(default_factory=Verdict)
+
+    @property
+    def unit(self) -> str:
+        return self.cameras[0].unit
+
+    def overall_verdict(self) -> str:
+        return worst([self.verdict.level] + [r.verdict.level for r in self.reports])
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "unit": self.unit,
+            "world": self.world,
+            "intrinsics": self.intrinsics_source,
+            "board": None if self.board is None else self.board.describe(),
+            "origin_frame": self.origin,
+            "rms_px": self.rms_px,
+            "verdict": self.overall_verdict(),
+            "rig_checks": self.verdict.to_dict(),
+            "cameras": [
+                {
+                    **report.to_dict(),
+                    "fx": cam.fx,
+                    "fy": cam.fy,
+                    "cx": cam.cx,
+                    "cy": cam.cy,
+                    "dist": cam.dist.tolist(),
+                    "center": cam.center.tolist(),
+                }
+                for cam, report in zip(self.cameras, self.reports)
+            ],
+            "board_poses": [
+                {
+                    "label": p.label,
+                    "frame": p.frame,
+                    "cameras": p.cameras,
+                    "R": p.R.tolist(),
+                    "t": p.t.tolist(),
+                }
+                for p in self.board_poses
+            ],
+        }
