@@ -290,7 +290,10 @@ def footage_clip(
     out: Path, trial: str, transport: str, frames: int | None, progress: bool = True
 ) -> DemoClip:
     """Real footage (the vendored Pose2Sim trial) as a bag with its reference 3D on the ground
-    truth topic (``lt_core.tools.reference3d``: OpenPose's 2D of the same videos, triangulated)."""
+    truth topic (``lt_core.tools.reference3d``: OpenPose's 2D of the same videos, triangulated).
+    ``balancing_two``: the balancing trial with a second participant composited into every view
+    (``lt_core.datasets.composite``, made under ``out/composite`` once); the ground truth topic
+    carries the subject's reference, person 1 of the two."""
     import cv2
 
     from lt_core.camera import load_rig, pad_to_camera
@@ -298,11 +301,17 @@ def footage_clip(
     from lt_core.datasets.video import VideoReader
     from lt_core.tools.reference3d import reference_for_trial
 
-    info = demo_trial(trial)
+    if trial == "balancing_two":
+        from lt_core.datasets.composite import composite_demo_trial, load_composite_reference
+
+        info = composite_demo_trial(out / "composite")
+        reference_m = load_composite_reference(out / "composite")["points"][:, 0]
+    else:
+        info = demo_trial(trial)
+        reference_m = reference_for_trial(trial)["points"]
     names = list(info.camera_names)
     by_name = {c.name: c.with_unit("mm") for c in load_rig(info.calibration_toml, unit="m")}
     cameras = [by_name[n] for n in names]
-    reference_m = reference_for_trial(trial)["points"]
     count = len(reference_m) if frames is None else min(frames, len(reference_m))
     bag = out / f"footage-{trial}-{count}f{'-jpeg' if transport == 'compressed' else ''}.bag"
     if not (bag / "metadata.yaml").is_file():
@@ -847,9 +856,10 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--footage",
-        choices=("balancing", "static"),
+        choices=("balancing", "static", "balancing_two"),
         help="play the vendored REAL footage (Pose2Sim trial, 4 cameras 1088x1920) instead of a rendered "
-        "clip, scored against its reference 3D; the node then runs blazepose_vol_softmax by default",
+        "clip, scored against its reference 3D; the node then runs blazepose_vol_softmax by default; "
+        "balancing_two: the balancing trial with a second participant composited into every view",
     )
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument(
