@@ -285,3 +285,19 @@ def test_make_demo_plays_the_real_footage_and_demo_renders_the_rendered_clip():
     assert len(commands("demo")) == 1 and "--footage balancing" in commands("demo")[0]
     assert commands("demo-real") == commands("demo")
     assert len(commands("demo-renders")) == 1 and "--footage" not in commands("demo-renders")[0]
+
+
+def test_a_set_without_the_subject_is_counted_apart_not_scored_as_someone_else():
+    """After a loop of the bag only the bystander's track may be confirmed for a few sets: that
+    set has no subject (the bystander is 2 m away, beyond the 300 mm gate), it is not 2 m of error."""
+    import numpy as np
+
+    from learnable_triangulation.bag_tools import RecordedPeople
+    from learnable_triangulation.demo import Session, summarize
+
+    recording, _ = _fake_people_recording()
+    first = recording["people"][0]
+    recording["people"][0] = RecordedPeople(first.stamp_ns, first.received_ns, first.people[:1], ())
+    summary = summarize(recording, Session(Path("."), Path(".")))
+    assert np.isclose(summary["mpjpe_mm"], 10.0) and summary["matched_with_truth"] == 5, summary
+    assert summary["sets_with_reference"] == 6 and summary["subject_track_ids"] == {"2": 5}

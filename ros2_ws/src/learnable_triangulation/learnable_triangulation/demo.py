@@ -577,9 +577,12 @@ def read_recording(path: Path) -> dict:
 
 def closest_person(people: bag_tools.RecordedPeople, truth) -> tuple[int, bag_tools.RecordedSkeleton] | None:
     """The (track_id, skeleton) of ``people`` closest to ``truth`` (a RecordedSkeleton of the same
-    stamp): the smallest mean distance over the joints valid in both; None when nobody shares a
-    valid joint with it. No distance gate: a reference person the node missed scores whoever it
-    found instead, so a miss shows in the error rather than hiding."""
+    stamp): the smallest mean distance over the joints valid in both, below the subject gate of
+    ``lt_core.tools.evaluate_footage`` (300 mm); None when nobody is that close (the node missed
+    the subject in this set: counted apart, not scored as whoever else it found, who may be a
+    metre away)."""
+    from lt_core.tools.evaluate_footage import SUBJECT_GATE_MM
+
     best = None
     for track_id, s in people.people:
         if len(s.positions_m) != len(truth.positions_m):
@@ -588,7 +591,7 @@ def closest_person(people: bag_tools.RecordedPeople, truth) -> tuple[int, bag_to
         if not ok.any():
             continue
         d = float(np.linalg.norm(s.positions_m[ok] - truth.positions_m[ok], axis=1).mean())
-        if best is None or d < best[0]:
+        if d * 1000.0 < SUBJECT_GATE_MM and (best is None or d < best[0]):
             best = (d, track_id, s)
     return None if best is None else (best[1], best[2])
 
@@ -599,9 +602,10 @@ def people_figures(people: list[bag_tools.RecordedPeople], truth: dict, pipeline
     counts = np.array([len(p.people) for p in people], dtype=np.float64)
     ids = sorted({t for p in people for t, _ in p.people})
     ended = sorted({t for p in people for t in p.ended_track_ids})
-    subject, subject_ids = [], {}
+    subject, subject_ids, with_truth = [], {}, 0
     for p in people:
         g = truth.get(p.stamp_ns)
+        with_truth += g is not None
         match = closest_person(p, g) if g is not None else None
         if match is not None:
             subject.append(match[1])
@@ -626,6 +630,7 @@ def people_figures(people: list[bag_tools.RecordedPeople], truth: dict, pipeline
         "subject": {
             "mpjpe_mm": float(np.mean(errors)) if errors.size else float("nan"),
             "sets_scored": scored,
+            "sets_with_reference": with_truth,  # the subject found in sets_scored of these
             "track_ids": {str(t): n for t, n in sorted(subject_ids.items())},  # sets matched, per id
         },
     }
@@ -673,6 +678,7 @@ def summarize(recording: dict, session: Session, warmup_s: float = 0.0) -> dict:
         "first_output_latency_ms": everything[0].latency_s * 1000.0 if everything else float("nan"),
         # The subject: per set, the person of ~/people closest to the ground truth / reference.
         "matched_with_truth": people["subject"]["sets_scored"],
+        "sets_with_reference": people["subject"]["sets_with_reference"],
         "mpjpe_mm": people["subject"]["mpjpe_mm"],
         "subject_track_ids": people["subject"]["track_ids"],
         # ~/skeleton (the node's primary person), for comparison.
@@ -791,8 +797,9 @@ def report(summary: dict, run_dir: Path, settings: dict, pictures: list[Path]) -
         "",
         "| metric | value |",
         "|---|---|",
-        f"| MPJPE vs ground truth / reference (valid joints), per set the person closest to it | "
-        f"{summary['mpjpe_mm']:.1f} mm over {summary['matched_with_truth']} sets |",
+        f"| MPJPE vs ground truth / reference (valid joints), per set the person closest to it "
+        f"(within 300 mm) | {summary['mpjpe_mm']:.1f} mm over {summary['matched_with_truth']} of "
+        f"{summary['sets_with_reference']} sets with a reference |",
         f"| ... that person's track ids (sets) | {subject_ids} |",
         f"| ... MPJPE of `~/skeleton` (the primary person) | {summary['primary_mpjpe_mm']:.1f} mm "
         f"over {summary['primary_matched_with_truth']} skeletons |",
