@@ -322,3 +322,19 @@ def test_a_person_painted_out_is_no_longer_detected_as_someone_new(trial, pipeli
     changed = np.abs(painted.astype(int) - rgb[0].astype(int)).sum(-1) > 0
     assert painted.shape == rgb[0].shape and 0.01 < changed.mean() < 0.3  # the person, not the frame
     assert result.detector_ran and result.timings_ms["detector"] > 0
+
+
+def test_the_detector_score_threshold_is_a_pipeline_setting(trial):
+    """``detector_min_score`` reaches BlazePose's detector: above every score nobody is found in the
+    real frames (and the set says why), at MediaPipe's 0.5 the subject is; outside (0, 1) it is a
+    config error."""
+    cameras, frames = trial
+    config = PipelineConfig.from_yaml(DEFAULT_CONFIG)
+    strict = PosePipeline(PipelineConfig.from_mapping({**vars(config), "detector_min_score": 0.9999}))
+    result = strict.process(frames[0], cameras, color_order="bgr")
+    assert strict._finder.min_score == 0.9999 and result.people == () and result.reason
+    assert result.detector_ran
+    default = PosePipeline(config)
+    assert default._finder.min_score == 0.5 and default.process(frames[0], cameras, color_order="bgr").people
+    with pytest.raises(ValueError, match="detector_min_score"):
+        PipelineConfig.from_mapping({**vars(config), "detector_min_score": 1.5})

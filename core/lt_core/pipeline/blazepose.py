@@ -27,6 +27,7 @@ from ..camera import Camera
 from ..models.blazepose import DETECTOR_OUTPUTS, load_pose_detector
 from ..pose2d import (
     DETECTOR_INPUT_SIZE,
+    DETECTOR_MIN_SCORE,
     LANDMARK_INPUT_SIZE,
     crop_rois,
     detection_to_roi,
@@ -101,13 +102,17 @@ class PersonDetector:
         device: where the detector runs.
         min_confidence: joints of the readings below this take no part in the association (the
             pipeline reads it).
+        min_score: the detector's score threshold (MediaPipe's ``min_score_thresh``, 0.5).
     """
 
-    def __init__(self, device: torch.device, min_confidence: float = 0.3):
+    def __init__(
+        self, device: torch.device, min_confidence: float = 0.3, min_score: float = DETECTOR_MIN_SCORE
+    ):
         self.detector = load_pose_detector().to(device).eval()
         self.anchors = ssd_anchors().to(device)
         self.device = device
         self.min_confidence = min_confidence
+        self.min_score = float(min_score)
 
     def detect(
         self,
@@ -154,6 +159,7 @@ class PersonDetector:
             out[DETECTOR_OUTPUTS["scores"]].float().cpu(),
             self.anchors.cpu(),
             padding=torch.stack([torch.as_tensor(p) for p in paddings]),
+            min_score_thresh=self.min_score,
         )
         for i, det in zip(views, detections):
             if len(det) == 0:

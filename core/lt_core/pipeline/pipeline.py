@@ -125,6 +125,9 @@ class PipelineConfig:
     # Several people (lt_core.pipeline.tracking, lt_core.geometry.association).
     max_people: int = 8  # at most this many people per set (1: the single best-supported person)
     detect_interval: int = 5  # while everyone is tracked, the whole-frame search every this many sets
+    # BlazePose's detector score threshold (MediaPipe's 0.5). Lower finds more people in crowded
+    # scenes, with more false boxes for the association to reject (README, several people).
+    detector_min_score: float = 0.5
     association_threshold: float = 0.1  # a view supports a new person within this relative 2D error
     track_threshold: float = 0.25  # a view's reading continues a track within this relative 2D error
     track_birth_frames: int = 3  # consecutive sets before a track is confirmed
@@ -175,7 +178,7 @@ class PipelineConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("association_threshold", "track_threshold"):
+        for name in ("association_threshold", "track_threshold", "detector_min_score"):
             if not 0.0 < getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
         self.tracker_config.validate()
@@ -312,7 +315,11 @@ class PosePipeline:
         # Real-image presets find people with BlazePose's detector, read them with its 2D stage
         # and associate the readings before the 3D stage; the renderer-trained ones find one
         # person with a coarse pass of their own backbone and run their nets on its crops.
-        self._finder = PersonDetector(self.device) if hasattr(self.model, "triangulate_views") else None
+        self._finder = (
+            PersonDetector(self.device, min_score=self.config.detector_min_score)
+            if hasattr(self.model, "triangulate_views")
+            else None
+        )
         self.tracker = PersonTracker(self.config.tracker_config, self.model_config.unit)
         # Trusted people of the last set: id -> (J, 3) skeleton (input_reduction reads it).
         self._tracked: dict[int, np.ndarray] = {}
