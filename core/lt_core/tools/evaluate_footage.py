@@ -394,11 +394,7 @@ def main(argv=None) -> int:
         )
     )
     rows = []
-    for name, config in default_methods().items():
-        if args.methods and not any(name.startswith(m) for m in args.methods):
-            continue
-        print(f"[evaluate_footage] {name} ...", flush=True)
-        run = run_method(config, [info.videos[n] for n in names], cameras, num_frames)
+    for name, run in _runs(args, info, names, cameras, num_frames):
         rows.append(summarize(name, run, ref_points, cameras))
         r = rows[-1]
         print(f"  limb median {r['limb_median_mm']:.1f} mean {r['limb_mean_mm']:.1f} mm, failures "
@@ -410,6 +406,15 @@ def main(argv=None) -> int:
     return 0
 
 
+def _runs(args, info, names, cameras, num_frames):
+    """(name, run) of every method of ``default_methods`` that ``--methods`` selects, run in turn."""
+    for name, config in default_methods().items():
+        if args.methods and not any(name.startswith(m) for m in args.methods):
+            continue
+        print(f"[evaluate_footage] {name} ...", flush=True)
+        yield name, run_method(config, [info.videos[n] for n in names], cameras, num_frames)
+
+
 def _main_two_people(args) -> int:
     info, ref_points, note = _two_person_trial(args)
     names = list(info.camera_names)
@@ -419,11 +424,7 @@ def _main_two_people(args) -> int:
     ref_points = ref_points[:num_frames]
     note += f" {num_frames} frames."
     rows = []
-    for name, config in default_methods().items():
-        if args.methods and not any(name.startswith(m) for m in args.methods):
-            continue
-        print(f"[evaluate_footage] {name} ...", flush=True)
-        run = run_method(config, [info.videos[n] for n in names], cameras, num_frames)
+    for name, run in _runs(args, info, names, cameras, num_frames):
         rows.append(summarize_people(name, run, ref_points, cameras))
         for p in rows[-1]["people"]:
             print(

@@ -152,6 +152,11 @@ def save_figure(
         ax3.set_xlim(centre[0] - half, centre[0] + half)
         ax3.set_ylim(centre[1] - half, centre[1] + half)
         ax3.set_zlim(centre[2] - half, centre[2] + half)
+    return _finish_figure(plt, fig, ax3, title, path)
+
+
+def _finish_figure(plt, fig, ax3, title: str | None, path) -> Path:
+    """Label the 3D view (mm), add its legend and the title, save ``fig`` to ``path`` and close it."""
     ax3.set_xlabel("x (mm)")
     ax3.set_ylabel("y (mm)")
     ax3.set_zlabel("z (mm)")
@@ -319,13 +324,4 @@ def save_people_figure(
         centre, half = (lo + hi) / 2, max(1000.0, 0.55 * float(np.max(hi - lo)))
         for setter, c in zip((ax3.set_xlim, ax3.set_ylim, ax3.set_zlim), centre):
             setter(c - half, c + half)
-    ax3.set_xlabel("x (mm)")
-    ax3.set_ylabel("y (mm)")
-    ax3.set_zlabel("z (mm)")
-    ax3.legend(loc="upper left", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=11)
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _finish_figure(plt, fig, ax3, title, path)
