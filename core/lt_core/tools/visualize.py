@@ -85,14 +85,7 @@ def overlay_views(
         tiles.append(tile)
     if not tiles:
         raise ValueError("overlay_views needs at least one image")
-    height = max(t.shape[0] for t in tiles)
-    tiles = [np.pad(t, ((0, height - t.shape[0]), (0, 0), (0, 0))) for t in tiles]
-    cols = 2 if len(tiles) in (2, 4) else min(len(tiles), 3)
-    rows = -(-len(tiles) // cols)
-    tiles += [np.zeros_like(tiles[0])] * (rows * cols - len(tiles))
-    return np.concatenate(
-        [np.concatenate(tiles[r * cols : (r + 1) * cols], axis=1) for r in range(rows)], axis=0
-    )
+    return _tile_grid(tiles)
 
 
 def save_gif(frames: Sequence[np.ndarray], path, fps: float = 10.0) -> Path:
