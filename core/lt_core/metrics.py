@@ -156,29 +156,35 @@ def count_failures(pred, gt, valid=None, *, relative: bool = False, root: int = 
     }
 
 
-def procrustes_align(pred, gt, mask) -> tuple[np.ndarray, np.ndarray]:
-    """Align each predicted frame to its ground truth by a similarity (rotation, translation,
-    isotropic scale; no reflection), fitted on the joints selected by ``mask``.
+def fit_similarity(source, target, mask) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per batch item, the similarity ``target ~ s R source + t`` (rotation, translation,
+    isotropic scale; no reflection) fitted on the points selected by ``mask``.
 
     Least squares as in Umeyama (1991), batched through one SVD of the (N, 3, 3) covariances.
 
     Args:
-        pred, gt: (N, J, 3); values outside ``mask`` are ignored (may be NaN).
-        mask: (N, J) bool, the joints used for the fit (and later for the error).
+        source, target: (N, K, 3); values outside ``mask`` are ignored (may be NaN).
+        mask: (N, K) bool, the points used.
     Returns:
-        aligned (N, J, 3) (NaN in frames that cannot be aligned) and ok (N,) bool: frames with at
-        least 3 selected joints and a non-degenerate (not all coincident) prediction.
+        s (N,), R (N, 3, 3), t (N, 3) and ok (N,) bool: items with at least 3 selected points and
+        a non-degenerate (not all coincident) source; s and t are NaN where not ok.
     """
-    pred = _as_array(pred, "pred")
-    gt = _as_array(gt, "gt")
+    source = _as_array(source, "source")
+    target = _as_array(target, "target")
     mask = np.asarray(mask, dtype=bool)
-    if pred.ndim != 3 or pred.shape[-1] != 3 or gt.shape != pred.shape or mask.shape != pred.shape[:2]:
+    if (
+        source.ndim != 3
+        or source.shape[-1] != 3
+        or target.shape != source.shape
+        or mask.shape != source.shape[:2]
+    ):
         raise ValueError(
-            f"expected pred, gt (N, J, 3) and mask (N, J), got {pred.shape}, {gt.shape}, {mask.shape}"
+            f"expected source, target (N, K, 3) and mask (N, K), got {source.shape}, {target.shape}, "
+            f"{mask.shape}"
         )
-    w = mask.astype(np.float64)[..., None]  # (N, J, 1)
-    p = np.where(w > 0, pred, 0.0)
-    g = np.where(w > 0, gt, 0.0)
+    w = mask.astype(np.float64)[..., None]  # (N, K, 1)
+    p = np.where(w > 0, source, 0.0)
+    g = np.where(w > 0, target, 0.0)
     count = np.maximum(w.sum(axis=1, keepdims=True), 1.0)  # (N, 1, 1)
     mu_p = (p * w).sum(axis=1, keepdims=True) / count
     mu_g = (g * w).sum(axis=1, keepdims=True) / count
@@ -194,7 +200,24 @@ def procrustes_align(pred, gt, mask) -> tuple[np.ndarray, np.ndarray]:
     rot = np.einsum("nab,nb,nbc->nac", u, signs, vt)
     ok = (mask.sum(axis=1) >= 3) & (var_p > 1e-12 * np.maximum(1.0, np.abs(mu_p).max(axis=(1, 2)) ** 2))
     scale = np.where(ok, (s * signs).sum(axis=-1) / np.where(ok, var_p, 1.0), np.nan)
-    aligned = scale[:, None, None] * np.einsum("nab,njb->nja", rot, pred - mu_p) + mu_g
+    shift = mu_g[:, 0] - scale[:, None] * np.einsum("nab,nb->na", rot, mu_p[:, 0])
+    return scale, rot, shift, ok
+
+
+def procrustes_align(pred, gt, mask) -> tuple[np.ndarray, np.ndarray]:
+    """Align each predicted frame to its ground truth by a similarity (:func:`fit_similarity`,
+    fitted on the joints selected by ``mask``).
+
+    Args:
+        pred, gt: (N, J, 3); values outside ``mask`` are ignored (may be NaN).
+        mask: (N, J) bool, the joints used for the fit (and later for the error).
+    Returns:
+        aligned (N, J, 3) (NaN in frames that cannot be aligned) and ok (N,) bool: frames with at
+        least 3 selected joints and a non-degenerate (not all coincident) prediction.
+    """
+    scale, rot, shift, ok = fit_similarity(pred, gt, mask)
+    pred = _as_array(pred, "pred")
+    aligned = scale[:, None, None] * np.einsum("nab,njb->nja", rot, pred) + shift[:, None]
     aligned[~ok] = np.nan
     return aligned, ok
 

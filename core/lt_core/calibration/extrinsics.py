@@ -43,7 +43,7 @@ from lt_core.calibration.intrinsics import (
 )
 from lt_core.calibration.rig import BoardPose, CameraReport, RigCalibration, stable_rotation
 from lt_core.calibration.sources import CameraDetections
-from lt_core.camera import Camera
+from lt_core.camera import Camera, encoder_crop_padding
 
 # World axes from board axes when the board lies face up on the floor: X = x, Y = -y, Z = -z.
 FLOOR_FROM_BOARD = np.diag([1.0, -1.0, -1.0])
@@ -138,9 +138,16 @@ def _as_rotation(value) -> np.ndarray:
     return arr.reshape(3, 3) if arr.size == 9 else cv2.Rodrigues(arr.reshape(3, 1))[0]
 
 
-def _match_intrinsics(
-    names: list[str], sizes: list[tuple[int, int]], intrinsics: list[Camera], log
+def match_intrinsics(
+    names: list[str], sizes: list[tuple[int, int]], intrinsics: list[Camera], log, max_pad_px: int = 0
 ) -> list[Camera]:
+    """The camera of ``intrinsics`` for each source name (by name; in order when no name matches),
+    checked against the sources' image sizes (an encoder's crop of up to ``max_pad_px`` on the
+    right / bottom accepted, as the pipeline pads it back).
+
+    Raises:
+        CalibrationError: a camera missing, or images of another size than its intrinsics.
+    """
     by_name = {c.name: c for c in intrinsics}
     if all(n in by_name for n in names):
         chosen = [by_name[n] for n in names]
@@ -156,7 +163,7 @@ def _match_intrinsics(
             "name the sources like the cameras of the intrinsics file (NAME=PATH)"
         )
     for name, size, cam in zip(names, sizes, chosen):
-        if (cam.width, cam.height) != tuple(size):
+        if encoder_crop_padding(cam, size[0], size[1], max_pad_px) is None:
             raise CalibrationError(
                 f"{name}: the images are {size[0]}x{size[1]} but its intrinsics are for "
                 f"{cam.width}x{cam.height}: calibrate the intrinsics at the size the camera records"
@@ -218,7 +225,7 @@ def calibrate_board_extrinsics(
 
     model_flags(model)  # an unknown model is refused before any work
     if intrinsics is not None:
-        chosen = _match_intrinsics(names, sizes, list(intrinsics), log)
+        chosen = match_intrinsics(names, sizes, list(intrinsics), log)
         Ks = [np.array(c.K, dtype=np.float64) for c in chosen]
         dists = [cv_distortion(c) for c in chosen]
         per_camera = cv2.CALIB_FIX_INTRINSIC

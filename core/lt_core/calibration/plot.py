@@ -69,6 +69,15 @@ def plot_rig(result: RigCalibration, path, *, title: str | None = None, dpi: int
         pts = np.asarray(result.points_world).reshape(-1, 3)
         ax3.scatter(*pts.T, s=1, color="0.4")
         ax2.scatter(*pts[:, :2].T, s=1, color="0.4")
+    if result.path_world is not None and np.isfinite(result.path_world).any():
+        # The person's path and, the world being on the floor, the floor under the rig.
+        trail = np.asarray(result.path_world)
+        for a, dims in ((ax3, slice(0, 3)), (ax2, slice(0, 2))):
+            a.plot(*trail[:, dims].T, color="tab:purple", lw=1.5, label="the person's path (pelvis)")
+        lo, hi = centres[:, :2].min(axis=0), centres[:, :2].max(axis=0)
+        floor = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]], [lo[0], lo[1]]])
+        ax3.plot(floor[:, 0], floor[:, 1], np.zeros(len(floor)), color="tab:brown", lw=0.8, label="floor")
+        ax2.legend(fontsize=7, loc="lower right")
     # World axes at the origin.
     for axis, colour in zip(np.eye(3) * 0.15 * size, ("r", "g", "b")):
         ax3.plot(*np.stack([np.zeros(3), axis]).T, color=colour, lw=2)

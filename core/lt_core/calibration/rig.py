@@ -3,9 +3,10 @@
 ``RigCalibration`` is what ``lt-calibrate extrinsics`` writes (the TOML rig, the ROS YAML per
 camera, ``report.json``, the picture): the cameras in the world frame, a ``CameraReport`` per
 camera (reprojection RMS in px and mrad, how much data it rests on, its verdict) and what the
-world frame is. The board method fills ``board_poses``; a method without a board (people seen by
-every camera, a later step) leaves them empty and gives ``points_world`` (the triangulated
-points it used) instead, and the rest is shared.
+world frame is. The board method fills ``board_poses``; the person method
+(:mod:`lt_core.calibration.person`) leaves them empty and gives ``points_world`` (the joints it
+triangulated), ``path_world`` (the person's pelvis per frame) and ``stature_m`` instead, and the
+rest is shared.
 """
 
 from __future__ import annotations
@@ -38,6 +39,41 @@ def rotation_angle_deg(R_a, R_b) -> float:
     """The angle (degrees) of the rotation taking ``R_a`` to ``R_b``."""
     c = (np.trace(np.asarray(R_a).T @ np.asarray(R_b)) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def rig_similarity(cameras, reference) -> tuple[float, np.ndarray, np.ndarray]:
+    """The similarity ``X_ref = s R X + t`` that best lays the rig ``cameras`` onto ``reference``
+    (the same cameras, same order): fitted to the camera centres (Umeyama), and, for a rig of
+    two cameras (or all in a line), also to a point a rig-size ahead of each along its optical
+    axis, which the centres alone leave undetermined.
+
+    Returns:
+        (s, R (3, 3), t (3,)).
+    """
+    from lt_core.metrics import fit_similarity
+
+    centres = np.stack([c.center for c in cameras])
+    given = np.stack([c.center for c in reference])
+    spread = np.linalg.svd(given - given.mean(axis=0), compute_uv=False)
+    if len(cameras) < 3 or spread[1] < 1e-3 * spread[0]:
+        # A rig-size ahead, in each rig's own scale (the point pairs then correspond).
+        ahead = float(np.ptp(centres, axis=0).max()) or 1.0
+        size = float(np.ptp(given, axis=0).max()) or 1.0
+        centres = np.concatenate([centres, centres + ahead * np.stack([c.R[2] for c in cameras])])
+        given = np.concatenate([given, given + size * np.stack([c.R[2] for c in reference])])
+    s, R, t, ok = fit_similarity(centres[None], given[None], np.ones((1, len(centres)), dtype=bool))
+    if not ok[0]:
+        raise ValueError("the rigs cannot be aligned (all cameras at one point)")
+    return float(s[0]), R[0], t[0]
+
+
+def transform_rig(cameras, s: float, R: np.ndarray, t: np.ndarray) -> list[Camera]:
+    """The rig moved by the similarity ``X' = s R X + t`` (the cameras' images unchanged)."""
+    out = []
+    for cam in cameras:
+        R_new = stable_rotation(cam.R @ R.T)
+        out.append(cam.replace(R=R_new, t=s * cam.t - R_new @ t))
+    return out
 
 
 @dataclasses.dataclass
@@ -89,7 +125,7 @@ class RigCalibration:
     """An extrinsic calibration (see the module docstring).
 
     Attributes:
-        method: "board" (later "person").
+        method: "board" or "person".
         cameras: the calibrated cameras, world-to-camera poses, in ``unit``.
         reports: one per camera, same order.
         world: what the world frame is, in words.
@@ -97,6 +133,8 @@ class RigCalibration:
         board_poses: the board in every frame used (world frame).
         origin: the label of the frame whose board defines the world (None without one).
         points_world: (N, 3) world points a board-free method used, or None.
+        path_world: (F, 3) the person's pelvis per frame (NaN where unknown), or None.
+        stature_m: the stature the person method's scale rests on (None: scale not from a person).
         intrinsics_source: where the intrinsics came from (a file, or "estimated jointly").
         rms_px: RMS over every camera's points.
         dropped: frames dropped for every camera (e.g. the board's pose could not be resolved).
@@ -111,6 +149,8 @@ class RigCalibration:
     board_poses: list[BoardPose] = dataclasses.field(default_factory=list)
     origin: str | None = None
     points_world: np.ndarray | None = None
+    path_world: np.ndarray | None = None
+    stature_m: float | None = None
     intrinsics_source: str = ""
     rms_px: float = float("nan")
     verdict: Verdict = dataclasses.field(default_factory=Verdict)
@@ -130,6 +170,7 @@ class RigCalibration:
             "intrinsics": self.intrinsics_source,
             "board": None if self.board is None else self.board.describe(),
             "origin_frame": self.origin,
+            "stature_m": self.stature_m,
             "rms_px": self.rms_px,
             "verdict": self.overall_verdict(),
             "rig_checks": self.verdict.to_dict(),

@@ -75,12 +75,12 @@ class CameraSource:
             indices = [indices[i] for i in np.unique(keep)]
         return indices
 
-    def frames(self, indices: list[int]) -> Iterator[tuple[int, np.ndarray]]:
-        """(index, grayscale uint8 image) for the given frame indices, in order."""
+    def frames(self, indices: list[int], color: bool = False) -> Iterator[tuple[int, np.ndarray]]:
+        """(index, uint8 image: grayscale, or BGR with ``color``) for the given frame indices, in order."""
         if self.kind == "images":
             for i in indices:
                 path = self.paths[i]
-                img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+                img = cv2.imread(str(path), cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE)
                 if img is None:
                     raise CalibrationError(
                         f"{self.name}: cannot read image {path} (not an image, or damaged)"
@@ -98,7 +98,7 @@ class CameraSource:
                     if frame is None:
                         break
                     if i in wanted:
-                        yield i, cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+                        yield i, frame if color else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         except VideoFileError as exc:
             raise CalibrationError(str(exc)) from None
 

@@ -9,6 +9,12 @@ sensor noise. The true corner positions are ``camera.project`` of the board's ob
 ``intrinsic_board_poses`` gives board poses that fill a camera's image the way a careful
 intrinsic calibration does (the corners and edges included, tilted up to 50 degrees);
 ``floor_board_poses`` boards lying roughly face up in a capture volume, as shown to a rig.
+
+``person_observations`` is what the person method (:mod:`lt_core.calibration.person`) reads from
+a rig filming motion capture: each camera's 2D joints, through its lens, with 2D noise, joints
+missed, left/right swapped and out of the image as a 2D detector has them, undistorted back.
+
+``python -m lt_core.calibration.synthetic`` prints the tables of the README's calibration section.
 """
 
 from __future__ import annotations
@@ -260,6 +266,73 @@ def rig_views(
     return out
 
 
+def person_rig(num_cameras: int, rng) -> list:
+    """A room rig for the person method: ``num_cameras`` 1280x720 cameras (with lens distortion)
+    3-4.5 m around the origin, 1.5-2.6 m high, looking at 1 m height; metres."""
+    from lt_core.synth.rigs import random_rig
+
+    rig = random_rig(
+        num_cameras,
+        rng,
+        image_size=(1280, 720),
+        center=(0, 0, 1000),
+        distance_mm=(3000, 4500),
+        height_mm=(1500, 2600),
+        half_view_mm=(1300, 1800),
+    )
+    return [c.with_unit("m") for c in rig.cameras]
+
+
+def person_observations(
+    cameras,
+    joints,
+    rng,
+    *,
+    noise_px: float = 2.0,
+    missed: float = 0.05,
+    swapped: float = 0.01,
+):
+    """One person's 2D joints in every camera, as a 2D detector reads them.
+
+    Args:
+        cameras: (V,) the rig (with lens distortion); joints: (F, J, 3) world joints, the
+            cameras' unit.
+        noise_px: std of the Gaussian 2D noise per coordinate (pixels of the raw image).
+        missed: share of readings lost (confidence 0); swapped: share of (camera, frame) whose left
+            and right joints are exchanged (the detector's typical gross error).
+    Returns:
+        :class:`lt_core.calibration.person.PersonObservations` (pinhole pixels, confidences 0.6-1).
+    """
+    from lt_core.calibration.person import PersonObservations
+    from lt_core.skeleton import MIRROR
+
+    joints = np.asarray(joints, dtype=np.float64)
+    F, J = joints.shape[:2]
+    V = len(cameras)
+    points = np.full((V, F, J, 2), np.nan)
+    conf = np.zeros((V, F, J))
+    for v, cam in enumerate(cameras):
+        flat = joints.reshape(-1, 3)
+        front = cam.depth(flat) > 0
+        uv = np.full((len(flat), 2), np.nan)
+        uv[front] = cam.project(flat[front])
+        uv = uv.reshape(F, J, 2) + rng.normal(0.0, noise_px, (F, J, 2))
+        swap = rng.random(F) < swapped
+        uv[swap] = uv[swap][:, list(MIRROR)]
+        inside = (uv[..., 0] >= 0) & (uv[..., 0] < cam.width) & (uv[..., 1] >= 0) & (uv[..., 1] < cam.height)
+        keep = inside & (rng.random((F, J)) >= missed)
+        pinhole = np.full((F * J, 2), np.nan)
+        pinhole[keep.reshape(-1)] = cam.undistort_points(uv.reshape(-1, 2)[keep.reshape(-1)])
+        points[v] = pinhole.reshape(F, J, 2)
+        conf[v] = np.where(keep, rng.uniform(0.6, 1.0, (F, J)), 0.0)
+    return PersonObservations(
+        cameras=list(cameras),
+        points=points,
+        confidences=conf,
+        frame_labels=[f"frame{f:04d}" for f in range(F)],
+    )
+
+
 def _measure(argv=None) -> None:
     """Print the synthetic recoveries (intrinsics per lens; rigs of 3-8 cameras) as tables."""
     import argparse
@@ -275,7 +348,13 @@ def _measure(argv=None) -> None:
     p.add_argument("--rigs", default="3,4,6,8")
     p.add_argument("--frames", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tables", default="intrinsics,board,person", help="which tables (default all three)")
     args = p.parse_args(argv)
+    tables = set(args.tables.split(","))
+    if "person" in tables:
+        _measure_person([int(v) for v in args.rigs.split(",")], args.seed)
+    if not tables & {"intrinsics", "board"}:
+        return
     checker = Board("checkerboard", 9, 6, 0.03)
     charuco = Board("charuco", 8, 6, 0.03, 0.0225, "DICT_4X4_50")
     print("| lens | size | fx | board | views | fx err % | fy err % | cx err px | cy err px | RMS px |")
@@ -334,6 +413,48 @@ def _measure(argv=None) -> None:
                     f"{errs['centre_mm']:.2f} | {errs['rel_rot_deg']:.4f} | {errs['rel_centre_mm']:.2f} | "
                     f"{res.rms_px:.3f} | {time.time() - t0:.1f} |"
                 )
+
+
+def _measure_person(rigs: list[int], seed: int) -> None:
+    """The person method on rigs of ``rigs`` cameras filming the held-out CMU motion (01_03, a
+    playground climb, 10 Hz, 37 s): 2D noise 2 and 5 px, 5 % of the readings missed, 1 % of the
+    views mirrored; with the stature given and with the default adult's."""
+    import time
+
+    from lt_core.calibration.person import (
+        REFERENCE_STATURE_M,
+        calibrate_person_extrinsics,
+        relative_rotation_errors,
+    )
+    from lt_core.calibration.rig import rig_similarity, transform_rig
+    from lt_core.datasets.mocap import load_cmu_motion
+
+    joints = load_cmu_motion("01_03", rate_hz=10, unit="m").joints.copy()
+    joints[..., :2] -= joints[:, 6, :2].mean(axis=0)
+    print(
+        "| cameras | seed | 2D noise px | stature | rel rot median / max deg | scale err % | centres mm "
+        "(max) | up err deg | floor err mm | RMS px | s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in rigs:
+        for noise in (2.0, 5.0):
+            rng = np.random.default_rng(seed + 200 + n)
+            cams = person_rig(n, rng)
+            obs = person_observations(cams, joints, rng, noise_px=noise)
+            for stature in (REFERENCE_STATURE_M, None):
+                t0 = time.time()
+                res = calibrate_person_extrinsics(obs, stature_m=stature)
+                rel = list(relative_rotation_errors(res.cameras, cams).values())
+                s, R, t = rig_similarity(res.cameras, cams)
+                aligned = transform_rig(res.cameras, s, R, t)
+                centres = max(1000 * np.linalg.norm(a.center - c.center) for a, c in zip(aligned, cams))
+                up = np.degrees(np.arccos(np.clip((R @ [0.0, 0.0, 1.0])[2], -1.0, 1.0)))
+                print(
+                    f"| {n} | {seed} | {noise:g} | {'given' if stature else 'default 1.70'} | "
+                    f"{np.median(rel):.3f} / {max(rel):.3f} | {100 * (1 / s - 1):+.2f} | {centres:.0f} | "
+                    f"{up:.2f} | {1000 * t[2]:+.0f} | {res.rms_px:.2f} | {time.time() - t0:.1f} |"
+                )
+    print()
 
 
 def rig_errors(true_cameras, result, poses) -> dict:

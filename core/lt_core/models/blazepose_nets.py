@@ -61,12 +61,17 @@ class BlazePose2D:
         (:func:`lt_core.pose2d.evidence.joint_evidence`: a joint's landmark heatmap, a Gaussian at
         derived joints), on the heatmap grid ``CROP_TO_HEATMAP`` maps crop pixels to.
     pose_flag: (N,) probability that the crop holds a person.
+    landmarks: (N, 33, 2) BlazePose's own body landmarks, crop pixels (the joints are their
+        combinations, ``lt_core.pose2d.BLAZEPOSE_TO_H36M``).
+    landmark_confidences: (N, 33) their visibility times the pose flag.
     """
 
     keypoints_2d: Tensor
     confidences: Tensor
     heatmaps: Tensor
     pose_flag: Tensor
+    landmarks: Tensor
+    landmark_confidences: Tensor
 
 
 class BlazePoseNet(nn.Module):
@@ -115,7 +120,14 @@ class BlazePoseNet(nn.Module):
             pixels = xy[:, body] * LANDMARK_INPUT_SIZE - 0.5
             joints, confidences = blazepose_to_h36m(pixels, visibility[:, body])
             heatmaps = joint_evidence(heatmap_logits, xyz[..., :2], visibility)
-        return BlazePose2D(joints, confidences * pose_flag[:, None], heatmaps, pose_flag)
+        return BlazePose2D(
+            joints,
+            confidences * pose_flag[:, None],
+            heatmaps,
+            pose_flag,
+            pixels,
+            visibility[:, body] * pose_flag[:, None],
+        )
 
     def forward(
         self,

@@ -46,11 +46,34 @@ ROI_SCALE = 1.25  # MediaPipe's rect transformation scale for the pose ROI (pose
 # the ankles: about a tenth of the radius.
 BODY_EXTENT = 1.1
 
-__all__ = ["PersonDetector", "paint_out", "crop_patch", "patch_to_pinhole", "roi_box", "rois_from_3d"]
+__all__ = [
+    "PersonDetector",
+    "paint_out",
+    "crop_patch",
+    "patch_to_pinhole",
+    "roi_box",
+    "roi_from_joints",
+    "rois_from_3d",
+]
+
+
+def roi_from_joints(uv: np.ndarray, pelvis_index: int) -> np.ndarray:
+    """(4,) the tracking ROI of one view's (J, 2) pinhole joints (NaN where unknown; NaN when
+    fewer than 2 are known): centre at the pelvis, side 2.5 x the body's radius about it (as
+    MediaPipe sizes its ROIs), turned upright along pelvis -> thorax."""
+    seen = np.isfinite(uv).all(axis=1)
+    if seen.sum() < 2:
+        return np.full(4, np.nan)
+    centre = uv[pelvis_index] if seen[pelvis_index] else uv[seen].mean(axis=0)
+    radius = np.linalg.norm(uv[seen] - centre, axis=1).max()
+    up = uv[THORAX] - centre if seen[THORAX] else np.array([0.0, -1.0])
+    angle = upright_angle(up) if np.linalg.norm(up) > 1e-6 else 0.0
+    return np.array([centre[0], centre[1], 2.0 * ROI_SCALE * BODY_EXTENT * max(radius, 1.0), angle])
 
 
 def rois_from_3d(points: np.ndarray, pelvis_index: int, cameras: Sequence[Camera | None]) -> np.ndarray:
-    """(N, 4) tracking ROIs of the (J, 3) skeleton (NaN rows: no camera, or < 2 joints in front).
+    """(N, 4) tracking ROIs of the (J, 3) skeleton (NaN rows: no camera, or < 2 joints in front):
+    :func:`roi_from_joints` of its projection into each camera.
 
     Args:
         points: (J, 3) world joints (NaN where invalid), the cameras' unit.
@@ -66,11 +89,7 @@ def rois_from_3d(points: np.ndarray, pelvis_index: int, cameras: Sequence[Camera
             continue
         uv = np.full((len(points), 2), np.nan)
         uv[seen] = camera.project(points[seen], distort=False)
-        centre = uv[pelvis_index] if seen[pelvis_index] else uv[seen].mean(axis=0)
-        radius = np.linalg.norm(uv[seen] - centre, axis=1).max()
-        up = uv[THORAX] - centre if seen[THORAX] else np.array([0.0, -1.0])
-        angle = upright_angle(up) if np.linalg.norm(up) > 1e-6 else 0.0
-        rois[i] = (centre[0], centre[1], 2.0 * ROI_SCALE * BODY_EXTENT * max(radius, 1.0), angle)
+        rois[i] = roi_from_joints(uv, pelvis_index)
     return rois
 
 

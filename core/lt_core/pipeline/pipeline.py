@@ -51,7 +51,9 @@ from ..camera import MAX_ENCODER_CROP_PX, Camera, check_camera_list, pad_to_came
 from ..geometry.association import associate_people, match_readings_to_tracks, same_person
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
 from ..models.weights import default_weights_path
+from ..pose2d import BLAZEPOSE_MIRROR, NUM_BODY_LANDMARKS
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
+from ..skeleton import MIRROR, NUM_JOINTS
 from ..units import convert
 from .blazepose import (
     LANDMARK_INPUT_SIZE,
@@ -234,6 +236,8 @@ class _Readings:
     confidences: torch.Tensor | None = None  # (R, J)
     heatmaps: torch.Tensor | None = None  # (R, J, h, w)
     pinhole: np.ndarray | None = None  # (R, J, 2) the joints in their camera's pinhole pixels
+    landmarks: np.ndarray | None = None  # (R, 33, 2) BlazePose's landmarks, pinhole pixels
+    landmark_confidences: np.ndarray | None = None  # (R, 33)
 
     def extended(self, other: _Readings) -> _Readings:
         """These readings, then ``other``'s (indices of these stay valid)."""
@@ -245,7 +249,14 @@ class _Readings:
             confidences=torch.cat([self.confidences, other.confidences]),
             heatmaps=torch.cat([self.heatmaps, other.heatmaps]),
             pinhole=np.concatenate([self.pinhole, other.pinhole]),
+            landmarks=_joined(self.landmarks, other.landmarks),
+            landmark_confidences=_joined(self.landmark_confidences, other.landmark_confidences),
         )
+
+
+def _joined(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+    """Two optional per-reading arrays one after the other (None unless both have them)."""
+    return None if a is None or b is None else np.concatenate([a, b])
 
 
 def _project_known(camera: Camera, points_3d: np.ndarray) -> np.ndarray:
@@ -538,6 +549,69 @@ class PosePipeline:
             refused_hints=update.refused_hints,
         )
 
+    def read_2d(
+        self,
+        images: Sequence[np.ndarray],
+        cameras: Sequence[Camera],
+        rois: np.ndarray,
+        color_order: str = "rgb",
+        landmarks: bool = False,
+        mirrored: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The 2D stage alone, one person per view, no 3D (what a calibration from a person reads).
+
+        Args:
+            images: V images, (H, W, 3) uint8 in ``color_order`` or (H, W) grey.
+            cameras: V cameras (their intrinsics and distortion; poses unused).
+            rois: (V, 4) the crops to read (cx, cy, side, angle; pinhole pixels); a NaN row: the
+                detector's first person in that view (none found: that view reads nothing).
+            landmarks: BlazePose's 33 landmarks instead of the 17 joints.
+            mirrored: read the crops mirrored left to right (and the readings mirrored back): a
+                second reading whose errors are partly independent of the first's.
+        Returns:
+            joints (V, J, 2) pinhole pixels (NaN where nothing was read), confidences (V, J)
+            (0 there) and the (V, 4) crops read (NaN rows where none); J = 33 with ``landmarks``.
+        Raises:
+            ValueError: a preset without a BlazePose 2D stage.
+        """
+        if self._finder is None:
+            raise ValueError(
+                f"preset {self.config.model!r} has no separate 2D stage (a blazepose_* preset has)"
+            )
+        V = len(images)
+        rgb = [
+            pad_to_camera(as_three_channel_uint8(im), cam, self.config.max_pad_px)
+            for im, cam in zip(images, cameras)
+        ]
+        for i, (image, camera) in enumerate(zip(rgb, cameras)):
+            if image is None:
+                h, w = np.shape(images[i])[:2]
+                raise ValueError(
+                    f"view {i} ({camera.name}): a {w}x{h} image for a camera calibrated at "
+                    f"{camera.width}x{camera.height}"
+                )
+        rois = np.array(rois, dtype=np.float64).reshape(V, 4)
+        missing = ~np.isfinite(rois).all(axis=1)
+        if missing.any():
+            found = self._finder.detect(
+                rgb, [c if m else None for c, m in zip(cameras, missing)], color_order
+            )
+            for i in np.flatnonzero(missing):
+                if len(found[i]):
+                    rois[i] = found[i][0]
+        J = NUM_BODY_LANDMARKS if landmarks else NUM_JOINTS
+        joints = np.full((V, J, 2), np.nan)
+        confidences = np.zeros((V, J))
+        views = np.flatnonzero(np.isfinite(rois).all(axis=1))
+        if len(views):
+            readings = self._read_2d(rgb, cameras, rois[views], views, color_order, mirrored=mirrored)
+            if landmarks:
+                joints[views], confidences[views] = readings.landmarks, readings.landmark_confidences
+            else:
+                joints[views] = readings.pinhole
+                confidences[views] = readings.confidences.double().cpu().numpy()
+        return joints, confidences, rois
+
     # -- finding people ------------------------------------------------------------------------------
     def _find_people_2d(self, rgb, cameras, boxes, tracked, detect, color_order, timings):
         """BlazePose presets: the people to lift and the set's 2D readings (module docstring)."""
@@ -731,14 +805,15 @@ class PosePipeline:
             return self.model.detect_2d(images)
 
     def _read_2d(
-        self, rgb, cameras, rois: np.ndarray, views: np.ndarray, color_order: str, others=None
+        self, rgb, cameras, rois: np.ndarray, views: np.ndarray, color_order: str, others=None, mirrored=False
     ) -> _Readings:
         """One 2D call over the crops ``rois`` (R, 4) of ``views`` (R,).
 
         ``others``: per crop None, or ``(skeletons (P, J, 3), own (J, 3) or None)``: the world
         joints of the other tracked people, painted out of that crop (except where they overlap
         the crop's own person), so that a crop around one of two people close in the image reads
-        that one (:func:`.blazepose.paint_out`)."""
+        that one (:func:`.blazepose.paint_out`). ``mirrored``: the crops are read mirrored left to
+        right and the readings mirrored back (a second, independent reading of the same crop)."""
         size = self.model_config.image_size[0]
         patches, patch_cameras = [], []
         for k, (roi, i) in enumerate(zip(rois, views)):
@@ -751,11 +826,16 @@ class PosePipeline:
                     patch = paint_out(patch, others_px, keep=own)
             patches.append(patch)
             patch_cameras.append(patch_camera)
-        pose = self._read_2d_raw(self._normalize(np.stack(patches), color_order))
-        keypoints = pose.keypoints_2d.double().cpu().numpy()
+        patches = np.stack(patches)
+        pose = self._read_2d_raw(self._normalize(patches[:, :, ::-1] if mirrored else patches, color_order))
+        if mirrored:
+            pose = _mirror_back(pose, size)
+        # Joints and landmarks in one homography per crop.
+        points = torch.cat([pose.keypoints_2d, pose.landmarks], dim=1).double().cpu().numpy()
         pinhole = np.stack(
-            [patch_to_pinhole(kp, pc, cameras[i]) for kp, pc, i in zip(keypoints, patch_cameras, views)]
+            [patch_to_pinhole(kp, pc, cameras[i]) for kp, pc, i in zip(points, patch_cameras, views)]
         )
+        J = pose.keypoints_2d.shape[1]
         return _Readings(
             views=views,
             rois=rois,
@@ -763,7 +843,9 @@ class PosePipeline:
             keypoints_2d=pose.keypoints_2d,
             confidences=pose.confidences,
             heatmaps=pose.heatmaps,
-            pinhole=pinhole,
+            pinhole=pinhole[:, :J],
+            landmarks=pinhole[:, J:],
+            landmark_confidences=pose.landmark_confidences.double().cpu().numpy(),
         )
 
     def _lift(self, rgb, cameras, people: list[_Person], readings, color_order, unit, timings):
@@ -949,6 +1031,24 @@ class PosePipeline:
             reason=reason,
             rejected=rejected,
         )
+
+
+def _mirror_back(pose, size: int):
+    """A ``BlazePose2D`` read on crops mirrored left to right, as read on the crops themselves:
+    x -> size - 1 - x (pixel centres at integers) and every left joint / landmark the right one."""
+    joints, landmarks = list(MIRROR), list(BLAZEPOSE_MIRROR)
+
+    def flip(points):
+        return torch.stack([size - 1 - points[..., 0], points[..., 1]], dim=-1)
+
+    return replace(
+        pose,
+        keypoints_2d=flip(pose.keypoints_2d)[:, joints],
+        confidences=pose.confidences[:, joints],
+        heatmaps=pose.heatmaps.flip(-1)[:, joints],
+        landmarks=flip(pose.landmarks)[:, landmarks],
+        landmark_confidences=pose.landmark_confidences[:, landmarks],
+    )
 
 
 def _others_of(people: list[_Person], owner: int):

@@ -32,7 +32,12 @@ from lt_core.pose2d.detection import (
     weighted_nms,
 )
 from lt_core.pose2d.evidence import CROP_TO_HEATMAP, joint_evidence
-from lt_core.pose2d.joints import BLAZEPOSE_LANDMARK_NAMES, BLAZEPOSE_TO_H36M, blazepose_to_h36m
+from lt_core.pose2d.joints import (
+    BLAZEPOSE_LANDMARK_NAMES,
+    BLAZEPOSE_MIRROR,
+    BLAZEPOSE_TO_H36M,
+    blazepose_to_h36m,
+)
 from lt_core.pose2d.landmarks import (
     NUM_BODY_LANDMARKS,
     NUM_LANDMARKS,
@@ -62,6 +67,7 @@ __all__ = [
     "CROP_TO_HEATMAP",
     "joint_evidence",
     "BLAZEPOSE_LANDMARK_NAMES",
+    "BLAZEPOSE_MIRROR",
     "BLAZEPOSE_TO_H36M",
     "DETECTOR_INPUT_RANGE",
     "DETECTOR_INPUT_SIZE",

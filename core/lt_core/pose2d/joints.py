@@ -125,6 +125,22 @@ def _mapping() -> np.ndarray:
     return w
 
 
+def _mirror() -> tuple[int, ...]:
+    """Each landmark's left/right counterpart (itself on the midline)."""
+    names = list(BLAZEPOSE_LANDMARK_NAMES)
+    swap = {"left": "right", "right": "left"}
+
+    def other(name: str) -> str:
+        for side, opposite in swap.items():
+            if side in name:
+                return name.replace(side, opposite)
+        return name
+
+    return tuple(names.index(other(n)) for n in names)
+
+
+# Left <-> right of BlazePose's landmarks (what skeleton.MIRROR is for the 17 joints).
+BLAZEPOSE_MIRROR: tuple[int, ...] = _mirror()
 BLAZEPOSE_TO_H36M: np.ndarray = _mapping()
 BLAZEPOSE_TO_H36M.setflags(write=False)
 # Which landmarks each joint is built from (its confidence is their minimum visibility).

@@ -1,4 +1,4 @@
-"""``lt-calibrate``: camera intrinsics and a rig's extrinsics from a checkerboard or ChArUco board.
+"""``lt-calibrate``: camera intrinsics from a board; a rig's extrinsics from a board or a person.
 
 Intrinsics (one calibration per camera, a folder / glob of images or a video each)::
 
@@ -22,6 +22,17 @@ board poses); prints each camera's reprojection RMS in px and mrad and a verdict
 ``--intrinsics`` each camera's intrinsics are estimated from the same frames (less accurate than
 close-up intrinsics: see the README's measurements).
 
+Extrinsics from a person (synchronised videos of ONE person walking through the capture volume,
+the cameras' intrinsics given; no board)::
+
+    lt-calibrate extrinsics --method person --intrinsics calib/intrinsics/intrinsics.toml \
+        --stature 1.72 --out calib/rig cam01=walk/cam01.mp4 cam02=walk/cam02.mp4 cam03=walk/cam03.mp4
+
+reads the person's 2D joints with the project's own 2D stage and solves the rig from them
+(:mod:`lt_core.calibration.person`: essential matrices, PnP, bundle adjustment, scale from the
+stature, Z up from the body and the floor under the feet); the same files as the board method.
+``--refine rig.toml`` starts from an existing rig and keeps its world frame and scale.
+
 Nothing that exists is overwritten without ``--force`` (checked for every output before any is
 written). Verdict thresholds: ``lt_core.calibration.checks``. Exit status: 0 ok or warn, 1 when
 the verdict is fail (the files are written, for inspection), 2 for bad input (a message, no
@@ -42,6 +53,7 @@ from lt_core.calibration.boards import BOARD_KINDS, Board, parse_size
 from lt_core.calibration.checks import RMS_MRAD, RMS_PX, worst
 from lt_core.calibration.errors import CalibrationError
 from lt_core.calibration.intrinsics import DISTORTION_MODELS, OUTLIER_FACTOR, OUTLIER_PX, calibrate_intrinsics
+from lt_core.calibration.person import DEFAULT_STATURE_M, MIN_CONFIDENCE, PERSON_RMS_MRAD, PERSON_RMS_PX
 from lt_core.calibration.sources import (
     check_synchronised,
     default_step,
@@ -65,6 +77,9 @@ def _warn(message: str) -> None:
 
 
 def _board_from_args(args) -> Board:
+    missing = [o for o, v in (("--board-size", args.board_size), ("--square", args.square)) if v is None]
+    if missing:
+        raise CalibrationError(f"a board calibration needs {' and '.join(missing)}")
     cols, rows = parse_size(args.board_size)
     if args.board == "charuco" and (args.marker is None or args.dictionary is None):
         raise CalibrationError(
@@ -242,11 +257,6 @@ def _load_intrinsics(paths: list[str]):
 
 
 def run_extrinsics(args) -> int:
-    from lt_core.calibration.extrinsics import calibrate_board_extrinsics
-
-    if args.method != "board":  # argparse limits the choices; kept for a later method
-        raise CalibrationError(f"--method {args.method} is not available")
-    board = _board_from_args(args)
     sources = parse_sources(args.sources)
     if len(sources) < 2:
         raise CalibrationError(f"extrinsics need at least 2 cameras, got {len(sources)} source(s)")
@@ -256,6 +266,17 @@ def run_extrinsics(args) -> int:
     files = [args.toml_name, "extrinsics_report.json"] + ([] if args.no_plot else ["rig.png"])
     outputs = _output_paths(out, names, files)
     _check_outputs(outputs, args.force)
+    run = {"board": _board_extrinsics, "person": _person_extrinsics}[args.method]
+    result = run(args, sources)
+    return _write_rig(result, args, out, outputs)
+
+
+def _board_extrinsics(args, sources):
+    from lt_core.calibration.extrinsics import calibrate_board_extrinsics
+
+    board = _board_from_args(args)
+    if args.stature is not None or args.refine is not None:
+        raise CalibrationError("--stature and --refine are for --method person")
     intrinsics, intrinsics_source = (None, "")
     if args.intrinsics:
         intrinsics, intrinsics_source = _load_intrinsics(args.intrinsics)
@@ -267,7 +288,7 @@ def run_extrinsics(args) -> int:
         )
     indices = _indices(sources[0], args.step, args.max_frames)
     detections = _detect_all(sources, board, [indices] * len(sources), args.quiet, args.detector)
-    result = calibrate_board_extrinsics(
+    return calibrate_board_extrinsics(
         detections,
         board,
         intrinsics,
@@ -281,6 +302,64 @@ def run_extrinsics(args) -> int:
         intrinsics_source=intrinsics_source,
         log=_warn,
     )
+
+
+def _source_size(src) -> tuple[int, int]:
+    """(width, height) of a source's frames (its first image, for image sets)."""
+    if src.video_size is not None:
+        return src.video_size
+    _, image = next(src.frames([0]))
+    return image.shape[1], image.shape[0]
+
+
+def _person_extrinsics(args, sources):
+    from lt_core.calibration.extrinsics import match_intrinsics
+    from lt_core.calibration.person import calibrate_person_extrinsics
+    from lt_core.calibration.person_views import read_person
+    from lt_core.camera import MAX_ENCODER_CROP_PX
+
+    board_options = ("board_size", "square", "marker", "dictionary")
+    given = [f"--{o.replace('_', '-')}" for o in board_options if getattr(args, o) is not None]
+    if given or args.floor or args.origin_frame is not None or args.refine_intrinsics:
+        extra = given + [
+            f for f, on in (("--floor", args.floor), ("--refine-intrinsics", args.refine_intrinsics)) if on
+        ]
+        extra += ["--origin-frame"] if args.origin_frame is not None else []
+        raise CalibrationError(f"{', '.join(extra)}: board options, not for --method person")
+    names = [s.name for s in sources]
+    sizes = [_source_size(s) for s in sources]
+    refine = None
+    if args.refine:
+        rig, _ = _load_intrinsics([args.refine])
+        refine = match_intrinsics(names, sizes, rig, _warn, MAX_ENCODER_CROP_PX)
+    if args.intrinsics:
+        intrinsics, intrinsics_source = _load_intrinsics(args.intrinsics)
+    elif refine is not None:
+        intrinsics, intrinsics_source = refine, f"{args.refine} (--refine)"
+    else:
+        raise CalibrationError(
+            "--method person needs the cameras' intrinsics: --intrinsics FILE (any rig file lt_core reads; "
+            "its extrinsics are ignored), e.g. from lt-calibrate intrinsics, or --refine RIG"
+        )
+    cameras = match_intrinsics(names, sizes, intrinsics, _warn, MAX_ENCODER_CROP_PX)
+    cameras = [c.with_unit("m").with_pose(np.eye(3), np.zeros(3)) for c in cameras]
+    indices = _indices(sources[0], args.step, args.max_frames)
+    if not args.quiet:
+        _say(f"reading the person's 2D joints in {len(indices)} frame(s) of {len(sources)} cameras ...")
+    obs = read_person(sources, cameras, indices, log=None if args.quiet else _say)
+    return calibrate_person_extrinsics(
+        obs,
+        stature_m=args.stature,
+        refine=refine,
+        unit=args.unit,
+        min_confidence=args.min_confidence,
+        intrinsics_source=intrinsics_source,
+        log=None if args.quiet else _say,
+    )
+
+
+def _write_rig(result, args, out: Path, outputs: list[Path]) -> int:
+    """Print the rig's report and write its files (the TOML, ROS YAML, report, picture)."""
     _say(f"\nworld: {result.world}")
     _say(f"intrinsics: {result.intrinsics_source}")
     _say(
@@ -305,10 +384,11 @@ def run_extrinsics(args) -> int:
         save_opencv_yaml(
             cam.with_pose(np.eye(3), np.zeros(3)), out / f"{cam.name}.yaml", overwrite=args.force, style="ros"
         )
+    thresholds = (PERSON_RMS_PX, PERSON_RMS_MRAD) if result.method == "person" else (RMS_PX, RMS_MRAD)
     report = {
         "command": "extrinsics",
         **result.to_dict(),
-        "thresholds": {"rms_px": RMS_PX, "rms_mrad": RMS_MRAD},
+        "thresholds": {"rms_px": thresholds[0], "rms_mrad": thresholds[1]},
     }
     _write_json(out / "extrinsics_report.json", report, args.force)
     written = [p for p in outputs if p.name != "rig.png"]
@@ -340,10 +420,9 @@ def _add_common(p: argparse.ArgumentParser, what: str) -> None:
     )
     b.add_argument(
         "--board-size",
-        required=True,
         help="COLSxROWS: a checkerboard's INNER corners (4x7), a ChArUco board's squares (7x5)",
     )
-    b.add_argument("--square", type=float, required=True, help="square side, metres (sets the rig's unit)")
+    b.add_argument("--square", type=float, help="square side, metres (sets the rig's unit)")
     b.add_argument("--marker", type=float, help="ChArUco marker side, metres")
     b.add_argument("--dictionary", help="ChArUco ArUco dictionary, e.g. DICT_4X4_50, DICT_5X5_100")
     b.add_argument("--legacy-charuco", action="store_true", help="ChArUco board made with OpenCV < 4.6")
@@ -407,9 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--method",
-        choices=("board",),
+        choices=("board", "person"),
         default="board",
-        help="board: synchronised views of a board (the only method for now)",
+        help="board: synchronised views of a board; person: synchronised videos of ONE person walking "
+        "through the capture volume (intrinsics needed)",
     )
     _add_common(p, "extrinsics")
     p.add_argument(
@@ -432,6 +512,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--origin-frame",
         type=int,
         help="frame index whose board defines the world (default: the one seen by the most cameras)",
+    )
+    person = p.add_argument_group("person (--method person)")
+    person.add_argument(
+        "--stature",
+        type=float,
+        help=f"the person's height, metres: the rig's scale (default: a {DEFAULT_STATURE_M} m adult's bone "
+        "lengths, about +-8 %%)",
+    )
+    person.add_argument(
+        "--refine",
+        metavar="RIG",
+        help="start from this rig (any rig file lt_core reads) and keep its world frame and scale",
+    )
+    person.add_argument(
+        "--min-confidence",
+        type=float,
+        default=MIN_CONFIDENCE,
+        help=f"2D joints below this confidence are not used (default {MIN_CONFIDENCE})",
     )
     p.add_argument("--no-plot", action="store_true", help="do not draw rig.png")
     p.add_argument("--toml-name", default="rig.toml", help="name of the rig TOML (default rig.toml)")

@@ -54,17 +54,21 @@ def reference_for_trial(
     trial: str,
     *,
     calibration: str = "qca",
+    cameras=None,
     min_confidence: float = 0.3,
     threshold: float = 0.1,
 ) -> dict:
     """Triangulate the subject of a vendored trial. Returns arrays and a summary (see module doc).
 
     ``calibration``: "qca" (the Qualisys file, read by ``load_qualisys_calibration``) or "toml"
-    (Pose2Sim's conversion); they agree to 1e-9 px.
+    (Pose2Sim's conversion); they agree to 1e-9 px. ``cameras``: another rig of the trial's
+    cameras (named as the lab's, metres) to triangulate with instead, e.g. a self-made one
+    (``lt_core.tools.evaluate_calibration``).
     """
     info = demo_trial(trial)
     path = {"qca": info.calibration_qca, "toml": info.calibration_toml}[calibration]
-    cameras = load_rig(path, unit="m")
+    given = cameras is not None
+    cameras = [c.with_unit("m") for c in cameras] if given else load_rig(path, unit="m")
     by_name = {c.name: c for c in cameras}
     names = list(info.camera_names)
     missing = [n for n in names if n not in by_name]
@@ -111,7 +115,7 @@ def reference_for_trial(
     complete = np.isfinite(points).all(-1)
     summary = {
         "trial": trial,
-        "calibration": path.name,
+        "calibration": "given" if given else path.name,
         "cameras": names,
         "frames": int(num_frames),
         "frames_with_reference": int(complete.any(1).sum()),
