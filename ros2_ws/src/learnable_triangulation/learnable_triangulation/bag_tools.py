@@ -21,6 +21,8 @@ Subcommands
     record          subscribe (raw) to topics and write their CDR to a bag.
     eval            MPJPE (mm) of the skeletons of one topic against the ground truth topic,
                     matched by header stamp.
+    extract         the synchronised camera images as one image folder per camera, with the
+                    intrinsics and rig (``bag_extract``: what ``lt-calibrate`` reads).
 
 Bags are standard rosbag2 bags (metadata.yaml + MCAP, version 9): ``ros2 bag`` reads them.
 """
@@ -38,6 +40,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from .bag_extract import ExtractError
 
 GT_TOPIC = "/ground_truth/skeleton"
 PRED_TOPIC = "/triangulation_node/skeleton"
@@ -1015,6 +1019,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--topic", default=PRED_TOPIC)
     p.add_argument("--people-topic", default=PEOPLE_TOPIC)
     p.add_argument("--gt-people-topic", default=GT_PEOPLE_TOPIC)
+    p = sub.add_parser("extract", help="synchronised camera images -> one image folder per camera")
+    p.add_argument("--bag", required=True)
+    p.add_argument("--out", required=True, help="output folder (must be empty without --force)")
+    p.add_argument("--slop-ms", type=float, default=5.0, help="images of a set within this (default 5 ms)")
+    p.add_argument("--step", type=int, default=1, help="every STEP-th set")
+    p.add_argument("--max-frames", type=int, help="at most this many sets (evenly spread)")
+    p.add_argument("--force", action="store_true", help="write into a folder that holds files")
     return ap
 
 
@@ -1101,7 +1112,34 @@ def main(argv=None) -> int:
                     + f", recall@500 {m['recall@500']:.3f}, MOTA {m['mota']:.3f}, IDF1 {m['idf1']:.3f}, "
                     f"id switches {m['id_switches']} ({m['sets_answered']} of {m['num_frames']} sets)"
                 )
-    except BagToolError as exc:
+        elif args.command == "extract":
+            from .bag_extract import extract_frames
+
+            s = extract_frames(
+                args.bag,
+                args.out,
+                slop_s=args.slop_ms / 1000.0,
+                step=args.step,
+                max_frames=args.max_frames,
+                force=args.force,
+            )
+            print(
+                f"wrote {s['sets']} sets x {len(s['cameras'])} cameras to {s['out']}"
+                + (
+                    f" ({s['incomplete_sets']} sets without every camera left out)"
+                    if s["incomplete_sets"]
+                    else ""
+                )
+                + "".join(f"\n  {f}" for f in s["files"])
+            )
+            sources = " ".join(f"{n}={Path(s['out']) / n}" for n in s["cameras"])
+            intr = (
+                f"--intrinsics {Path(s['out']) / 'intrinsics.toml'} "
+                if any("intrinsics" in f for f in s["files"])
+                else ""
+            )
+            print(f"next, e.g.: lt-calibrate extrinsics --method person {intr}--out RIG_DIR {sources}")
+    except (BagToolError, ExtractError) as exc:
         print(f"lt-bag: error: {exc}", file=sys.stderr)
         return 2
     return 0
