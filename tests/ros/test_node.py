@@ -343,7 +343,7 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
         assert all(c.state == OK for c in s.cameras)
         assert all(math.isfinite(c.mean_reprojection_error) for c in s.cameras)
         latency = s.latency.sec + s.latency.nanosec * 1e-9
-        assert latency >= 0.0
+        assert 0.0 < latency < START_TIMEOUT  # processing took time, and less than the whole wait
         for p, ok in zip(s.positions, s.valid):
             xyz = np.array([p.x, p.y, p.z])
             if ok:
@@ -435,15 +435,14 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
     assert v["decode_threads"] == "1"  # decoding in the worker (the default)
     assert v["model_process"].startswith("pid ") and v["model_process_restarts"] == "0"  # the default
     assert float(v["output_rate_hz"]) > 0.0
-    assert (
-        float(v["latency_mean_ms"]) >= 0.0
-        and float(v["latency_p95_ms"]) >= float(v["latency_mean_ms"]) - 1e-6
-    )
-    assert int(v["sets_dropped"]) >= 0 and int(v["frame_errors"]) == 0
+    assert 0.0 < float(v["latency_mean_ms"]) <= float(v["latency_p95_ms"]) + 1e-6 < 1000.0 * START_TIMEOUT
+    # Nothing is processed or dropped that was not sent.
+    sent = len(h.snapshot(h.published))
+    assert int(v["sets_processed"]) + int(v["sets_dropped"]) <= sent and int(v["frame_errors"]) == 0
     # Several people: the one of the scene, its track born, the whole-frame search run.
     pv = values(h.wait_status("pipeline", lambda st: int(values(st)["tracks_born"]) >= 1))
     assert int(pv["people"]) <= int(pv["people_max"]) == 1 and int(pv["detector_runs"]) >= 1
-    assert int(pv["id_conflicts"]) >= 0 and int(pv["tracks_ended"]) >= 0
+    assert int(pv["id_conflicts"]) == 0 and int(pv["tracks_ended"]) == 0  # one person, always in view
     sync = h.wait_status(
         "synchronization",
         lambda st: st.level == DiagnosticStatus.OK and int(values(st)["sets_received"]) >= 3,
