@@ -21,12 +21,12 @@ setup:
 
 # The real footage through the node's default pipeline (the CLI's own default is the rendered clip).
 demo: setup
-	@$(ENV) python -m learnable_triangulation.demo --out out/demo --footage balancing
+	@$(ENV) python -m learnable_triangulation.tools.demo --out out/demo --footage balancing
 
 demo-real: demo
 
 demo-renders: setup
-	@$(ENV) python -m learnable_triangulation.demo --out out/demo
+	@$(ENV) python -m learnable_triangulation.tools.demo --out out/demo
 
 demo-core: setup
 	@$(ENV) python -m lt_core.tools.demo --out out/demo-core
@@ -44,8 +44,8 @@ bench: setup
 	@$(ENV) python -m lt_core.benchmarks.run
 
 bench-ros: setup
-	@$(ENV) python -m learnable_triangulation.bench_decode --out out/demo
-	@$(ENV) python -m learnable_triangulation.demo --out out/demo --duration 300
+	@$(ENV) python -m learnable_triangulation.tools.bench_decode --out out/demo
+	@$(ENV) python -m learnable_triangulation.tools.demo --out out/demo --duration 300
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log out

@@ -1,4 +1,4 @@
-"""lt-bag (learnable_triangulation.bag_tools): dataset -> bag, play, record, eval."""
+"""lt-bag (learnable_triangulation.tools.bag_tools): dataset -> bag, play, record, eval."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
-from learnable_triangulation import bag_tools
+from learnable_triangulation.tools import bag_tools
 from lt_core.datasets import h36m_format as fmt
 from lt_core.synth.generate import generate_dataset
 
@@ -159,7 +159,7 @@ def test_compressed_and_synthetic_defaults(dataset, tmp_path):
 
 
 def test_bench_decode_times_the_sets_of_a_bag(dataset, bag, tmp_path, capsys):
-    from learnable_triangulation import bench_decode
+    from learnable_triangulation.tools import bench_decode
 
     root, labels = dataset
     out = tmp_path / "jpeg"
@@ -298,7 +298,7 @@ def test_play_round_trip(bag, ros_node, spawn_ros_process, wait_for, restamp):
     proc = spawn_ros_process(
         [
             "-m",
-            "learnable_triangulation.bag_tools",
+            "learnable_triangulation.tools.bag_tools",
             "play",
             "--bag",
             str(bag),
@@ -345,7 +345,7 @@ def test_record_and_eval(bag, tmp_path, ros_node, spawn_ros_process, wait_for):
     proc = spawn_ros_process(
         [
             "-m",
-            "learnable_triangulation.bag_tools",
+            "learnable_triangulation.tools.bag_tools",
             "record",
             "--out",
             str(out),
@@ -392,7 +392,7 @@ def test_record_and_eval(bag, tmp_path, ros_node, spawn_ros_process, wait_for):
         [
             sys.executable,
             "-m",
-            "learnable_triangulation.bag_tools",
+            "learnable_triangulation.tools.bag_tools",
             "eval",
             "--bag",
             str(out),
@@ -431,7 +431,7 @@ def test_play_loop_with_start_offset(bag, ros_node, spawn_ros_process, wait_for)
     proc = spawn_ros_process(
         [
             "-m",
-            "learnable_triangulation.bag_tools",
+            "learnable_triangulation.tools.bag_tools",
             "play",
             "--bag",
             str(bag),

@@ -22,7 +22,7 @@ def _run_demo(out: Path, ros_test_env, *extra) -> subprocess.CompletedProcess:
         [
             sys.executable,
             "-m",
-            "learnable_triangulation.demo",
+            "learnable_triangulation.tools.demo",
             "--out",
             str(out),
             "--frames",
@@ -168,7 +168,7 @@ def test_demo_runs_and_cleans_up_with_a_random_preset(tmp_path, ros_test_env):
 def test_lost_outputs_counts_only_up_to_the_last_reported_stamp():
     from types import SimpleNamespace
 
-    from learnable_triangulation.demo import lost_outputs
+    from learnable_triangulation.tools.demo import lost_outputs
 
     recorded = [SimpleNamespace(stamp_ns=t) for t in (10, 20, 30, 40)]
     # Diagnostics sent after the skeleton of stamp 30 (the one of 40 came later): nothing lost.
@@ -185,7 +185,7 @@ def test_lost_outputs_counts_only_up_to_the_last_reported_stamp():
 def test_demo_resolves_auto_precision_as_the_node_does(monkeypatch):
     """Precision "auto" on a CPU with bf16 units: bf16 for the renderer-trained presets, fp32 for BlazePose
     (its landmarks drift in bf16), as the node's pipeline resolves it; forced values are kept."""
-    from learnable_triangulation import demo
+    from learnable_triangulation.tools import demo
     from lt_core import precision
 
     monkeypatch.setattr(precision, "cpu_has_bf16", lambda: True)
@@ -203,8 +203,8 @@ def _fake_people_recording(num_sets: int = 6):
     subject) and the subject (id 2, 10 mm off its ground truth), in metres like the bag."""
     import numpy as np
 
-    from learnable_triangulation import bag_tools
-    from learnable_triangulation.bag_tools import RecordedPeople
+    from learnable_triangulation.tools import bag_tools
+    from learnable_triangulation.tools.bag_tools import RecordedPeople
 
     rng = np.random.default_rng(0)
     body = rng.uniform(-0.4, 0.4, size=(17, 3)) + [0.0, 0.0, 0.9]
@@ -230,7 +230,7 @@ def _fake_people_recording(num_sets: int = 6):
 def test_the_subject_is_the_person_closest_to_the_reference_not_the_primary():
     import numpy as np
 
-    from learnable_triangulation.demo import Session, summarize
+    from learnable_triangulation.tools.demo import Session, summarize
 
     recording, _ = _fake_people_recording()
     summary = summarize(recording, Session(Path("."), Path(".")))
@@ -245,7 +245,7 @@ def test_the_subject_is_the_person_closest_to_the_reference_not_the_primary():
 def test_every_person_is_drawn_in_its_track_colour(tmp_path):
     import numpy as np
 
-    from learnable_triangulation.demo import DemoClip, draw
+    from learnable_triangulation.tools.demo import DemoClip, draw
     from lt_core.camera import Camera
     from lt_core.tools.visualize import overlay_people, track_color
 
@@ -280,7 +280,7 @@ def test_make_demo_plays_the_real_footage_and_demo_renders_the_rendered_clip():
         out = subprocess.run(
             ["make", "-n", target], cwd=REPO_ROOT, capture_output=True, text=True, check=True
         )
-        return [line for line in out.stdout.splitlines() if "learnable_triangulation.demo" in line]
+        return [line for line in out.stdout.splitlines() if "learnable_triangulation.tools.demo" in line]
 
     assert len(commands("demo")) == 1 and "--footage balancing" in commands("demo")[0]
     assert commands("demo-real") == commands("demo")
@@ -292,8 +292,8 @@ def test_a_set_without_the_subject_is_counted_apart_not_scored_as_someone_else()
     set has no subject (the bystander is 2 m away, beyond the 300 mm gate), it is not 2 m of error."""
     import numpy as np
 
-    from learnable_triangulation.bag_tools import RecordedPeople
-    from learnable_triangulation.demo import Session, summarize
+    from learnable_triangulation.tools.bag_tools import RecordedPeople
+    from learnable_triangulation.tools.demo import Session, summarize
 
     recording, _ = _fake_people_recording()
     first = recording["people"][0]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 
-from learnable_triangulation import bag_tools
+from learnable_triangulation.tools import bag_tools
 from lt_core.camera import Camera, load_qualisys_calibration, save_toml_rig
 from lt_core.datasets.pose2sim import demo_trial
 

@@ -161,7 +161,7 @@ def _skeleton(positions, valid, confidences=None, errors=(1.5,)):
 
 
 def test_bench_memory_names_every_absurd_figure():
-    from learnable_triangulation.bench_memory import absurd_figures, capture_box
+    from learnable_triangulation.tools.bench_memory import absurd_figures, capture_box
 
     box = capture_box(ring_cameras(["a", "b", "c"]))  # centres within 3 m of the origin, + 10 m
     nan = [math.nan] * 3
@@ -189,7 +189,7 @@ def test_bench_memory_runs_through_the_node(tmp_path, ros_test_env):
     args = ["--out", str(out), "--transport", "compressed", "--warmup", "6", "--cycle", "3", "--settle", "5"]
     args += ["--rounds", "2", "--window", "3", "--domain-id", ros_test_env["ROS_DOMAIN_ID"]]  # its own domain
     result = subprocess.run(
-        [sys.executable, "-m", "learnable_triangulation.bench_memory", *args],
+        [sys.executable, "-m", "learnable_triangulation.tools.bench_memory", *args],
         capture_output=True,
         text=True,
         timeout=300,

@@ -710,3 +710,21 @@ def test_one_euro_rejects_bad_arguments():
         f(0.0, np.zeros(3))
     with pytest.raises(ValueError, match="valid"):
         f(0.0, np.zeros((2, 3)), valid=np.ones(3, bool))
+
+
+def test_node_settings_defaults_are_the_declared_parameters():
+    """PARAMETERS is the one place a default is written: NodeSettings has the same fields with the
+    same defaults (the YAML is checked against PARAMETERS in test_node.py)."""
+    import dataclasses
+
+    from rclpy.parameter import Parameter
+
+    fields = {f.name: f for f in dataclasses.fields(ns.NodeSettings)}
+    specs = {p.name: p for p in PARAMETERS}
+    assert set(fields) == set(specs)
+    for name, spec in specs.items():
+        field = fields[name]
+        if isinstance(spec.default, Parameter.Type):  # required: no default on either side
+            assert field.default is dataclasses.MISSING, name
+        else:
+            assert field.default == spec.default and type(field.default) is type(spec.default), name

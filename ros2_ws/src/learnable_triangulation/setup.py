@@ -28,8 +28,8 @@ setup(
     entry_points={
         "console_scripts": [
             "triangulation_node = learnable_triangulation.node:main",
-            "lt-bag = learnable_triangulation.bag_tools:main",
-            "lt-demo = learnable_triangulation.demo:main",
+            "lt-bag = learnable_triangulation.tools.bag_tools:main",
+            "lt-demo = learnable_triangulation.tools.demo:main",
             # The core CLI, reachable as `ros2 run learnable_triangulation lt-calibrate`.
             "lt-calibrate = lt_core.tools.calibrate:main",
         ],

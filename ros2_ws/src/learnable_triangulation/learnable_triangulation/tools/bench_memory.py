@@ -1,6 +1,6 @@
 """The node's resident memory under varied bad input: bounded, and back once valid input returns.
 
-    python -m learnable_triangulation.bench_memory --out out/bench_memory
+    python -m learnable_triangulation.tools.bench_memory --out out/bench_memory
         [--transport raw compressed] [--warmup 20] [--cycle 45] [--settle 25] [--rounds 1] [--rate 10]
         [--node-env NAME=VALUE ...]
 

@@ -492,7 +492,7 @@ def run_session(
             "recorder",
             [
                 "-m",
-                f"{PACKAGE}.bag_tools",
+                f"{PACKAGE}.tools.bag_tools",
                 "record",
                 "--out",
                 str(session.recorded),
@@ -509,7 +509,7 @@ def run_session(
             "player",
             [
                 "-m",
-                f"{PACKAGE}.bag_tools",
+                f"{PACKAGE}.tools.bag_tools",
                 "play",
                 "--bag",
                 str(bag),

@@ -247,7 +247,7 @@ def write_h36m_bag(
 
     from lt_core.datasets import h36m_format as fmt
 
-    from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
+    from ..conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
 
     root = Path(root)
     if not root.is_dir():
@@ -460,7 +460,7 @@ def write_video_bag(
     from lt_core.camera import CalibrationFileError, load_rig, pad_right_bottom
     from lt_core.datasets.video import VideoFileError, VideoReader
 
-    from .conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
+    from ..conversions import camera_to_camera_info, cameras_to_rig, numpy_to_image
 
     videos = [Path(v) for v in videos]
     if not videos:

@@ -56,8 +56,8 @@ def extract_frames(
 
     from lt_core.camera import save_toml_rig
 
+    from ..conversions import camera_from_camera_info, image_to_numpy, rig_to_cameras
     from .bag_tools import RIG_TOPIC, _stamp_of
-    from .conversions import camera_from_camera_info, image_to_numpy, rig_to_cameras
 
     bag, out = Path(bag), Path(out)
     if not bag.exists():

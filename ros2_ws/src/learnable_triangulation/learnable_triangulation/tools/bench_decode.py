@@ -1,6 +1,6 @@
 """How long the node takes to decode a set's images, with one decoding thread or several.
 
-    python -m learnable_triangulation.bench_decode [--bag BAG] [--threads 1 2 4] [--reductions 1 2 4]
+    python -m learnable_triangulation.tools.bench_decode [--bag BAG] [--threads 1 2 4] [--reductions 1 2 4]
 
 Reads complete image sets (every camera at one stamp) from a bag, as the node receives them
 (CDR deserialised into rclpy messages), and times ``conversions.decode_images``, the node's own
@@ -20,8 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from learnable_triangulation import bag_tools
 from learnable_triangulation.conversions import REDUCTIONS, ImageConversionError, decode_images
+from learnable_triangulation.tools import bag_tools
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     try:
         bag = args.bag
         if bag is None:
-            from learnable_triangulation import demo
+            from learnable_triangulation.tools import demo
 
             bag, _ = demo.prepare_bag(demo.prepare_data(args.out, 150, 7), transport="compressed")
         if not (bag / "metadata.yaml").is_file():
