@@ -190,3 +190,17 @@ def test_rig_similarity_recovers_a_known_similarity(four_cameras):
         s, R_fit, t_fit = rig_similarity(rig, [m for m, _ in zip(moved, rig)])
         assert s == pytest.approx(2.0) and np.allclose(R_fit, R, atol=1e-8)
         assert np.allclose(t_fit, [1.0, 2.0, 3.0], atol=1e-8)
+
+
+def test_split_half_check_in_the_verdict(four_cameras, monkeypatch):
+    """The two halves of a 37 s recording agree on the rig; a stricter limit turns the same
+    figure into a warning with advice (never a failure by itself)."""
+    import lt_core.calibration.person as person
+
+    _, obs, result = four_cameras
+    assert result.stability_deg is not None and result.stability_deg < 1.0
+    assert result.verdict.level == "ok" and result.to_dict()["stability_deg"] == result.stability_deg
+    monkeypatch.setattr(person, "RIG_STABILITY_DEG", (0.0, float("inf")))
+    strict = calibrate_person_extrinsics(obs, stature_m=REFERENCE_STATURE_M)
+    assert strict.verdict.level == "warn"
+    assert any("two halves of the recording" in r and "record longer" in r for r in strict.verdict.reasons)

@@ -51,6 +51,7 @@ import cv2
 import numpy as np
 import torch
 
+from lt_core.calibration.checks import Verdict, level_of
 from lt_core.calibration.errors import CalibrationError
 from lt_core.calibration.rig import (
     CameraReport,
@@ -87,6 +88,11 @@ OUTLIER_FACTOR = 4.0
 # px in a full-HD frame: an RMS at that level is all a person calibration can show.
 PERSON_RMS_PX = (10.0, 20.0)
 PERSON_RMS_MRAD = (8.0, 16.0)
+# The split-half check: the largest relative rotation between the rigs of the recording's two
+# halves, degrees (ok up to; beyond, a warning, never a failure: each half has half the data, so
+# halves of a good 10 s recording differ by a few degrees (3.5 on the real lab trial), those of
+# 5 s renders by 9-40 deg while the whole is 1.4-3.3 deg off: README).
+RIG_STABILITY_DEG = (10.0, float("inf"))
 
 # Stature from bones. The chain ankle -> knee -> hip | pelvis -> spine -> thorax -> nose -> head top
 # (legs averaged left and right); its length is the same whatever the pose. In the reference
@@ -655,9 +661,7 @@ def floor_frame(X: np.ndarray, stature_m: float, forward: np.ndarray) -> tuple[n
 
 
 # -- the whole method -----------------------------------------------------------------------------
-def _verdict_of(rms_px: float, rms_mrad: float):
-    from lt_core.calibration.checks import Verdict, level_of
-
+def _verdict_of(rms_px: float, rms_mrad: float) -> Verdict:
     verdict = Verdict()
     for value, limits, what in ((rms_px, PERSON_RMS_PX, "px"), (rms_mrad, PERSON_RMS_MRAD, "mrad")):
         level = level_of(value, limits)
@@ -724,6 +728,7 @@ def calibrate_person_extrinsics(
     min_confidence: float = MIN_CONFIDENCE,
     intrinsics_source: str = "",
     log: Callable[[str], None] | None = None,
+    check_halves: bool = True,
 ) -> RigCalibration:
     """The rig from one person's 2D joints (the module docstring's steps).
 
@@ -736,6 +741,7 @@ def calibrate_person_extrinsics(
         refine: an existing rig of the same cameras (same order) to start from; its world frame
             and scale are kept.
         unit: "m" or "mm", for the cameras returned.
+        check_halves: add the split-half self-check to the verdict (:func:`_check_halves`).
     Raises:
         CalibrationError: what to record instead (a person in < 2 views, hardly moving, ...).
     """
@@ -825,7 +831,7 @@ def calibrate_person_extrinsics(
     to_unit = unit_scale("m", unit)
     points_world = (scale * skeletons.reshape(-1, 3)) @ R_w.T + t_w
     path = (scale * skeletons[:, PELVIS]) @ R_w.T + t_w
-    return RigCalibration(
+    result = RigCalibration(
         method="person",
         cameras=cameras,
         reports=reports,
@@ -835,6 +841,43 @@ def calibrate_person_extrinsics(
         stature_m=stature,
         intrinsics_source=intrinsics_source,
         rms_px=float(np.sqrt(np.mean(err**2))),
+    )
+    if check_halves:
+        _check_halves(result, obs, joints, min_confidence)
+    return result
+
+
+def _check_halves(result: RigCalibration, obs: PersonObservations, joints, min_confidence: float) -> None:
+    """The rig-wide self-check: the two halves of the recording, each adjusted alone from the
+    rig, must agree on it. A reprojection error says how well the rig fits the joints, not
+    whether the joints pin it: a short recording with little motion fits well and is wrong by
+    degrees (measured on renders, README). The largest relative rotation between the halves'
+    rigs is the verdict's ``RIG_STABILITY_DEG``."""
+    F = len(obs.frame_labels)
+    halves = []
+    for part in (slice(0, F // 2), slice(F // 2, F)):
+        half = dataclasses.replace(
+            obs,
+            points=obs.points[:, part],
+            confidences=obs.confidences[:, part],
+            frame_labels=obs.frame_labels[part],
+        )
+        try:
+            rig = calibrate_person_extrinsics(
+                half, joints=joints, refine=result.cameras, min_confidence=min_confidence, check_halves=False
+            )
+        except CalibrationError as exc:
+            result.verdict.add("warn", f"the rig could not be checked on each half of the recording ({exc})")
+            return
+        halves.append(rig.cameras)
+    spread = max(relative_rotation_errors(halves[0], halves[1]).values())
+    result.stability_deg = spread
+    level = level_of(spread, RIG_STABILITY_DEG)
+    result.verdict.add(
+        level,
+        f"the two halves of the recording give rigs {spread:.2f} deg apart (ok up to "
+        f"{RIG_STABILITY_DEG[0]:g}): the recording hardly pins the rig; record longer, the person "
+        "walking through the whole volume",
     )
 
 

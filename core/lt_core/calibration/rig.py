@@ -135,6 +135,7 @@ class RigCalibration:
         points_world: (N, 3) world points a board-free method used, or None.
         path_world: (F, 3) the person's pelvis per frame (NaN where unknown), or None.
         stature_m: the stature the person method's scale rests on (None: scale not from a person).
+        stability_deg: the person method's split-half check (``lt_core.calibration.person``).
         intrinsics_source: where the intrinsics came from (a file, or "estimated jointly").
         rms_px: RMS over every camera's points.
         dropped: frames dropped for every camera (e.g. the board's pose could not be resolved).
@@ -151,6 +152,7 @@ class RigCalibration:
     points_world: np.ndarray | None = None
     path_world: np.ndarray | None = None
     stature_m: float | None = None
+    stability_deg: float | None = None
     intrinsics_source: str = ""
     rms_px: float = float("nan")
     verdict: Verdict = dataclasses.field(default_factory=Verdict)
@@ -171,6 +173,7 @@ class RigCalibration:
             "board": None if self.board is None else self.board.describe(),
             "origin_frame": self.origin,
             "stature_m": self.stature_m,
+            "stability_deg": self.stability_deg,
             "rms_px": self.rms_px,
             "verdict": self.overall_verdict(),
             "rig_checks": self.verdict.to_dict(),

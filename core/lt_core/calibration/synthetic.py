@@ -20,6 +20,7 @@ missed, left/right swapped and out of the image as a 2D detector has them, undis
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -349,7 +350,18 @@ def _measure(argv=None) -> None:
     p.add_argument("--frames", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--tables", default="intrinsics,board,person", help="which tables (default all three)")
+    p.add_argument(
+        "--renders",
+        nargs="*",
+        default=[],
+        help="lt-synth folders of ONE person each (e.g. an --alone-of output): the person method's "
+        "whole path on their images, against their rigs",
+    )
+    p.add_argument("--stature", type=float, help="with --renders: lt-calibrate --stature")
     args = p.parse_args(argv)
+    if args.renders:
+        _measure_renders([Path(d) for d in args.renders], args.stature)
+        return
     tables = set(args.tables.split(","))
     if "person" in tables:
         _measure_person([int(v) for v in args.rigs.split(",")], args.seed)
@@ -455,6 +467,65 @@ def _measure_person(rigs: list[int], seed: int) -> None:
                     f"{up:.2f} | {1000 * t[2]:+.0f} | {res.rms_px:.2f} | {time.time() - t0:.1f} |"
                 )
     print()
+
+
+def _measure_renders(folders, stature: float | None) -> None:
+    """``lt-calibrate extrinsics --method person`` on every sequence of rendered one-person
+    folders (its 2D stage on the rendered images), against each sequence's true rig."""
+    import json
+    import tempfile
+
+    from lt_core.calibration.person import relative_rotation_errors
+    from lt_core.calibration.rig import rig_similarity, transform_rig
+    from lt_core.camera import load_rig, save_toml_rig
+    from lt_core.datasets import h36m_format as fmt
+    from lt_core.tools.calibrate import main as calibrate
+    from lt_core.tools.evaluate_people import sequence_cameras
+
+    print(
+        "| renders | sequence | frames | verdict | rel rot median / max deg | scale err % | centres mm "
+        "(max) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for data in folders:
+        labels = fmt.load_labels(data / fmt.LABELS_FILENAME)
+        table, action = labels["table"], labels["action_names"][0]
+        for subject in labels["subject_names"]:
+            rows = np.flatnonzero(table["subject_idx"] == labels["subject_names"].index(subject))
+            cams = sequence_cameras(data, labels, subject, int(table["frame_idx"][rows].min()))
+            cams = [c.with_unit("m") for c in cams]
+            with tempfile.TemporaryDirectory() as tmp:
+                save_toml_rig(cams, Path(tmp) / "intrinsics.toml")
+                argv = [
+                    "extrinsics",
+                    "--method",
+                    "person",
+                    "--intrinsics",
+                    str(Path(tmp) / "intrinsics.toml"),
+                ]
+                argv += ["--quiet", "--no-plot", "--out", str(Path(tmp) / "rig")]
+                argv += [] if stature is None else ["--stature", str(stature)]
+                argv += [f"{c.name}={data / subject / action / 'imageSequence' / c.name}" for c in cams]
+                status = calibrate(argv)
+                if status == 2:
+                    print(f"| {data.name} | {subject} | {len(rows)} | refused (see above) | | | |")
+                    continue
+                report = json.loads((Path(tmp) / "rig" / "extrinsics_report.json").read_text())
+                halves = report["stability_deg"]
+                verdict = report["verdict"] + ("" if halves is None else f" (halves {halves:.1f} deg apart)")
+                by_name = {c.name: c for c in load_rig(Path(tmp) / "rig" / "rig.toml", unit="m")}
+            mine = [by_name[c.name] for c in cams]
+            rel = list(relative_rotation_errors(mine, cams).values())
+            s, R, t = rig_similarity(mine, cams)
+            centres = [
+                1000 * np.linalg.norm(a.center - c.center) for a, c in zip(transform_rig(mine, s, R, t), cams)
+            ]
+            print(
+                f"| {data.name} | {subject} | {len(rows)} | {verdict} | "
+                f"{np.median(rel):.2f} / {max(rel):.2f} | "
+                f"{100 * (1 / s - 1):+.2f} | {np.median(centres):.0f} ({max(centres):.0f}) |",
+                flush=True,
+            )
 
 
 def rig_errors(true_cameras, result, poses) -> dict:

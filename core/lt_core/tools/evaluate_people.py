@@ -107,7 +107,7 @@ def _image_sizes(data: Path, labels: dict, action: str, subject: str, frame: int
     return sizes
 
 
-def _sequence_cameras(data: Path, labels: dict, subject: str, frame: int) -> list:
+def sequence_cameras(data: Path, labels: dict, subject: str, frame: int) -> list:
     """The sequence's cameras in the labels' order (None for a camera with no image: unused)."""
     action = labels["action_names"][0]
     sizes = _image_sizes(data, labels, action, subject, frame)
@@ -138,7 +138,7 @@ def run_sequence(
         return run
     action = labels["action_names"][0]
     rate = _rate_hz(data)
-    cameras = _sequence_cameras(data, labels, subject, int(run.frame_idx[0]))
+    cameras = sequence_cameras(data, labels, subject, int(run.frame_idx[0]))
     names = list(labels["camera_names"])
     pipeline = PosePipeline(config)
     for n, frame in enumerate(run.frame_idx.tolist()):
