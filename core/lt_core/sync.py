@@ -55,6 +55,10 @@ from typing import Any
 
 NS_PER_S = 1_000_000_000
 DROP_REASONS = ("queue_full", "too_old", "unmatched", "bad_stamp", "time_jump", "reset")
+# A stamp more than this far behind its stream's newest is a time jump (bag loop, clock reset), not
+# reordering: the one threshold of the project (the synchroniser's default, the node's camera
+# monitor). A SET not later than the previous set ends the tracks (PosePipeline.process).
+TIME_JUMP_S = 1.0
 
 
 def stamp_ns(sec: int, nanosec: int = 0) -> int:
@@ -176,7 +180,7 @@ class ApproximateTimePolicy:
         slop: float,
         queue_size: int,
         *,
-        jump_threshold: float | None = 1.0,
+        jump_threshold: float | None = TIME_JUMP_S,
     ) -> None:
         if isinstance(stream_names, (str, bytes)) or not isinstance(stream_names, Sequence):
             raise ValueError(f"stream_names must be a sequence of strings, got {stream_names!r}")

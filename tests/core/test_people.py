@@ -282,6 +282,14 @@ def test_two_people_are_found_tracked_and_keep_their_ids():
         if k:
             assert {p.box_source for p in result.valid_people} == {"tracking"}
     assert result.primary.track_id == 1  # the single-skeleton topics carry the first track
+    assert not result.tracking_reset
+    # A set not later than the one before (a bag looped): every track ends, new ids after.
+    for k, (t, reset) in enumerate(((0.7, True), (0.7, True), (0.8, False))):
+        result = scene.process(pipe, t)
+        assert result.tracking_reset == reset
+        assert all(p.track_id > 2 for p in result.valid_people)
+        if k == 0:
+            assert result.tracks_ended == (1, 2)
 
 
 def test_max_people_caps_the_set_and_one_gives_exactly_one():

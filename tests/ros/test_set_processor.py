@@ -313,6 +313,7 @@ class TwoPeoplePipeline:
         self.next_people: dict[str, np.ndarray] = {}
         self._ended: tuple[int, ...] = ()
         self.filters: list[tuple] = []
+        self._last_stamp: float | None = None
 
     def set_filter(self, min_cutoff_hz, beta_per_m=0.0):
         self.filters.append((min_cutoff_hz, beta_per_m))
@@ -320,11 +321,17 @@ class TwoPeoplePipeline:
 
     def reset(self):
         self._ended += self.tracker.reset()
+        self._last_stamp = None
 
     def input_reduction(self, cameras):
         return [1] * len(cameras)
 
     def process(self, images, cameras, boxes=None, color_order="rgb", stamp_s=None):
+        # The pipeline's rule: a set not later than the previous one ends every track.
+        restarted = self._last_stamp is not None and stamp_s <= self._last_stamp
+        if restarted:
+            self.reset()
+        self._last_stamp = stamp_s
         n = len(images)
         raw = list(self.next_people.values())
         valid = np.ones(J, dtype=bool)
@@ -356,6 +363,7 @@ class TwoPeoplePipeline:
             tracks_born=update.born,
             tracks_ended=tuple(sorted(ended)),
             detector_ran=searched,
+            tracking_reset=restarted,
         )
 
 

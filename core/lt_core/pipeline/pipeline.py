@@ -441,8 +441,11 @@ class PosePipeline:
             t = float(stamp_s)
             if not np.isfinite(t):
                 raise ValueError(f"stamp_s must be a finite number of seconds, got {stamp_s!r}")
-            if self._last_time is not None and t < self._last_time:
-                self.reset()  # callers reset on time jumps; this keeps the tracks consistent anyway
+        # The one rule for a set's time: a set not later than the one before (a bag looped, a clock
+        # reset) ends every track, as reset() does; the result says so (tracking_reset).
+        restarted = self._last_time is not None and t <= self._last_time
+        if restarted:
+            self.reset()
         known = [c for c in cameras if c is not None]
         model_unit = self.model_config.unit
         unit = check_camera_list(known)[0].unit if known else model_unit
@@ -547,6 +550,7 @@ class PosePipeline:
             tracks_ended=tuple(sorted(set(ended))),
             detector_ran=detect,
             refused_hints=update.refused_hints,
+            tracking_reset=restarted,
         )
 
     def read_2d(

@@ -63,6 +63,8 @@ class PoseResult:
     tracks_born / tracks_ended: track ids confirmed / ended at this set.
     detector_ran: the whole-frame person search ran in this set (its schedule:
         ``PipelineConfig.detect_interval``).
+    tracking_reset: this set's stamp was not later than the previous set's, so every track ended
+        before it (``PosePipeline.process``).
     """
 
     people: tuple[PersonPose, ...]
@@ -77,6 +79,7 @@ class PoseResult:
     tracks_ended: tuple[int, ...] = ()
     detector_ran: bool = False
     refused_hints: int = 0  # people found through a track's crops but too far from it (tracking)
+    tracking_reset: bool = False
 
     @property
     def valid_people(self) -> tuple[PersonPose, ...]:

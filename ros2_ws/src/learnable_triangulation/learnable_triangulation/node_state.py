@@ -35,6 +35,7 @@ import numpy as np
 from lt_core.models import resolve_preset
 from lt_core.pipeline import ViewStatus
 from lt_core.precision import PRECISIONS
+from lt_core.sync import TIME_JUMP_S
 
 IMAGE_TRANSPORTS = ("raw", "compressed")
 RIG_SUFFIXES = (".toml", ".yaml", ".yml")
@@ -43,9 +44,6 @@ SYNC_SLOP_PROBLEM = (
     "below the slop)"
 )
 
-# A stamp more than this far behind the camera's previous one is a time jump (bag loop, clock
-# reset), not reordering.
-TIME_JUMP_S = 1.0
 # The recent stamps kept per camera to judge whether it can be synchronised (by arrival time, and at
 # most that many: bounded memory whatever the frame rate). Several frames of a camera, because with
 # periodic streams the nearest frame of the others matters, not their last one; and short, because

@@ -253,7 +253,6 @@ class SetProcessor:
         self.stats = stats if stats is not None else SetStats()
         self.unit = pipeline.model_config.unit
         self._reset_requested = threading.Event()
-        self._last_stamp_ns: int | None = None
         self._filter_lock = threading.Lock()
         # Track ids are never reused, also by a model process started again after a crash.
         pipeline.tracker.reserve_ids_through(self.stats.last_track_id)
@@ -294,15 +293,19 @@ class SetProcessor:
     def process(self, stamp_ns: int, views: Sequence[View]) -> SetOutcome:
         """Every person of one set: ``views`` one per camera, ``stamp_ns`` the set's stamp (ns)."""
         self._check_units(views)
-        self._reset_if_time_went_back(stamp_ns)
+        if self._reset_requested.is_set():  # a camera's stamps jumped back (the camera monitor)
+            self._reset_requested.clear()
+            self.pipeline.reset()
+            self.stats.tracking_resets += 1
         self._apply_filter()
         images, color_order = self._negotiate_colour(views)
         result = self.pipeline.process(
             images, [v.camera for v in views], color_order=color_order, stamp_s=stamp_ns * 1e-9
         )
+        # A set not later than the one before: the pipeline ended the tracks (its one rule).
+        self.stats.tracking_resets += int(result.tracking_reset)
         statuses, problems = self._view_statuses(views, result.view_status)
         result = _in_full_size_pixels(dataclasses.replace(result, view_status=tuple(statuses)), views)
-        self._last_stamp_ns = stamp_ns
         rejected = self._count(result)
         self.stats.views_reduced += sum(v.reduction > 1 for v in views)
         return SetOutcome(result, problems, rejected)
@@ -313,15 +316,6 @@ class SetProcessor:
                 raise ValueError(
                     f"camera {v.camera.name!r} is in {v.camera.unit}, the pipeline works in {self.unit}"
                 )
-
-    def _reset_if_time_went_back(self, stamp_ns: int) -> None:
-        went_back = self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns
-        if self._reset_requested.is_set() or went_back:
-            # A bag loop or clock reset: the previous poses say nothing about this frame. The
-            # tracks ended are reported in this set's result (PoseResult.tracks_ended).
-            self._reset_requested.clear()
-            self.pipeline.reset()
-            self.stats.tracking_resets += 1
 
     @staticmethod
     def _negotiate_colour(views: Sequence[View]) -> tuple[list[np.ndarray | None], str]:

@@ -44,7 +44,7 @@ from collections.abc import Callable, Sequence
 from types import ModuleType
 from typing import Any
 
-from lt_core.sync import ApproximateTimePolicy, stamp_ns
+from lt_core.sync import TIME_JUMP_S, ApproximateTimePolicy, stamp_ns
 
 _ONE_NS = 1e-9  # seconds
 
@@ -151,7 +151,7 @@ class ApproximateTimeSynchronizer(SimpleFilter):
         slop: float,
         allow_headerless: bool = False,
         *,
-        jump_threshold: float | None = 1.0,
+        jump_threshold: float | None = TIME_JUMP_S,
     ) -> None:
         super().__init__()
         self.queue_size = queue_size
