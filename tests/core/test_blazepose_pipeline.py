@@ -341,25 +341,28 @@ def test_the_detector_score_threshold_is_a_pipeline_setting(trial):
 
 
 def test_read_2d_alone_reads_one_person_per_view_without_a_rig(trial, reference, pipeline):
-    """The 2D stage alone (what lt-calibrate --method person reads): the detector where no crop
-    is given, the 17 joints or BlazePose's 33 landmarks, a mirrored second reading that agrees."""
+    """The 2D stage alone (what lt-calibrate --method person reads): the detector's crops, the 17
+    joints or BlazePose's 33 landmarks in them, a mirrored second reading that agrees."""
     from lt_core.pose2d import BLAZEPOSE_MIRROR, BLAZEPOSE_TO_H36M
 
     cameras, sets = trial
     bare = [c.with_pose(np.eye(3), np.zeros(3)) for c in cameras]  # no extrinsics needed
     images = sets[0]
-    joints, conf, rois = pipeline.read_2d(images, bare, np.full((4, 4), np.nan), "bgr")
-    assert joints.shape == (4, 17, 2) and conf.shape == (4, 17) and np.isfinite(rois).all()
+    found = pipeline.detect_people(images, bare, "bgr")
+    assert [len(f) >= 1 for f in found] == [True] * 4  # the subject in every view
+    rois = np.stack([f[0] for f in found])
+    joints, conf = pipeline.read_2d(images, bare, rois, "bgr")
+    assert joints.shape == (4, 17, 2) and conf.shape == (4, 17)
     # The joints are where the reference's joints project (the lab's cameras).
     for cam, uv, c in zip(cameras, joints, conf):
         truth = cam.project(reference[0], distort=False)
         seen = c > 0.5
         assert np.median(np.linalg.norm(uv[seen] - truth[seen], axis=1)) < 40.0
-    landmarks, lconf, again = pipeline.read_2d(images, bare, rois, "bgr", landmarks=True)
-    assert landmarks.shape == (4, 33, 2) and np.array_equal(again, rois)
+    landmarks, lconf = pipeline.read_2d(images, bare, rois, "bgr", landmarks=True)
+    assert landmarks.shape == (4, 33, 2)
     # The landmarks combine into the joints (the same reading of the same crops).
     assert np.allclose(np.einsum("jl,vlc->vjc", BLAZEPOSE_TO_H36M, landmarks), joints, atol=1e-6)
-    mirrored, mconf, _ = pipeline.read_2d(images, bare, rois, "bgr", landmarks=True, mirrored=True)
+    mirrored, mconf = pipeline.read_2d(images, bare, rois, "bgr", landmarks=True, mirrored=True)
     both = (lconf > 0.5) & (mconf > 0.5)
     gap = np.linalg.norm(mirrored - landmarks, axis=-1)[both]
     assert np.median(gap) < 15.0  # a second reading of the same person, not its mirror image
@@ -367,10 +370,13 @@ def test_read_2d_alone_reads_one_person_per_view_without_a_rig(trial, reference,
     lateral = np.array(BLAZEPOSE_MIRROR) != np.arange(33)
     exchanged = np.linalg.norm(mirrored[:, list(BLAZEPOSE_MIRROR)] - landmarks, axis=-1)
     assert np.median(exchanged[both & lateral]) > 3 * np.median(gap)
-    # A view with no person reads nothing; bad input is a clear error.
+    # A view with no person has no crop and reads nothing; bad input is a clear error.
     dark = [np.zeros_like(images[0])] + list(images[1:])
-    joints_dark, conf_dark, rois_dark = pipeline.read_2d(dark, bare, np.full((4, 4), np.nan), "bgr")
-    assert np.isnan(rois_dark[0]).all() and np.isnan(joints_dark[0]).all() and (conf_dark[0] == 0).all()
+    assert len(pipeline.detect_people(dark, bare, "bgr")[0]) == 0
+    none = rois.copy()
+    none[0] = np.nan
+    joints_none, conf_none = pipeline.read_2d(images, bare, none, "bgr")
+    assert np.isnan(joints_none[0]).all() and (conf_none[0] == 0).all() and np.isfinite(joints_none[1:]).all()
     with pytest.raises(ValueError, match="a 540x960 image for a camera calibrated at 1088x1920"):
         pipeline.read_2d([images[0][::2, ::2]] + list(images[1:]), bare, rois, "bgr")
     with pytest.raises(ValueError, match="no separate 2D stage"):

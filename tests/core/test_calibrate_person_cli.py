@@ -132,3 +132,33 @@ def test_no_intrinsics_and_board_options_refused(tmp_path, capsys):
     argv = ["extrinsics", "--out", str(tmp_path / "o"), "--stature", "1.7", *_videos()]
     assert main(argv) == 2  # the board method
     assert "a board calibration needs --board-size and --square" in capsys.readouterr().err
+
+
+def test_a_second_person_in_view_is_warned_about(tmp_path, capsys):
+    """Frames of the lab trial with a second participant composited in (lt_core.datasets.composite,
+    late in the trial where the two stand apart in the images): lt-calibrate says so, and the
+    plain trial gives no such warning."""
+    from lt_core.calibration.person_views import read_person
+    from lt_core.calibration.sources import parse_sources
+    from lt_core.datasets import composite as comp
+    from lt_core.tools.reference3d import reference_for_trial
+
+    frames = (80, 81)
+    cameras = [LAB[n] for n in NAMES]
+    compositor = comp.Compositor(cameras, reference_for_trial(comp.SOURCE_TRIAL)["points"])
+    sources = []
+    for v, name in enumerate(NAMES):
+        with VideoReader(TRIAL.videos[name]) as video:
+            read = [video.read() for _ in range(100)]
+        folder = tmp_path / name
+        folder.mkdir()
+        for f in frames:
+            image, _ = compositor.compose(v, f, read[f], read[int(compositor.sources[f])])
+            cv2.imwrite(str(folder / f"f{f:03d}.png"), image)
+        sources.append(f"{name}={folder}")
+    main(_person(tmp_path / "o", "--intrinsics", str(TRIAL.calibration_toml)) + sources)
+    assert "more than one person in view" in capsys.readouterr().err
+    warnings = []
+    bare = [c.with_pose(np.eye(3), np.zeros(3)) for c in cameras]
+    read_person(parse_sources(_videos()), bare, list(range(0, 100, 2)), warn=warnings.append)  # 5 searches
+    assert warnings == []

@@ -553,6 +553,20 @@ class PosePipeline:
             tracking_reset=restarted,
         )
 
+    def detect_people(
+        self,
+        images: Sequence[np.ndarray],
+        cameras: Sequence[Camera],
+        color_order: str = "rgb",
+        hide: Sequence[Sequence[np.ndarray]] | None = None,
+    ) -> list[np.ndarray]:
+        """BlazePose's person detector alone on whole frames, no 3D: per view the (P_v, 4) crops
+        (cx, cy, side, angle; pinhole pixels) of the people found, the highest scoring first.
+        ``images`` and ``cameras`` as for :meth:`read_2d`; ``hide``: per view the (J, 2) joints
+        (raw image pixels) of people to paint out first (:meth:`PersonDetector.detect`)."""
+        rgb = self._prepared(images, cameras)
+        return self._blazepose_finder().detect(rgb, cameras, color_order, hide=hide)
+
     def read_2d(
         self,
         images: Sequence[np.ndarray],
@@ -561,48 +575,29 @@ class PosePipeline:
         color_order: str = "rgb",
         landmarks: bool = False,
         mirrored: bool = False,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The 2D stage alone, one person per view, no 3D (what a calibration from a person reads).
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The 2D stage alone, one crop per view, no 3D (what a calibration from a person reads;
+        :meth:`detect_people` gives crops to start from).
 
         Args:
             images: V images, (H, W, 3) uint8 in ``color_order`` or (H, W) grey.
             cameras: V cameras (their intrinsics and distortion; poses unused).
-            rois: (V, 4) the crops to read (cx, cy, side, angle; pinhole pixels); a NaN row: the
-                detector's first person in that view (none found: that view reads nothing).
+            rois: (V, 4) the crops to read (cx, cy, side, angle; pinhole pixels); a NaN row: that
+                view reads nothing.
             landmarks: BlazePose's 33 landmarks instead of the 17 joints.
             mirrored: read the crops mirrored left to right (and the readings mirrored back): a
                 second reading whose errors are partly independent of the first's.
         Returns:
-            joints (V, J, 2) pinhole pixels (NaN where nothing was read), confidences (V, J)
-            (0 there) and the (V, 4) crops read (NaN rows where none); J = 33 with ``landmarks``.
+            joints (V, J, 2) pinhole pixels (NaN where nothing was read) and confidences (V, J)
+            (0 there); J = 33 with ``landmarks``.
         Raises:
-            ValueError: a preset without a BlazePose 2D stage.
+            ValueError: a preset without a BlazePose 2D stage, an image of another size than its
+                camera's.
         """
-        if self._finder is None:
-            raise ValueError(
-                f"preset {self.config.model!r} has no separate 2D stage (a blazepose_* preset has)"
-            )
+        self._blazepose_finder()
+        rgb = self._prepared(images, cameras)
         V = len(images)
-        rgb = [
-            pad_to_camera(as_three_channel_uint8(im), cam, self.config.max_pad_px)
-            for im, cam in zip(images, cameras)
-        ]
-        for i, (image, camera) in enumerate(zip(rgb, cameras)):
-            if image is None:
-                h, w = np.shape(images[i])[:2]
-                raise ValueError(
-                    f"view {i} ({camera.name}): a {w}x{h} image for a camera calibrated at "
-                    f"{camera.width}x{camera.height}"
-                )
         rois = np.array(rois, dtype=np.float64).reshape(V, 4)
-        missing = ~np.isfinite(rois).all(axis=1)
-        if missing.any():
-            found = self._finder.detect(
-                rgb, [c if m else None for c, m in zip(cameras, missing)], color_order
-            )
-            for i in np.flatnonzero(missing):
-                if len(found[i]):
-                    rois[i] = found[i][0]
         J = NUM_BODY_LANDMARKS if landmarks else NUM_JOINTS
         joints = np.full((V, J, 2), np.nan)
         confidences = np.zeros((V, J))
@@ -614,7 +609,29 @@ class PosePipeline:
             else:
                 joints[views] = readings.pinhole
                 confidences[views] = readings.confidences.double().cpu().numpy()
-        return joints, confidences, rois
+        return joints, confidences
+
+    def _blazepose_finder(self) -> PersonDetector:
+        if self._finder is None:
+            raise ValueError(
+                f"preset {self.config.model!r} has no separate 2D stage (a blazepose_* preset has)"
+            )
+        return self._finder
+
+    def _prepared(self, images: Sequence[np.ndarray], cameras: Sequence[Camera]) -> list[np.ndarray]:
+        """The images as three-channel uint8 at their cameras' sizes (encoder crops padded back)."""
+        rgb = [
+            pad_to_camera(as_three_channel_uint8(im), cam, self.config.max_pad_px)
+            for im, cam in zip(images, cameras)
+        ]
+        for i, (image, camera) in enumerate(zip(rgb, cameras)):
+            if image is None:
+                h, w = np.shape(images[i])[:2]
+                raise ValueError(
+                    f"view {i} ({camera.name}): a {w}x{h} image for a camera calibrated at "
+                    f"{camera.width}x{camera.height}"
+                )
+        return rgb
 
     # -- finding people ------------------------------------------------------------------------------
     def _find_people_2d(self, rgb, cameras, boxes, tracked, detect, color_order, timings):

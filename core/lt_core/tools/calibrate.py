@@ -346,7 +346,7 @@ def _person_extrinsics(args, sources):
     indices = _indices(sources[0], args.step, args.max_frames)
     if not args.quiet:
         _say(f"reading the person's 2D joints in {len(indices)} frame(s) of {len(sources)} cameras ...")
-    obs = read_person(sources, cameras, indices, log=None if args.quiet else _say)
+    obs = read_person(sources, cameras, indices, log=None if args.quiet else _say, warn=_warn)
     return calibrate_person_extrinsics(
         obs,
         stature_m=args.stature,
