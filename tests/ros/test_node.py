@@ -471,14 +471,19 @@ def test_main_path_three_cameras(tmp_path, spawn_ros_process, harness_factory, w
 # one after the other on the same node, each with its own assertions.
 
 
-def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_process, harness_factory):
+def _filtered_node(tmp_path, spawn_ros_process, harness_factory):
+    """A node on three cameras with the One-Euro filter on (it must restart cleanly when views
+    change and time jumps), publishing with every camera used."""
     cams = ring_cameras(["cam0", "cam1", "cam2"])
-    # With the One-Euro filter on: it must restart cleanly when views change and time jumps.
     proc = start_node(spawn_ros_process, tmp_path, base_params(tmp_path, cams, temporal_filter=True))
     h = harness_factory(cams)
     h.wait_outputs(1, timeout=START_TIMEOUT, pred=lambda s: all(c.used for c in s.cameras))
+    return proc, h
 
-    # 1. cam2 stops: output continues with two views, cam2 reported missing.
+
+def test_a_stopped_camera_is_left_out_and_taken_back(tmp_path, spawn_ros_process, harness_factory):
+    proc, h = _filtered_node(tmp_path, spawn_ros_process, harness_factory)
+    # cam2 stops: output continues with two views, cam2 reported missing.
     h.enabled["cam2"] = False
     n = h.count(h.skeletons)
     without = h.wait_outputs(2, after=n, pred=lambda s: camera_states(s)["cam2"] == MISSING)
@@ -490,14 +495,17 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     sync = h.wait_status("synchronization", lambda st: values(st)["live_cameras"] == "cam0,cam1")
     assert int(values(sync)["rebuilds"]) >= 1
     assert values(h.status("camera cam0"))["state"] == "ok"
-
-    # 2. cam2 comes back: taken into the sets again.
+    # cam2 comes back: taken into the sets again.
     h.enabled["cam2"] = True
     n = h.count(h.skeletons)
     h.wait_outputs(1, after=n, pred=lambda s: all(c.used and c.state == OK for c in s.cameras))
     h.wait_status("camera cam2", lambda st: values(st)["state"] == "ok" and st.level == DiagnosticStatus.OK)
+    assert_alive(proc)
 
-    # 3. cam2's clock 5 s behind (more than camera_timeout): stale, left out; the others carry on.
+
+def test_a_camera_whose_clock_is_behind_is_stale(tmp_path, spawn_ros_process, harness_factory):
+    proc, h = _filtered_node(tmp_path, spawn_ros_process, harness_factory)
+    # cam2's clock 5 s behind (more than camera_timeout): stale, left out; the others carry on.
     h.offset_ns["cam2"] = -5_000_000_000
     n = h.count(h.skeletons)
     stale = h.wait_outputs(1, after=n, pred=lambda s: camera_states(s)["cam2"] == STALE)
@@ -507,10 +515,14 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     h.offset_ns["cam2"] = 0
     n = h.count(h.skeletons)
     h.wait_outputs(1, after=n, pred=lambda s: all(c.used and c.state == OK for c in s.cameras))
+    assert_alive(proc)
 
-    # 4. Unsynchronised: stamps 35 and 70 ms off with a 20 ms slop at 10 Hz, nothing can be matched
-    # (no two cameras within 30 ms of each other, even across frames: 70 ms is 30 ms before the
-    # next frame, far from the slop whatever the timer's jitter).
+
+def test_unsynchronised_cameras_form_no_set(tmp_path, spawn_ros_process, harness_factory):
+    proc, h = _filtered_node(tmp_path, spawn_ros_process, harness_factory)
+    # Stamps 35 and 70 ms off with a 20 ms slop at 10 Hz, nothing can be matched (no two cameras
+    # within 30 ms of each other, even across frames: 70 ms is 30 ms before the next frame, far from
+    # the slop whatever the timer's jitter).
     h.offset_ns.update(cam1=35_000_000, cam2=70_000_000)
     sync = h.wait_status("synchronization", lambda st: st.level == DiagnosticStatus.WARN)
     assert "no synchronised set" in sync.message
@@ -525,9 +537,16 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     for name in ("cam0", "cam1", "cam2"):  # they publish: neither missing nor stale
         assert values(h.status(f"camera {name}"))["state"] == "ok"
     assert h.count(h.skeletons) <= n + 2
-
-    # 5. Back in sync, then a bag loop: every stamp jumps 30 s back; the node keeps publishing.
+    # Back in sync: sets again.
     h.offset_ns.update(cam1=0, cam2=0)
+    n = h.count(h.skeletons)
+    h.wait_outputs(1, after=n, pred=lambda s: all(c.used for c in s.cameras))
+    assert_alive(proc)
+
+
+def test_a_bag_loop_keeps_the_node_publishing(tmp_path, spawn_ros_process, harness_factory):
+    proc, h = _filtered_node(tmp_path, spawn_ros_process, harness_factory)
+    # Every stamp jumps 30 s back: the node resets its tracks and keeps publishing.
     n = h.count(h.skeletons)
     first = h.wait_outputs(1, after=n, pred=lambda s: all(c.used for c in s.cameras))
     newest_before = max(stamp_to_ns(s.header.stamp) for s in first)
@@ -543,7 +562,8 @@ def test_camera_stop_stale_unsynchronised_and_bag_loop(tmp_path, spawn_ros_proce
     published = set(h.snapshot(h.published))
     assert all(stamp_to_ns(s.header.stamp) in published for s in looped)
     h.wait_status("synchronization", lambda st: int(values(st)["time_jumps"]) >= 1)
-    assert int(values(h.status("pipeline"))["frame_errors"]) == 0
+    pipe = values(h.wait_status("pipeline", lambda st: int(values(st)["tracking_resets"]) >= 1))
+    assert int(pipe["frame_errors"]) == 0
     assert_alive(proc)
 
 
