@@ -20,6 +20,7 @@ from lt_core.geometry.triangulation import triangulate_dlt
 from lt_core.models import (
     METHOD_SPECS,
     METHODS,
+    NET_SPECS,
     PRESETS,
     BackboneOutput,
     ModelConfig,
@@ -30,6 +31,7 @@ from lt_core.models import (
     get_config,
     list_presets,
     method_spec,
+    net_spec,
     normalize_view_confidences,
     triangulation_nets,
 )
@@ -594,27 +596,37 @@ def test_bad_inputs_raise():
 
 
 def test_every_net_has_the_same_keyword_only_signature():
-    # Callers never branch on the method: every net's forward takes the same arguments.
-    signatures = {m: inspect.signature(spec.net_class.forward) for m, spec in METHOD_SPECS.items()}
-    reference = signatures["algebraic"]
+    # Callers never branch on the method or the backbone: every net's forward takes the same arguments.
+    signatures = {key: inspect.signature(spec.net_class.forward) for key, spec in NET_SPECS.items()}
+    reference = signatures[("resnet", "algebraic")]
     assert all(sig == reference for sig in signatures.values()), signatures
     params = list(reference.parameters.values())
     assert [p.name for p in params[:3]] == ["self", "images", "proj_matrices"]
     assert all(p.kind is inspect.Parameter.KEYWORD_ONLY and p.default is None for p in params[3:])
-    assert {p.name for p in params[3:]} == {"pelvis", "view_mask", "cube_rotation", "generator"}
-    assert set(METHODS) == set(METHOD_SPECS)
-    for name, config in PRESETS.items():
-        assert method_spec(config.method).net_class in {s.net_class for s in METHOD_SPECS.values()}, name
+    assert {p.name for p in params[3:]} == {"pelvis", "view_mask", "cube_rotation", "generator", "prior"}
+    assert set(METHODS) == set(METHOD_SPECS) == {method for _, method in NET_SPECS}
     with pytest.raises(ValueError, match="method"):
         method_spec("dlt")
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+def test_every_preset_builds_the_net_of_its_backbone_and_method(preset):
+    """Every preset, BlazePose's included: the class its NET_SPECS entry names, its own config, a
+    cube exactly for the volumetric method."""
+    config = PRESETS[preset]
+    spec = net_spec(config)
+    assert spec is NET_SPECS[(config.backbone, config.method)]
+    model = build_model(preset)
+    assert type(model) is spec.net_class and model.config == config
+    assert model.uses_cube == spec.uses_cube == (config.method == "volumetric")
 
 
 @pytest.mark.parametrize("preset", [name for name in PRESETS if name.startswith("tiny_")])
 def test_every_preset_net_takes_the_common_keyword_call(preset):
     model = build_model(preset).eval()
     config = model.config
-    assert isinstance(model, method_spec(config.method).net_class)
-    assert model.uses_cube == method_spec(config.method).uses_cube == (config.method == "volumetric")
+    assert isinstance(model, net_spec(config).net_class)
+    assert model.uses_cube == net_spec(config).uses_cube == (config.method == "volumetric")
     B, V = 2, 3
     proj, pelvis = synthetic_rig(B, V, config.image_size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():

@@ -8,7 +8,8 @@ Typical use::
     out.keypoints_3d                          # (B, J, 3), unit of proj (mm for paper presets)
 
 Every net takes the same keyword-only extras (``pelvis``, ``view_mask``, ``cube_rotation``,
-``generator``) and ignores those it has no use for; ``METHOD_SPECS`` holds what differs by method.
+``generator``, ``prior``) and ignores those it has no use for; ``METHOD_SPECS`` holds what
+differs by method, ``NET_SPECS`` the network (class and builder) of each backbone and method.
 """
 
 from .blazepose import (
@@ -25,13 +26,16 @@ from .inference import fuse_batch_norms
 from .presets import (
     METHOD_SPECS,
     METHODS,
+    NET_SPECS,
     PRESETS,
     MethodSpec,
     ModelConfig,
+    NetSpec,
     build_model,
     get_config,
     list_presets,
     method_spec,
+    net_spec,
     preset_family,
     resolve_preset,
 )
@@ -74,6 +78,8 @@ __all__ = [
     "METHODS",
     "METHOD_SPECS",
     "MethodSpec",
+    "NET_SPECS",
+    "NetSpec",
     "ModelConfig",
     "PRESETS",
     "PoseResNet",
@@ -88,6 +94,7 @@ __all__ = [
     "list_presets",
     "load_weights",
     "method_spec",
+    "net_spec",
     "normalize_view_confidences",
     "preset_family",
     "resolve_preset",

@@ -17,6 +17,8 @@ from typing import Any
 from torch import nn
 
 from ..skeleton import NUM_JOINTS, PELVIS
+from .blazepose_nets import BlazePoseAlgebraicNet, BlazePoseRansacNet, BlazePoseVolumetricNet
+from .heatmap_volumetric import load_heatmap_volumetric
 from .resnet import RESNET_LAYOUTS, PoseResNet
 from .triangulation_nets import AlgebraicTriangulationNet, RansacTriangulationNet, VolumetricTriangulationNet
 from .v2v import PAPER_V2V_CHANNELS, V2VNet
@@ -236,7 +238,7 @@ def _backbone(config: ModelConfig) -> PoseResNet:
         alg_confidence_outputs=config.num_joints if config.use_confidences else 0,
         vol_confidence_outputs=(
             config.volume_features
-            if method_spec(config.method).uses_cube and config.volume_aggregation == "conf"
+            if net_spec(config).uses_cube and config.volume_aggregation == "conf"
             else 0
         ),
         confidence_conv_channels=config.confidence_conv_channels,
@@ -245,15 +247,37 @@ def _backbone(config: ModelConfig) -> PoseResNet:
     )
 
 
-def _build_algebraic(config: ModelConfig) -> nn.Module:
-    if config.backbone == "blazepose":
-        from .blazepose_nets import BlazePoseAlgebraicNet
+def _build_blazepose_algebraic(config: ModelConfig) -> nn.Module:
+    return BlazePoseAlgebraicNet(
+        min_confidence=config.min_view_confidence,
+        fix_swaps=config.fix_left_right_swaps,
+        use_confidences=config.use_confidences,
+    )
 
-        return BlazePoseAlgebraicNet(
-            min_confidence=config.min_view_confidence,
-            fix_swaps=config.fix_left_right_swaps,
-            use_confidences=config.use_confidences,
-        )
+
+def _build_blazepose_ransac(config: ModelConfig) -> nn.Module:
+    return BlazePoseRansacNet(
+        min_confidence=config.min_view_confidence,
+        inlier_threshold_px=config.ransac_inlier_threshold_px,
+        huber_delta_px=config.ransac_huber_delta_px,
+        refine_iterations=config.ransac_refine_iterations,
+        fix_swaps=config.fix_left_right_swaps,
+    )
+
+
+def _build_blazepose_volumetric(config: ModelConfig) -> nn.Module:
+    # The V2V of the evidence maps ships trained (its file records its own architecture).
+    return BlazePoseVolumetricNet(
+        load_heatmap_volumetric(aggregation=config.volume_aggregation),
+        min_confidence=config.min_view_confidence,
+        fix_swaps=config.fix_left_right_swaps,
+        fine_cube_side=config.fine_cube_side,
+        fine_cube_voxels=config.fine_cube_voxels,
+        fine_sigma_px=config.fine_sigma_px,
+    )
+
+
+def _build_algebraic(config: ModelConfig) -> nn.Module:
     return AlgebraicTriangulationNet(
         _backbone(config),
         inverse_temperature=config.inverse_temperature,
@@ -262,16 +286,6 @@ def _build_algebraic(config: ModelConfig) -> nn.Module:
 
 
 def _build_ransac(config: ModelConfig) -> nn.Module:
-    if config.backbone == "blazepose":
-        from .blazepose_nets import BlazePoseRansacNet
-
-        return BlazePoseRansacNet(
-            min_confidence=config.min_view_confidence,
-            inlier_threshold_px=config.ransac_inlier_threshold_px,
-            huber_delta_px=config.ransac_huber_delta_px,
-            refine_iterations=config.ransac_refine_iterations,
-            fix_swaps=config.fix_left_right_swaps,
-        )
     return RansacTriangulationNet(
         _backbone(config),
         inverse_temperature=config.inverse_temperature,
@@ -283,19 +297,6 @@ def _build_ransac(config: ModelConfig) -> nn.Module:
 
 
 def _build_volumetric(config: ModelConfig) -> nn.Module:
-    if config.backbone == "blazepose":
-        # The V2V of the evidence maps ships trained (its file records its own architecture).
-        from .blazepose_nets import BlazePoseVolumetricNet
-        from .heatmap_volumetric import load_heatmap_volumetric
-
-        return BlazePoseVolumetricNet(
-            load_heatmap_volumetric(aggregation=config.volume_aggregation),
-            min_confidence=config.min_view_confidence,
-            fix_swaps=config.fix_left_right_swaps,
-            fine_cube_side=config.fine_cube_side,
-            fine_cube_voxels=config.fine_cube_voxels,
-            fine_sigma_px=config.fine_sigma_px,
-        )
     volume_net = V2VNet(
         in_channels=config.volume_features,
         out_channels=config.num_joints,
@@ -320,14 +321,12 @@ def _build_volumetric(config: ModelConfig) -> nn.Module:
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """Everything that differs between the triangulation methods, in one place.
+    """What differs between the triangulation methods whatever the backbone, in one place.
 
     Callers read a method's spec (or the net's own ``uses_cube``) instead of comparing method
-    names, so adding a method means adding one entry to :data:`METHOD_SPECS`.
+    names, so adding a method means adding one entry here and its nets to :data:`NET_SPECS`.
 
     Attributes:
-        net_class: the network (all share one ``forward`` signature, see ``triangulation_nets``).
-        build: ``ModelConfig -> net`` (randomly initialised).
         training_loss: key of the 3D training loss in
             ``lt_core.training.trainer.TRIANGULATION_LOSSES`` ("soft_mse": the algebraic soft MSE;
             "l1_volume_ce": L1 + beta x cross-entropy of the volume at the true joints); None when
@@ -335,10 +334,27 @@ class MethodSpec:
         preset_suffix: the preset chosen within a family (``live``, ``tiny``, ``paper_h36m``).
     """
 
-    net_class: type[nn.Module]
-    build: Callable[[ModelConfig], nn.Module]
     training_loss: str | None
     preset_suffix: str
+
+
+METHOD_SPECS: dict[str, MethodSpec] = {
+    "algebraic": MethodSpec("soft_mse", "alg"),
+    "volumetric": MethodSpec("l1_volume_ce", "vol_softmax"),
+    "ransac": MethodSpec(None, "ransac"),
+}
+METHODS = tuple(METHOD_SPECS)
+METHOD_SUFFIX = {method: spec.preset_suffix for method, spec in METHOD_SPECS.items()}
+
+
+@dataclass(frozen=True)
+class NetSpec:
+    """The network of a (backbone, method): its class (all share one ``forward`` signature, see
+    ``triangulation_nets``) and its builder (``ModelConfig -> net``, randomly initialised but for
+    what ships trained with BlazePose)."""
+
+    net_class: type[nn.Module]
+    build: Callable[[ModelConfig], nn.Module]
 
     @property
     def uses_cube(self) -> bool:
@@ -346,13 +362,20 @@ class MethodSpec:
         return self.net_class.uses_cube
 
 
-METHOD_SPECS: dict[str, MethodSpec] = {
-    "algebraic": MethodSpec(AlgebraicTriangulationNet, _build_algebraic, "soft_mse", "alg"),
-    "volumetric": MethodSpec(VolumetricTriangulationNet, _build_volumetric, "l1_volume_ce", "vol_softmax"),
-    "ransac": MethodSpec(RansacTriangulationNet, _build_ransac, None, "ransac"),
+NET_SPECS: dict[tuple[str, str], NetSpec] = {
+    ("resnet", "algebraic"): NetSpec(AlgebraicTriangulationNet, _build_algebraic),
+    ("resnet", "volumetric"): NetSpec(VolumetricTriangulationNet, _build_volumetric),
+    ("resnet", "ransac"): NetSpec(RansacTriangulationNet, _build_ransac),
+    ("blazepose", "algebraic"): NetSpec(BlazePoseAlgebraicNet, _build_blazepose_algebraic),
+    ("blazepose", "volumetric"): NetSpec(BlazePoseVolumetricNet, _build_blazepose_volumetric),
+    ("blazepose", "ransac"): NetSpec(BlazePoseRansacNet, _build_blazepose_ransac),
 }
-METHODS = tuple(METHOD_SPECS)
-METHOD_SUFFIX = {method: spec.preset_suffix for method, spec in METHOD_SPECS.items()}
+
+
+def net_spec(config: ModelConfig) -> NetSpec:
+    """The :class:`NetSpec` of a config's backbone and method."""
+    method_spec(config.method)  # a clear error for an unknown method
+    return NET_SPECS[(config.backbone, config.method)]
 
 
 def method_spec(method: str) -> MethodSpec:
@@ -546,6 +569,6 @@ def build_model(name: str | ModelConfig, **overrides) -> nn.Module:
     The returned module carries its :class:`ModelConfig` as ``model.config``.
     """
     config = get_config(name, **overrides)
-    model = method_spec(config.method).build(config)
+    model = net_spec(config).build(config)
     model.config = config
     return model

@@ -8,11 +8,13 @@ World coordinates come out in the unit of the projection matrices (mm for the pa
 They share one call signature, so that callers (pipeline, trainer, evaluation, benchmarks) never
 ask which net they hold::
 
-    out = model(images, proj_matrices, pelvis=None, view_mask=None, cube_rotation=None, generator=None)
+    out = model(images, proj_matrices, pelvis=None, view_mask=None, cube_rotation=None, generator=None,
+                prior=None)
 
 Everything after ``proj_matrices`` is keyword-only, and a net ignores the keywords it has no use
 for: ``pelvis`` and ``cube_rotation`` place the volumetric net's cube, ``generator`` seeds RANSAC's
-hypothesis sampling, ``view_mask`` applies to all. ``model.uses_cube`` says whether ``pelvis`` and
+hypothesis sampling, ``prior`` (the previous skeleton, while tracking) guides the BlazePose nets'
+left/right repair, ``view_mask`` applies to all. ``model.uses_cube`` says whether ``pelvis`` and
 ``cube_rotation`` matter (e.g. whether cube rotation augmentation is worth drawing).
 
 Every view of every sample goes through the backbone in one pass (B*V images); views missing
@@ -220,11 +222,12 @@ class AlgebraicTriangulationNet(_MultiViewNet):
         view_mask: Tensor | None = None,
         cube_rotation: Tensor | None = None,
         generator: torch.Generator | None = None,
+        prior: Tensor | None = None,
     ) -> TriangulationOutput:
         """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), view_mask (B, V) bool or None.
 
-        ``pelvis``, ``cube_rotation`` and ``generator`` are accepted for the common signature and
-        ignored: the DLT needs no cube and draws nothing at random.
+        ``pelvis``, ``cube_rotation``, ``generator`` and ``prior`` are accepted for the common
+        signature and ignored: the DLT needs no cube, draws nothing at random and repairs no swap.
         """
         B, V, H, W, view_mask = self._check_inputs(images, proj_matrices, view_mask)
         out = self._run_backbone(images, view_mask)
@@ -329,10 +332,12 @@ class VolumetricTriangulationNet(_MultiViewNet):
         view_mask: Tensor | None = None,
         cube_rotation: Tensor | None = None,
         generator: torch.Generator | None = None,
+        prior: Tensor | None = None,
     ) -> TriangulationOutput:
         """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), pelvis (B, 3) cube centres or None
         (triangulated from this pass), view_mask (B, V) bool or None, cube_rotation (B,) radians
-        about ``vertical_axis`` or None. ``generator`` is ignored (nothing is drawn at random)."""
+        about ``vertical_axis`` or None. ``generator`` and ``prior`` are ignored (nothing is drawn
+        at random; no swap repair)."""
         B, V, H, W, view_mask = self._check_inputs(images, proj_matrices, view_mask)
         if pelvis is not None and pelvis.shape != (B, 3):
             raise ValueError(f"pelvis must be (B, 3) = {(B, 3)}, got {tuple(pelvis.shape)}")
@@ -444,10 +449,12 @@ class RansacTriangulationNet(_MultiViewNet):
         view_mask: Tensor | None = None,
         cube_rotation: Tensor | None = None,
         generator: torch.Generator | None = None,
+        prior: Tensor | None = None,
     ) -> TriangulationOutput:
         """images (B, V, 3, H, W), proj_matrices (B, V, 3, 4), view_mask (B, V) bool or None;
         ``generator`` seeds the hypothesis sampling when RANSAC has more hypotheses than it
-        enumerates. ``pelvis`` and ``cube_rotation`` are ignored (no cube)."""
+        enumerates. ``pelvis``, ``cube_rotation`` and ``prior`` are ignored (no cube, no swap
+        repair)."""
         B, V, H, W, view_mask = self._check_inputs(images, proj_matrices, view_mask)
         out = self._run_backbone(images, view_mask)
         with torch.autocast(images.device.type, enabled=False):

@@ -5,9 +5,9 @@ volumetric model with L1 + beta x the cross-entropy of its 3D heatmap at the tru
 separate (higher) learning rate for the volumetric part, and the cube rotated at random about the
 vertical axis. Samples with one view use pelvis-relative coordinates. The volumetric model can be
 seeded from a trained algebraic one (``init_weights``, non-strict: the backbone carries over).
-Which 3D loss a method trains with, and whether it gets a cube to rotate, comes from its
-``lt_core.models.METHOD_SPECS`` entry (``training_loss``, ``uses_cube``): nothing here tests
-method names.
+Which 3D loss a method trains with comes from its ``lt_core.models.METHOD_SPECS`` entry
+(``training_loss``), whether it gets a cube to rotate from its net's ``NET_SPECS`` entry
+(``uses_cube``): nothing here tests method names.
 
 Runs on CPU or CUDA, with optional bf16/fp16 autocast (``amp: auto``: bf16 where the device
 computes it natively, see ``lt_core.precision``), and across processes with
@@ -42,7 +42,7 @@ from ..geometry import volume_values_at
 from ..geometry.projection import pixel_rescale_matrix, project_points
 from ..losses import heatmap_mse_loss, keypoints_2d_loss, soft_mse_loss, volumetric_loss
 from ..metrics import mpjpe, mpjpe_relative
-from ..models import build_model, get_config, load_weights, method_spec, save_weights
+from ..models import build_model, get_config, load_weights, method_spec, net_spec, save_weights
 from ..precision import resolve_precision
 from .config import TrainConfig
 
@@ -108,7 +108,7 @@ def build_datasets(cfg: TrainConfig, model_config) -> tuple[Human36MMultiView, H
     val_subjects = list(data.val_subjects)
     held_out_here = [] if data.val_root else val_subjects  # subjects of this root kept for validation
     train_subjects = list(data.train_subjects) or [s for s in all_subjects if s not in held_out_here]
-    uses_cube = method_spec(model_config.method).uses_cube
+    uses_cube = net_spec(model_config).uses_cube
     augment = Augmentation(
         random_views=True,
         min_views=data.min_views,
