@@ -279,7 +279,12 @@ def test_volumetric_on_the_evidence_maps_places_its_cube_at_the_algebraic_pelvis
     pipe = PosePipeline(PipelineConfig(model="blazepose_vol_softmax"))
     assert pipe.model.uses_cube and pipe.model_config.method == "volumetric"
     assert pipe.model.fine_cube_side == 400.0  # coarse V2V, then the fine per-joint cubes
+    outputs, lift = [], pipe.model.triangulate_views
+    pipe.model.triangulate_views = lambda *a, **k: outputs.append(lift(*a, **k)) or outputs[-1]
     results = [pipe.process(images, cameras, color_order="bgr") for images in frames[:2]]
+    # The fine stage says which views it read each joint from; RANSAC's inliers are not that.
+    assert outputs[-1].inliers is None and outputs[-1].views_used.shape == (1, 4, 17)
+    assert outputs[-1].views_used.sum(dim=1).min() >= 2
     assert [r.people[0].box_source for r in results] == ["coarse", "tracking"]
     errors = evaluate_against_reference(np.stack([r.people[0].keypoints_3d for r in results]), reference[:2])
     assert errors["failures"] == 0 and errors["median"] < 60.0, errors

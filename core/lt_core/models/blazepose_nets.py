@@ -394,5 +394,5 @@ class BlazePoseVolumetricNet(BlazePoseAlgebraicNet):
             keypoints_3d=points,
             keypoints_2d=out.keypoints_2d,
             confidences=out.confidences,
-            inliers=views_used,
+            views_used=views_used,
         )

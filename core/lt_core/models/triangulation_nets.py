@@ -65,8 +65,9 @@ class TriangulationOutput:
     cube_coords: (B, D, D, D, 3) world coordinates of the voxel centres (volumetric only).
     pelvis: (B, 3) cube centre used (volumetric only).
     vol_confidences: (B, V, K) per-view, per-channel confidences of the "conf" aggregation.
-    inliers: (B, V, J) bool RANSAC inlier views (RANSAC), or the views the BlazePose volumetric
-        net's fine stage read each joint from; None otherwise.
+    inliers: (B, V, J) bool RANSAC's inlier views (the RANSAC nets); None otherwise.
+    views_used: (B, V, J) bool the views the BlazePose volumetric net's fine stage read each joint
+        from; None otherwise.
     """
 
     keypoints_3d: Tensor
@@ -79,6 +80,7 @@ class TriangulationOutput:
     pelvis: Tensor | None = None
     vol_confidences: Tensor | None = None
     inliers: Tensor | None = None
+    views_used: Tensor | None = None
 
 
 def _full_precision(x: Tensor) -> Tensor:
