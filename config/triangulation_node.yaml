@@ -19,10 +19,10 @@
     # (weights built in: BlazePose's from the mediapipe wheel, the V2V's in lt_core);
     # blazepose_alg the algebraic stage alone (about half the CPU: on 2 cores it keeps 10 Hz, the
     # default 6 Hz); blazepose_ransac the RANSAC baseline; live_* were trained on the renderer only.
-    # weights: a file, '' = the preset's shipped weights (live_alg, live_alg_noconf,
-    # live_vol_softmax), random = seeded random init (timing/tests only).
+    # weights: shipped = the preset's shipped weights (live_alg, live_alg_noconf, live_vol_softmax;
+    # built in for blazepose_*), random = seeded random init (timing/tests only), or a file.
     model: blazepose_vol_softmax
-    weights: ""
+    weights: shipped
     device: cpu
     precision: auto               # auto (bf16 where the CPU/GPU has native bf16, else fp32) | fp32 | bf16
     num_threads: 0                # torch threads, 0 = one per core; fewer leave cores to drivers

@@ -2,7 +2,7 @@
 # Load with PipelineConfig.from_yaml("config/pipeline/live.yaml").
 model: live_vol_softmax        # preset name, see lt_core.models.list_presets()
 model_overrides: {}            # preset fields to change, e.g. {volume_size: 24}
-weights: null                  # path to a weights file; null = random init (timing only)
+weights: random                # shipped | random (a random init: timing only) | a weights file
 device: cpu                    # or cuda, cuda:1
 precision: auto                # bf16 autocast where native (AMX/AVX512-BF16 CPUs, CUDA), else fp32
 min_views: 2

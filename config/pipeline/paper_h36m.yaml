@@ -3,7 +3,7 @@
 # is advisable (about 3 s per 4-view frame on 2 CPU cores in fp32).
 model: paper_h36m_vol_softmax
 model_overrides: {}
-weights: null
+weights: random                # shipped | random | a weights file (a published checkpoint)
 device: cpu
 precision: auto                # bf16 where native (about 3x faster on AMX CPUs), else fp32
 min_views: 2

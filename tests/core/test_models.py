@@ -668,3 +668,29 @@ def test_benchmark_rows():
         assert math.isfinite(r["max_diff"]) and r["unit"] == "mm" and r["cpu_ms"] > 0
     assert rows[0]["max_diff"] == 0.0 and rows[0]["heatmap_rel_error"] == 0.0
     assert rows[1]["heatmap_rel_error"] > 0  # bf16 did run in bf16
+
+
+def test_one_vocabulary_of_weights(tmp_path):
+    """'shipped', 'random' or a file: for PipelineConfig.weights as for the node's parameter."""
+    from lt_core.models import resolve_weights
+    from lt_core.models.weights import DEFAULT_WEIGHTS_DIR
+    from lt_core.pipeline import PipelineConfig, PosePipeline
+
+    shipped = DEFAULT_WEIGHTS_DIR / "live_alg.pth"
+    assert resolve_weights("live_alg", "shipped") == (str(shipped) if shipped.is_file() else None)
+    assert resolve_weights("tiny_alg", "shipped") is None  # none ship: a random initialisation
+    assert resolve_weights("blazepose_vol_softmax", "shipped") is None  # built with its weights
+    assert resolve_weights("live_alg", "random") is None and resolve_weights(None, "random") is None
+    own = tmp_path / "mine.pth"
+    own.write_bytes(b"x")
+    assert resolve_weights("tiny_alg", str(own)) == str(own) == resolve_weights(None, str(own))
+    with pytest.raises(FileNotFoundError, match="weights file not found"):
+        resolve_weights("tiny_alg", str(tmp_path / "none.pth"))
+    with pytest.raises(ValueError, match="comes with its trained weights"):
+        resolve_weights("blazepose_alg", str(own))
+    for bad in ("", None):
+        with pytest.raises(ValueError, match="weights must be 'shipped', 'random' or a weights file"):
+            resolve_weights("tiny_alg", bad)
+    assert PipelineConfig().weights == "random"
+    with pytest.raises(ValueError, match="weights must be"):
+        PosePipeline(PipelineConfig(model="tiny_alg", weights=None))

@@ -47,12 +47,23 @@ def test_weights_resolution(tmp_path):
     shipped.write_bytes(b"x")
     base = dict(cameras=["a", "b"], rig_file=str(rig), model="tiny_alg")
     lookup = {"tiny_alg": str(shipped)}.get
-    # '' = the preset's shipped weights, where the package ships some ...
-    assert ns.validate_settings({**base, "weights": ""}, lookup)[0].weights == str(shipped)
+    # 'shipped' (the default) = the preset's shipped weights, where the package ships some ...
+    assert ns.validate_settings({**base, "weights": "shipped"}, lookup)[0].weights == str(shipped)
+    assert ns.validate_settings(base, lookup)[0].weights == str(shipped)
     # ... else a random initialisation; 'random' asks for one explicitly.
-    assert ns.validate_settings({**base, "model": "tiny_alg_noconf", "weights": ""}, lookup)[0].weights == ""
+    no_file = {**base, "model": "tiny_alg_noconf", "weights": "shipped"}
+    assert ns.validate_settings(no_file, lookup)[0].weights == ""
     assert ns.validate_settings({**base, "weights": "random"}, lookup)[0].weights == ""
     assert ns.validate_settings({**base, "weights": str(shipped)}, lookup)[0].weights == str(shipped)
+    # Nothing else: no empty value, no missing file, no file for a preset built with its weights.
+    for bad, words in (
+        ("", "weights must be 'shipped', 'random' or a weights file"),
+        (str(tmp_path / "none.pth"), "weights file not found"),
+    ):
+        with pytest.raises(ns.ConfigError, match=words):
+            ns.validate_settings({**base, "weights": bad}, lookup)
+    with pytest.raises(ns.ConfigError, match="comes with its trained weights"):
+        ns.validate_settings({**base, "model": "blazepose_alg", "weights": str(shipped)}, lookup)
     # The preset the method rule picks is the one looked up.
     settings, preset = ns.validate_settings(
         {**base, "model": "tiny_vol_softmax", "method": "algebraic"}, lookup

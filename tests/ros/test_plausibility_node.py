@@ -92,7 +92,9 @@ def test_two_view_far_away_joint_is_never_published_valid(tmp_path, spawn_ros_pr
     # ROS names (a topic token cannot start with a digit, as the Human3.6M serial numbers do).
     cams = [c.with_unit("m").replace(name=f"cam{i}") for i, c in enumerate(cams_mm)]
     names = [c.name for c in cams]
-    params = base_params(tmp_path, cams, model="live_alg", weights="", precision="fp32", pipeline_config="")
+    params = base_params(
+        tmp_path, cams, model="live_alg", weights="shipped", precision="fp32", pipeline_config=""
+    )
     proc = start_node(spawn_ros_process, tmp_path, params)
     h = harness_factory(cams, rate_hz=5.0)
     for i, name in enumerate(names):

@@ -55,7 +55,15 @@ from .triangulation_nets import (
     VolumetricTriangulationNet,
 )
 from .v2v import V2VNet
-from .weights import WeightsMismatchError, load_weights, read_checkpoint, save_weights
+from .weights import (
+    WEIGHTS_RANDOM,
+    WEIGHTS_SHIPPED,
+    WeightsMismatchError,
+    load_weights,
+    read_checkpoint,
+    resolve_weights,
+    save_weights,
+)
 
 __all__ = [
     "BLAZEPOSE_FILES",
@@ -87,6 +95,8 @@ __all__ = [
     "TriangulationOutput",
     "V2VNet",
     "VolumetricTriangulationNet",
+    "WEIGHTS_RANDOM",
+    "WEIGHTS_SHIPPED",
     "WeightsMismatchError",
     "build_model",
     "fuse_batch_norms",
@@ -99,5 +109,6 @@ __all__ = [
     "preset_family",
     "resolve_preset",
     "read_checkpoint",
+    "resolve_weights",
     "save_weights",
 ]

@@ -314,6 +314,50 @@ def default_weights_path(preset: str) -> Path:
     return path
 
 
+# The one vocabulary of weights, everywhere (PipelineConfig.weights, the node's weights parameter,
+# the CLIs): the preset's shipped weights, a random initialisation, or a file.
+WEIGHTS_SHIPPED = "shipped"
+WEIGHTS_RANDOM = "random"
+
+
+def resolve_weights(preset: str | None, value: str) -> str | None:
+    """The weights file to load into ``preset``'s model for ``value``, or None for none (preset
+    None: the value alone is checked, e.g. for a preset found unknown already).
+
+    ``"shipped"``: the file lt_core ships for the preset; None where it ships none (a random
+    initialisation) or where the preset is built with its trained weights (BlazePose's).
+    ``"random"``: None (a seeded random initialisation: tests and timing only; presets built with
+    their weights keep them). Anything else: a weights file, which must exist.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: an unknown preset, an empty value, or a file for a preset built with its weights.
+    """
+    from .presets import get_config
+
+    builtin = preset is not None and get_config(preset).builtin_weights
+    if value == WEIGHTS_RANDOM:
+        return None
+    if value == WEIGHTS_SHIPPED:
+        path = DEFAULT_WEIGHTS_DIR / f"{preset}.pth"
+        return None if preset is None or builtin or not path.is_file() else str(path)
+    if not isinstance(value, str) or not value:
+        raise ValueError(
+            f"weights must be {WEIGHTS_SHIPPED!r}, {WEIGHTS_RANDOM!r} or a weights file, got {value!r}"
+        )
+    if builtin:
+        raise ValueError(
+            f"preset {preset!r} comes with its trained weights (BlazePose's): weights must be "
+            f"{WEIGHTS_SHIPPED!r}, got {value!r}"
+        )
+    if not Path(value).is_file():
+        raise FileNotFoundError(
+            f"weights file not found: {value!r} ({WEIGHTS_SHIPPED!r} for the preset's shipped weights, "
+            f"{WEIGHTS_RANDOM!r} for a random initialisation)"
+        )
+    return value
+
+
 def export_weights(source, destination, *, half: bool = True, overwrite: bool = False) -> Path:
     """Re-save a training run's weights (or a checkpoint) for shipping: the preset's model is
     rebuilt from the file's metadata and loaded strictly, so a file that does not fit is refused."""

@@ -50,7 +50,7 @@ import torch
 from ..camera import MAX_ENCODER_CROP_PX, Camera, check_camera_list, pad_to_camera
 from ..geometry.association import associate_people, match_readings_to_tracks, same_person
 from ..models import build_model, fuse_batch_norms, get_config, load_weights
-from ..models.weights import default_weights_path
+from ..models.weights import WEIGHTS_RANDOM, resolve_weights
 from ..pose2d import BLAZEPOSE_MIRROR, NUM_BODY_LANDMARKS
 from ..precision import PRECISIONS, autocast, precision_warning, resolve_precision
 from ..skeleton import MIRROR, NUM_JOINTS
@@ -78,7 +78,6 @@ from .result import PersonPose, PoseResult
 from .status import ViewStatus
 from .tracking import PersonTracker, TrackerConfig
 
-WEIGHTS_SHIPPED = "shipped"  # PipelineConfig.weights: the preset's weights, found without a path
 # PosePipeline.input_reduction: a reduced image keeps this many times the landmark model's input
 # side across the tracked crop, and is reduced at most this much (what JPEG decoders offer).
 REDUCTION_MARGIN = 1.25
@@ -96,9 +95,9 @@ class PipelineConfig:
 
     model: str = "live_vol_softmax"
     model_overrides: dict = field(default_factory=dict)
-    # A file; "shipped": the preset's weights shipped with lt_core (or built in: BlazePose's);
-    # None: randomly initialised (for timing and tests only).
-    weights: str | None = None
+    # "shipped": the preset's weights shipped with lt_core (or built in: BlazePose's); "random": a
+    # random initialisation (timing and tests only); else a file (lt_core.models.resolve_weights).
+    weights: str = WEIGHTS_RANDOM
     device: str = "cpu"
     # "auto": bf16 autocast where the device computes bf16 natively, else fp32 (lt_core.precision).
     precision: str = "auto"
@@ -308,14 +307,7 @@ class PosePipeline:
         warning = precision_warning(self.config.precision, self.device)
         if warning:
             warnings.warn(warning, RuntimeWarning, stacklevel=2)
-        weights = self.config.weights
-        if weights == WEIGHTS_SHIPPED:
-            weights = None if self.model_config.builtin_weights else default_weights_path(self.config.model)
-        elif weights and self.model_config.builtin_weights:
-            raise ValueError(
-                f"preset {self.config.model!r} comes with its trained weights (BlazePose's): "
-                f"weights must be empty or {WEIGHTS_SHIPPED!r}, got {weights!r}"
-            )
+        weights = resolve_weights(self.config.model, self.config.weights)
         if model is None:
             model = build_model(self.config.model, **self.config.model_overrides)
             if weights:

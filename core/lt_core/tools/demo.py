@@ -93,14 +93,10 @@ def triangulation_table(cameras, joints, detections, confidences):
 
 def pipeline_timing(cameras, repeats=3):
     """Run the live preset through the whole pipeline on four full-size frames."""
-    from ..models.weights import default_weights_path
     from ..pipeline import PipelineConfig, PosePipeline
 
-    try:
-        weights = str(default_weights_path("live_vol_softmax"))
-    except FileNotFoundError:
-        weights = None  # the timing does not depend on the values of the weights
-    pipe = PosePipeline(PipelineConfig(model="live_vol_softmax", weights=weights, track=False))
+    # The shipped weights, or random where none ship: the timing does not depend on their values.
+    pipe = PosePipeline(PipelineConfig(model="live_vol_softmax", weights="shipped", track=False))
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8) for c in cameras]
     # Given boxes: the speed of the steady (tracking) state, one backbone pass per view.

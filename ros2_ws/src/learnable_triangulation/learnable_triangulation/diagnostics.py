@@ -100,7 +100,7 @@ def start_report(settings: NodeSettings, info: NodeInfo) -> tuple[str, list[str]
     warnings = [w for w in (precision_warning(s.precision, s.device),) if w]
     if not info.weights:
         warnings.append(
-            f"no weights for {info.model} (weights:=random, or none given and none shipped for it) "
+            f"no weights for {info.model} (weights:=random, or weights:=shipped and none shipped for it) "
             "-> the model is RANDOMLY INITIALISED: the published poses are meaningless (use this for "
             "tests and timing only; set weights to a trained checkpoint)"
         )

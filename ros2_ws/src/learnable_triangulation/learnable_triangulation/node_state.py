@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from lt_core.models import resolve_preset
+from lt_core.models import WEIGHTS_RANDOM, WEIGHTS_SHIPPED, resolve_preset, resolve_weights
 from lt_core.pipeline import ViewStatus
 from lt_core.precision import PRECISIONS
 from lt_core.sync import TIME_JUMP_S
@@ -118,7 +118,7 @@ class NodeSettings:
     rig_topic: str = "/camera_rig"
     world_frame: str = "world"
     model: str = "blazepose_vol_softmax"
-    weights: str = ""
+    weights: str = WEIGHTS_SHIPPED
     device: str = "cpu"
     precision: str = "auto"
     num_threads: int = 0
@@ -155,7 +155,6 @@ class NodeSettings:
 _FRAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_./-]*$")
 
 
-WEIGHTS_RANDOM = "random"  # the weights value that asks for a (seeded) random initialisation
 MAX_PEOPLE = 64  # max_people's upper bound (a set's people share one batched 3D call)
 MAX_TRACK_BIRTH_FRAMES = 1000
 
@@ -167,9 +166,10 @@ def validate_settings(
     """Check parameter values; returns the settings and the model preset to run
     (``lt_core.models.resolve_preset`` of ``model`` and ``method``).
 
-    ``weights`` comes back resolved: '' (the default) becomes ``shipped_weights(preset)``, the
-    weights the package ships for that preset, or stays '' (random) where it ships none;
-    ``random`` becomes '' (random initialisation); anything else must be an existing file.
+    ``weights`` comes back resolved to the file to load, '' for none: ``shipped`` (the default)
+    becomes ``shipped_weights(preset)``, the weights the package ships for that preset ('' where
+    it ships none or builds the preset with its weights); ``random`` becomes ''; anything else
+    must be an existing file (``lt_core.models.resolve_weights``).
 
     Raises:
         ConfigError: listing every invalid value.
@@ -228,18 +228,22 @@ def validate_settings(
         )
     try:
         preset = resolve_preset(settings.model, settings.method)
+        known_preset = True
     except ValueError as exc:
         problems.append(str(exc))
-        preset = settings.model
-    if settings.weights == WEIGHTS_RANDOM:
-        settings = dataclasses.replace(settings, weights="")
-    elif not settings.weights:
-        settings = dataclasses.replace(settings, weights=shipped_weights(preset) or "")
-    elif not os.path.isfile(settings.weights):
-        problems.append(
-            f"weights file not found: {settings.weights!r} (weights:='' for the preset's shipped "
-            f"weights, weights:={WEIGHTS_RANDOM} for a random initialisation)"
-        )
+        preset, known_preset = settings.model, False
+    # lt_core's one vocabulary of weights (lt_core.models.resolve_weights); resolved here to the
+    # file to load, '' for none.
+    resolved = None
+    if settings.weights == WEIGHTS_SHIPPED:
+        resolved = shipped_weights(preset)
+    else:
+        try:
+            # An unknown preset is reported above; its weights are still checked (preset None).
+            resolved = resolve_weights(preset if known_preset else None, settings.weights)
+        except (FileNotFoundError, ValueError) as exc:
+            problems.append(str(exc))
+    settings = dataclasses.replace(settings, weights=resolved or "")
     if settings.pipeline_config and not os.path.isfile(settings.pipeline_config):
         problems.append(f"pipeline_config {settings.pipeline_config!r} does not exist")
     if settings.precision not in PRECISIONS:
@@ -291,16 +295,11 @@ def validate_settings(
 
 
 def shipped_weights(preset: str) -> str | None:
-    """The weights file lt_core ships for ``preset``, or None (also for the presets built with
-    their weights, blazepose_*: their model loads its own files, e.g. the volumetric net's V2V)."""
-    from lt_core.models import get_config
-    from lt_core.models.weights import default_weights_path
-
+    """The weights file lt_core ships for ``preset``, or None (none ships, the preset is unknown, or
+    it is built with its weights, blazepose_*: their model loads its own files, e.g. the V2V)."""
     try:
-        if get_config(preset).builtin_weights:
-            return None
-        return str(default_weights_path(preset))
-    except (FileNotFoundError, ValueError):  # ValueError: unknown preset, reported by the caller
+        return resolve_weights(preset, WEIGHTS_SHIPPED)
+    except ValueError:  # an unknown preset, reported by the caller
         return None
 
 
@@ -330,7 +329,7 @@ def build_pipeline(settings: NodeSettings, preset: str):
         raise ConfigError([f"pipeline_config: {exc}"]) from None
     node_values = dict(
         model=preset,
-        weights=settings.weights or None,
+        weights=settings.weights or WEIGHTS_RANDOM,  # resolved: a file, or none (random)
         device=settings.device,
         precision=settings.precision,
         min_views=settings.min_views,

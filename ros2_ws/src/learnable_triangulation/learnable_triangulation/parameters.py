@@ -101,10 +101,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "weights",
-        "",
-        "Weights file for the preset; '' = the weights shipped with lt_core for the "
-        "preset (live_alg, live_alg_noconf, live_vol_softmax), random where none ship; 'random' = a "
-        "seeded random initialisation (output meaningless: tests and timing only).",
+        "shipped",
+        "shipped: the weights lt_core ships for the preset (live_alg, live_alg_noconf, "
+        "live_vol_softmax; built in for blazepose_*), random where none ship; random: a seeded "
+        "random initialisation (output meaningless: tests and timing only); else a weights file.",
+        additional_constraints="shipped | random | a file",
     ),
     ParameterSpec("device", "cpu", "Torch device: cpu, cuda, cuda:1, ..."),
     ParameterSpec(

@@ -880,7 +880,9 @@ def main(argv=None) -> int:
         choices=PRECISIONS,
         help="node precision (default auto: bf16 where the CPU has bf16 units, else fp32)",
     )
-    ap.add_argument("--weights", default="", help="node weights ('' = the preset's shipped weights)")
+    ap.add_argument(
+        "--weights", default="shipped", help="node weights: shipped (the default), random or a file"
+    )
     ap.add_argument(
         "--threads",
         type=int,
@@ -958,7 +960,7 @@ def main(argv=None) -> int:
             "clip": clip.title,
             "model": args.model,
             "precision": args.precision,
-            "weights": args.weights or "(shipped)",
+            "weights": args.weights,
             "num_threads": args.threads,
             "decode_threads": args.decode_threads,
             "model_process": args.model_process,
