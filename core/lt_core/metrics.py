@@ -105,6 +105,17 @@ def _masked_mean(values: np.ndarray, weights: np.ndarray, axis=None):
         return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
+def joint_errors(pred, gt, valid=None) -> np.ndarray:
+    """(N, J) Euclidean error of every joint (absolute, the poses' unit): NaN where not evaluated
+    (ground truth unknown or ``valid`` false), inf where the prediction is not finite (a failure).
+
+    Args:
+        pred, gt: (N, J, 3). valid: (N, J), (N, J, 1) or None.
+    """
+    err, evaluated, failed = _errors(pred, gt, valid, False, PELVIS)
+    return np.where(evaluated, err, np.where(failed, np.inf, np.nan))
+
+
 def mpjpe(pred, gt, valid=None) -> float:
     """Mean per-joint position error (absolute, world frame) over evaluated joints.
 

@@ -280,3 +280,18 @@ def test_bad_shapes_raise(rng):
         mpjpe(gt, gt, np.ones((2, 3)))
     with pytest.raises(ValueError, match="pred"):
         mpjpe([["a"]], gt)
+
+
+def test_joint_errors_per_joint_nan_where_not_evaluated_inf_where_failed():
+    from lt_core.metrics import joint_errors
+
+    gt = np.zeros((2, 3, 3))
+    pred = gt.copy()
+    pred[0, 0] = (3.0, 4.0, 0.0)  # 5 away
+    pred[1, 1] = np.nan  # a failure
+    gt[1, 2] = np.nan  # no ground truth
+    valid = np.array([[True, True, False], [True, True, True]])
+    err = joint_errors(pred, gt, valid)
+    assert err[0, 0] == 5.0 and err[0, 1] == 0.0 and np.isnan(err[0, 2])  # not valid: not evaluated
+    assert err[1, 0] == 0.0 and np.isinf(err[1, 1]) and np.isnan(err[1, 2])
+    assert np.mean(err[0][np.isfinite(err[0])]) == pytest.approx(mpjpe(pred[:1], gt[:1], valid[:1]))

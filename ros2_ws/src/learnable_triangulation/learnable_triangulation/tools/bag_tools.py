@@ -843,7 +843,8 @@ def read_people(reader, ts, topic: str = PEOPLE_TOPIC) -> list[RecordedPeople]:
 
 
 def joint_errors_mm(predictions, truth) -> tuple[np.ndarray, int, int]:
-    """Joint position errors of predictions against the ground truth of the same header stamp.
+    """Joint position errors of predictions against the ground truth of the same header stamp
+    (``lt_core.metrics.joint_errors`` of the pairs, over the joints valid in both).
 
     Args:
         predictions: RecordedSkeletons of the estimates.
@@ -852,20 +853,23 @@ def joint_errors_mm(predictions, truth) -> tuple[np.ndarray, int, int]:
         (errors in mm of every joint valid in both, predictions matched to a truth of the same
         joint count, of those the ones with at least one such joint).
     """
+    from lt_core.metrics import joint_errors
     from lt_core.units import from_metres
 
     by_stamp = {s.stamp_ns: s for s in truth}
-    errors, matched, scored = [], 0, 0
-    for p in predictions:
-        g = by_stamp.get(p.stamp_ns)
-        if g is None or len(g.positions_m) != len(p.positions_m):
-            continue
-        matched += 1
+    pairs = [
+        (p, by_stamp[p.stamp_ns])
+        for p in predictions
+        if p.stamp_ns in by_stamp and len(by_stamp[p.stamp_ns].positions_m) == len(p.positions_m)
+    ]
+    scored, flat = 0, []
+    for p, g in pairs:  # skeletons of one joint count at a time (a bag may hold several kinds)
         ok = p.valid & g.valid
         if ok.any():
             scored += 1
-            errors.append(from_metres(np.linalg.norm(p.positions_m[ok] - g.positions_m[ok], axis=1), "mm"))
-    return (np.concatenate(errors) if errors else np.zeros(0)), matched, scored
+            errors = joint_errors(p.positions_m[None], g.positions_m[None], ok[None])[0]
+            flat.append(from_metres(errors[ok], "mm"))
+    return (np.concatenate(flat) if flat else np.zeros(0)), len(pairs), scored
 
 
 def evaluate_bag(
