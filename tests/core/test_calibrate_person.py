@@ -13,9 +13,13 @@ from lt_core.calibration.person import (
     calibrate_person_extrinsics,
     distinct_poses,
     person_scale,
-    relative_rotation_errors,
 )
-from lt_core.calibration.rig import rig_similarity, rotation_angle_deg, transform_rig
+from lt_core.calibration.rig import (
+    relative_rotation_errors,
+    rig_similarity,
+    rotation_angle_deg,
+    transform_rig,
+)
 from lt_core.calibration.synthetic import person_observations, person_rig
 from lt_core.datasets.mocap import load_cmu_motion
 

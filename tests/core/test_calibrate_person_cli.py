@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from lt_core.calibration.person import relative_rotation_errors
+from lt_core.calibration.rig import relative_rotation_errors
 from lt_core.camera import load_rig, save_toml_rig
 from lt_core.datasets.pose2sim import demo_trial
 from lt_core.datasets.video import VideoReader

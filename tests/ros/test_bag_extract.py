@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from learnable_triangulation.tools import bag_tools
-from lt_core.calibration.person import relative_rotation_errors
+from lt_core.calibration.rig import relative_rotation_errors
 from lt_core.camera import load_rig
 from lt_core.datasets.pose2sim import demo_trial
 from lt_core.tools.calibrate import main as calibrate

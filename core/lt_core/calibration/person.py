@@ -56,8 +56,8 @@ from lt_core.calibration.errors import CalibrationError
 from lt_core.calibration.rig import (
     CameraReport,
     RigCalibration,
+    relative_rotation_errors,
     rig_similarity,
-    rotation_angle_deg,
     stable_rotation,
     transform_rig,
 )
@@ -325,8 +325,8 @@ def triangulate(points: np.ndarray, weights: np.ndarray, P: np.ndarray) -> np.nd
 
 
 def _place_cameras(obs: PersonObservations, pairs: list[PairPose], usable: np.ndarray, log):
-    """Step 3: (R (V, 3, 3), t (V, 3), the joints (F * J, 3), the first camera placed), in that
-    camera's frame, the first pair's baseline 1."""
+    """Step 3: (R (V, 3, 3), t (V, 3), the first camera placed), in that camera's frame, the first
+    pair's baseline 1."""
     V = len(obs.cameras)
     if not pairs:
         raise CalibrationError(
@@ -351,7 +351,7 @@ def _place_cameras(obs: PersonObservations, pairs: list[PairPose], usable: np.nd
         known = np.isfinite(X).all(axis=1)
         remaining = [c for c in range(V) if c not in placed]
         if not remaining:
-            return R, t, X, start.a
+            return R, t, start.a
         counts = [int((known & (weights[c] > 0)).sum()) for c in remaining]
         c = remaining[int(np.argmax(counts))]
         n = max(counts)
@@ -773,7 +773,7 @@ def calibrate_person_extrinsics(
         t = np.stack([c.t - (c.R @ R0.T) @ t0 for c in given])
         fixed = 0
     else:
-        R, t, _, fixed = _place_cameras(obs, pair_poses(obs, usable), usable, log)
+        R, t, fixed = _place_cameras(obs, pair_poses(obs, usable), usable, log)
     mirrored = 0
     for round_ in range(2):
         # Readings mirrored left / right are put back, against the cameras so far; then the joints
@@ -879,14 +879,3 @@ def _check_halves(result: RigCalibration, obs: PersonObservations, joints, min_c
         f"{RIG_STABILITY_DEG[0]:g}): the recording hardly pins the rig; record longer, the person "
         "walking through the whole volume",
     )
-
-
-def relative_rotation_errors(cameras: Sequence[Camera], reference: Sequence[Camera]) -> dict[str, float]:
-    """Per camera pair, the angle (degrees) between the relative rotations of the two rigs."""
-    out = {}
-    for a in range(len(cameras)):
-        for b in range(a + 1, len(cameras)):
-            mine = cameras[b].R @ cameras[a].R.T
-            theirs = reference[b].R @ reference[a].R.T
-            out[f"{cameras[a].name}-{cameras[b].name}"] = rotation_angle_deg(mine, theirs)
-    return out

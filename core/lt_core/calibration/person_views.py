@@ -48,15 +48,17 @@ def _choose(candidates: np.ndarray, last_seen: np.ndarray) -> np.ndarray:
     return candidates[0]
 
 
-def _someone_else(pipeline, images, cameras, joints: np.ndarray, conf: np.ndarray) -> bool:
+def _someone_else(
+    pipeline, images, cameras, joints: np.ndarray, conf: np.ndarray, followed: np.ndarray
+) -> bool:
     """Whether some view holds another person: the detector, the followed one painted out, finds
     a crop away from it (painted out, a person can still be found where it stands, as the
     pipeline's search knows: ``TRACKED_OVERLAP``) whose landmarks read a confident body with its
-    pelvis away from the followed one's (the detector alone also fires on the painted-out place)."""
+    pelvis away from the followed one's (the detector alone also fires on the painted-out place).
+    ``followed``: (V, 4) the crops the joints give (``_crops``)."""
     h36m = np.einsum("jl,vlc->vjc", BLAZEPOSE_TO_H36M, joints)
     known = conf.mean(axis=1) >= LOST_CONFIDENCE
     hide = [[cam.distort_points(j)] if k else [] for cam, j, k in zip(cameras, h36m, known)]
-    followed = _crops(joints)
     views, crops = [], []
     for v, found in enumerate(pipeline.detect_people(images, cameras, "bgr", hide=hide)):
         if len(found) and known[v]:  # nobody, or the followed one lost here: nothing to compare
@@ -159,11 +161,11 @@ def read_person(
                 _average_mirrored(pipeline, images, cameras, joints, conf)
         except ValueError as exc:
             raise CalibrationError(f"frame {labels[-1]}: {exc}") from None
-        if f % SEARCH_EVERY == 0 and _someone_else(pipeline, images, cameras, joints, conf):
-            crowded += 1
         points[:, f], confidences[:, f] = joints, conf
-        rois = _crops(joints)
-        rois[conf.mean(axis=1) < LOST_CONFIDENCE] = np.nan
+        followed = _crops(joints)
+        if f % SEARCH_EVERY == 0 and _someone_else(pipeline, images, cameras, joints, conf, followed):
+            crowded += 1
+        rois = np.where((conf.mean(axis=1) < LOST_CONFIDENCE)[:, None], np.nan, followed)
         seen = np.isfinite(rois).all(axis=1)
         last_seen[seen] = rois[seen, :2]
         if log is not None and (f + 1) % 50 == 0:

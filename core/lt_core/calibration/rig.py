@@ -12,6 +12,7 @@ rest is shared.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -39,6 +40,17 @@ def rotation_angle_deg(R_a, R_b) -> float:
     """The angle (degrees) of the rotation taking ``R_a`` to ``R_b``."""
     c = (np.trace(np.asarray(R_a).T @ np.asarray(R_b)) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def relative_rotation_errors(cameras: Sequence[Camera], reference: Sequence[Camera]) -> dict[str, float]:
+    """Per camera pair, the angle (degrees) between the relative rotations of the two rigs."""
+    out = {}
+    for a in range(len(cameras)):
+        for b in range(a + 1, len(cameras)):
+            mine = cameras[b].R @ cameras[a].R.T
+            theirs = reference[b].R @ reference[a].R.T
+            out[f"{cameras[a].name}-{cameras[b].name}"] = rotation_angle_deg(mine, theirs)
+    return out
 
 
 def rig_similarity(cameras, reference) -> tuple[float, np.ndarray, np.ndarray]:

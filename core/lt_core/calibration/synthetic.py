@@ -433,12 +433,8 @@ def _measure_person(rigs: list[int], seed: int) -> None:
     views mirrored; with the stature given and with the default adult's."""
     import time
 
-    from lt_core.calibration.person import (
-        REFERENCE_STATURE_M,
-        calibrate_person_extrinsics,
-        relative_rotation_errors,
-    )
-    from lt_core.calibration.rig import rig_similarity, transform_rig
+    from lt_core.calibration.person import REFERENCE_STATURE_M, calibrate_person_extrinsics
+    from lt_core.calibration.rig import relative_rotation_errors, rig_similarity, transform_rig
     from lt_core.datasets.mocap import load_cmu_motion
 
     joints = load_cmu_motion("01_03", rate_hz=10, unit="m").joints.copy()
@@ -475,8 +471,7 @@ def _measure_renders(folders, stature: float | None) -> None:
     import json
     import tempfile
 
-    from lt_core.calibration.person import relative_rotation_errors
-    from lt_core.calibration.rig import rig_similarity, transform_rig
+    from lt_core.calibration.rig import relative_rotation_errors, rig_similarity, transform_rig
     from lt_core.camera import load_rig, save_toml_rig
     from lt_core.datasets import h36m_format as fmt
     from lt_core.tools.calibrate import main as calibrate

@@ -595,7 +595,9 @@ class PosePipeline:
         confidences = np.zeros((V, J))
         views = np.flatnonzero(np.isfinite(rois).all(axis=1))
         if len(views):
-            readings = self._read_2d(rgb, cameras, rois[views], views, color_order, mirrored=mirrored)
+            readings = self._read_2d(
+                rgb, cameras, rois[views], views, color_order, mirrored=mirrored, landmarks=landmarks
+            )
             if landmarks:
                 joints[views], confidences[views] = readings.landmarks, readings.landmark_confidences
             else:
@@ -818,7 +820,15 @@ class PosePipeline:
             return self.model.detect_2d(images)
 
     def _read_2d(
-        self, rgb, cameras, rois: np.ndarray, views: np.ndarray, color_order: str, others=None, mirrored=False
+        self,
+        rgb,
+        cameras,
+        rois: np.ndarray,
+        views: np.ndarray,
+        color_order: str,
+        others=None,
+        mirrored: bool = False,
+        landmarks: bool = False,
     ) -> _Readings:
         """One 2D call over the crops ``rois`` (R, 4) of ``views`` (R,).
 
@@ -826,7 +836,9 @@ class PosePipeline:
         joints of the other tracked people, painted out of that crop (except where they overlap
         the crop's own person), so that a crop around one of two people close in the image reads
         that one (:func:`.blazepose.paint_out`). ``mirrored``: the crops are read mirrored left to
-        right and the readings mirrored back (a second, independent reading of the same crop)."""
+        right and the readings mirrored back (a second, independent reading of the same crop).
+        ``landmarks``: BlazePose's 33 landmarks in pinhole pixels too (``read_2d``'s; the sets'
+        path reads the joints only)."""
         size = self.model_config.image_size[0]
         patches, patch_cameras = [], []
         for k, (roi, i) in enumerate(zip(rois, views)):
@@ -843,10 +855,13 @@ class PosePipeline:
         pose = self._read_2d_raw(self._normalize(patches[:, :, ::-1] if mirrored else patches, color_order))
         if mirrored:
             pose = _mirror_back(pose, size)
-        # Joints and landmarks in one homography per crop.
-        points = torch.cat([pose.keypoints_2d, pose.landmarks], dim=1).double().cpu().numpy()
+        # Joints (and landmarks) in one homography per crop.
+        points = torch.cat([pose.keypoints_2d, pose.landmarks], dim=1) if landmarks else pose.keypoints_2d
         pinhole = np.stack(
-            [patch_to_pinhole(kp, pc, cameras[i]) for kp, pc, i in zip(points, patch_cameras, views)]
+            [
+                patch_to_pinhole(kp, pc, cameras[i])
+                for kp, pc, i in zip(points.double().cpu().numpy(), patch_cameras, views)
+            ]
         )
         J = pose.keypoints_2d.shape[1]
         return _Readings(
@@ -857,8 +872,8 @@ class PosePipeline:
             confidences=pose.confidences,
             heatmaps=pose.heatmaps,
             pinhole=pinhole[:, :J],
-            landmarks=pinhole[:, J:],
-            landmark_confidences=pose.landmark_confidences.double().cpu().numpy(),
+            landmarks=pinhole[:, J:] if landmarks else None,
+            landmark_confidences=pose.landmark_confidences.double().cpu().numpy() if landmarks else None,
         )
 
     def _lift(self, rgb, cameras, people: list[_Person], readings, color_order, unit, timings):

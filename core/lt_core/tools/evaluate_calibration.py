@@ -33,8 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lt_core.calibration.person import relative_rotation_errors
-from lt_core.calibration.rig import rig_similarity, rotation_angle_deg, transform_rig
+from lt_core.calibration.rig import relative_rotation_errors, rig_similarity, transform_rig
 from lt_core.camera import load_rig
 from lt_core.datasets.pose2sim import TRIALS, demo_trial
 from lt_core.metrics import LIMB_JOINTS, fit_similarity
@@ -70,7 +69,7 @@ def compare_rigs(cameras, lab) -> dict:
         "scale_error_percent": 100.0 * (1.0 / s - 1.0),
         "centre_error_mm": centre_mm,
         "centre_error_median_mm": float(np.median(list(centre_mm.values()))),
-        "up_error_deg": rotation_angle_deg(np.eye(3), _rotation_between(up, np.array([0.0, 0.0, 1.0]))),
+        "up_error_deg": float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0)))),
         "floor_height_in_lab_m": float(t[2]),
         "aligned": aligned,
     }
@@ -85,17 +84,6 @@ def _laid_on(run: dict, reference: np.ndarray, num_views: int) -> dict:
     s, R, t, _ = fit_similarity(points.reshape(1, -1, 3), target.reshape(1, -1, 3), both.reshape(1, -1))
     moved = [[(s[0] * p[0] @ R[0].T + t[0], *p[1:]) for p in frame] for frame in run["people"]]
     return {**run, "people": moved}
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector ``a`` to ``b``."""
-    import cv2
-
-    axis = np.cross(a, b)
-    angle = np.arctan2(np.linalg.norm(axis), float(a @ b))
-    if np.linalg.norm(axis) < 1e-12:
-        return np.eye(3)
-    return cv2.Rodrigues(axis / np.linalg.norm(axis) * angle)[0]
 
 
 def main(argv=None) -> int:

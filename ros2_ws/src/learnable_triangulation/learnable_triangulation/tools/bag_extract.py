@@ -57,7 +57,7 @@ def extract_frames(
     from lt_core.camera import save_toml_rig
 
     from ..conversions import camera_from_camera_info, image_to_numpy, rig_to_cameras
-    from .bag_tools import RIG_TOPIC, _stamp_of
+    from .bag_tools import RIG_TOPIC, _stamp_of, rclpy_type
 
     bag, out = Path(bag), Path(out)
     if not bag.exists():
@@ -90,8 +90,6 @@ def extract_frames(
             elif conn.topic in info_topics and info_topics[conn.topic] not in infos:
                 infos[info_topics[conn.topic]] = deserialize_message(raw, CameraInfo)
             elif conn.topic == RIG_TOPIC and rig is None:
-                from .bag_tools import rclpy_type
-
                 rig = deserialize_message(raw, rclpy_type(conn.msgtype))
         # The sets: each stamp of the first camera with the nearest of every other camera.
         slop = int(round(slop_s * 1e9))
